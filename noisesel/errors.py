@@ -1,0 +1,65 @@
+"""Exceptions that speak the user's language.
+
+Every problem a user can fix (a bad config value, a missing URDF, an unknown
+robot name) is a :class:`ConfigError`.  It collects *all* problems found, each
+with the path of the field or file it concerns, so that one run shows
+everything that needs fixing.  The CLI prints it and exits with code 2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterable
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One thing wrong with the user's input.
+
+    Parameters
+    ----------
+    where:
+        Field path (``controller.alpha``), file name or joint name.
+    message:
+        What is wrong, in plain words.
+    """
+
+    where: str
+    message: str
+
+    def __str__(self) -> str:
+        return f"{self.where}: {self.message}" if self.where else self.message
+
+
+class ConfigError(ValueError):
+    """One or more user-fixable problems, each naming its field or file."""
+
+    def __init__(self, problems: Iterable[Problem | str] | Problem | str, *, source: str | None = None):
+        if isinstance(problems, (Problem, str)):
+            problems = [problems]
+        self.problems: list[Problem] = [p if isinstance(p, Problem) else Problem("", p) for p in problems]
+        self.source = source
+        super().__init__(self._render())
+
+    def _render(self) -> str:
+        head = f"{self.source}: " if self.source else ""
+        if len(self.problems) == 1:
+            return head + str(self.problems[0])
+        lines = [f"{head}{len(self.problems)} problems:"]
+        lines += [f"  - {p}" for p in self.problems]
+        return "\n".join(lines)
+
+    def with_source(self, source: str) -> "ConfigError":
+        """Return the same problems attributed to ``source`` (a file name)."""
+        return ConfigError(self.problems, source=source)
+
+
+class DivergenceError(RuntimeError):
+    """A simulated state became NaN or infinite.
+
+    The message names the agent, the joint and the simulated time.
+    """
+
+
+class NumericalWarning(UserWarning):
+    """A numerical fallback was taken (e.g. a covariance was repaired)."""
