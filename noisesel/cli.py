@@ -80,6 +80,26 @@ def check_model(
 
 @app.command()
 @_user_errors
+def figures(
+    out: Path = typer.Option(Path("docs/figures"), help="Folder for the PNG files."),
+) -> None:
+    """Regenerate the estimation figures (paper Figs. 1 and 2) as PNGs."""
+    from .estimation_figures import make_estimation_figures
+
+    with console.status("running the Fig. 2 noise step (8 s simulated)..."):
+        res = make_estimation_figures(out)
+    table = Table(title="Fig. 2: delay until the estimate passes the midpoint 0.055 rad² after the step at 4 s")
+    table.add_column("estimator")
+    table.add_column("delay (s)", justify="right")
+    for name, d in res["fig2_midpoint_delay_s"].items():
+        table.add_row(name, f"{d:.3f}")
+    console.print(table)
+    console.print("Fig. 1 modes: " + ", ".join(f"{k} samples -> {v:.2e}" for k, v in res["fig1_modes"].items()))
+    console.print(f"wrote {out / 'fig1_iw_density.png'} and {out / 'fig2_variance_step.png'}")
+
+
+@app.command()
+@_user_errors
 def run(
     config: Path = typer.Argument(..., help="Scenario TOML, e.g. configs/paper.toml."),
 ) -> None:
@@ -121,9 +141,34 @@ def cosim(config: Path = typer.Argument(..., help="Scenario TOML.")) -> None:
 
 
 @app.command()
-def bench() -> None:
-    """Run the performance benchmarks."""
-    _not_implemented("noisesel bench")
+def bench(
+    json_out: Optional[Path] = typer.Option(None, "--json", help="Also write the results as JSON here."),
+    repeats: int = typer.Option(5, min=1, help="Timed runs per figure (the median is reported)."),
+) -> None:
+    """Run the performance benchmarks and print their numbers (medians after a warm-up)."""
+    import json
+
+    from . import bench as b
+
+    results: dict = {}
+    with console.status("batched ABA..."):
+        results["aba"] = b.bench_aba(repeats=repeats)
+    _print_rows("ABA: µs per item, batched (abaInParallel) vs a loop of pinocchio.aba", results["aba"])
+    with console.status("CD-UKF step..."):
+        results["filter"] = b.bench_filter(repeats=repeats)
+    _print_rows("CD-UKF step (predict + update + noise estimate), Omni", results["filter"])
+    if json_out is not None:
+        json_out.write_text(json.dumps(results, indent=2))
+        console.print(f"wrote {json_out}")
+
+
+def _print_rows(title: str, rows: list[dict]) -> None:
+    table = Table(title=title)
+    for key in rows[0]:
+        table.add_column(key, justify="right")
+    for r in rows:
+        table.add_row(*(f"{v:.3g}" if isinstance(v, float) else str(v) for v in r.values()))
+    console.print(table)
 
 
 def main() -> None:  # pragma: no cover - console-script entry point

@@ -44,6 +44,11 @@ _EXAMPLE_ALIASES: dict[str, str] = {
 }
 
 
+#: Smallest batch for which the ABA uses more than one thread (measured: on
+#: 2 cores, 2 threads win from about 16 items on the Omni).
+_PARALLEL_MIN_BATCH = 16
+
+
 # --------------------------------------------------------------------------
 # example-robot-data discovery
 # --------------------------------------------------------------------------
@@ -357,7 +362,9 @@ class RobotModel:
             if not out.flags.c_contiguous or out.shape != lead + (self.nv,):
                 raise ValueError(f"out must be C-contiguous with shape {lead + (self.nv,)}")
             res = out.reshape(qf.shape)  # a view, since out is contiguous
-        pin.abaInParallel(self.threads, self._pool, qf.T, vf.T, tf.T, res.T)
+        # threads only pay off on larger batches; results are bit-identical either way
+        threads = self.threads if qf.shape[0] >= _PARALLEL_MIN_BATCH else 1
+        pin.abaInParallel(threads, self._pool, qf.T, vf.T, tf.T, res.T)
         return res.reshape(lead + (self.nv,)) if out is None else out
 
     # ----------------------------------------------------------- internals

@@ -273,3 +273,12 @@ def test_cli_bad_urdf_exits_2_without_traceback(tmp_path):
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr + proc.stdout
     assert "bad.urdf" in proc.stderr and "malformed XML" in proc.stderr
+
+
+def test_forward_dynamics_does_not_depend_on_batching(omni_model, rng):
+    """One item gives the same bits alone, in a small batch (1 thread) or a large one (threads)."""
+    q, v, tau = _states(omni_model, rng, 64)
+    big = omni_model.forward_dynamics(q, v, tau)
+    small = omni_model.forward_dynamics(q[:3], v[:3], tau[:3])
+    single = omni_model.forward_dynamics(q[:1], v[:1], tau[:1])
+    assert np.array_equal(big[:3], small) and np.array_equal(big[:1], single)

@@ -1,0 +1,267 @@
+"""Each follower's estimator: the CD-UKF driven by online noise estimation.
+
+The component (a frozen config) builds a :class:`FollowerEstimator`, the
+runtime object, for ``n`` agents at once.  The evolving quantities live in
+an :class:`EstimatorState`.  The three steps are
+
+* ``init(y0, t0)``: the posterior at the first measurement;
+* ``update(state, y, t)``: the discrete update with the current R̂, then one
+  noise sample each for R (innovation, eq. 14) and V (correction, eq. 13);
+* ``predict(state, tau, h)``: the moment ODEs (8)-(9) over one interval.
+
+``R̂`` and ``V̂`` feed back into the filter, as section 3.2 prescribes.
+
+Units: the process-noise ``V`` is a spectral density (state² per second):
+``dP/dt = … + V``.  The correction sample of eq. (13) is a one-interval
+quantity, so its variance estimates ``V h``; ``V̂`` is that estimate over ``h``.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Annotated, Literal, Sequence, Union
+
+import numpy as np
+from pydantic import Field, NonNegativeFloat, PositiveFloat, PositiveInt, field_validator
+
+from .base import Component, Section
+from .noise import InverseWishart, IWState
+from .ukf import CDUKF
+
+__all__ = [
+    "UKFSettings",
+    "ProcessNoise",
+    "InverseWishartConfig",
+    "WindowedInverseWishartConfig",
+    "ForgettingInverseWishartConfig",
+    "BUILTIN_ESTIMATORS",
+    "EstimatorState",
+    "FollowerEstimator",
+]
+
+ScalarOrList = Union[float, list[float]]
+
+
+def _nonnegative(v: ScalarOrList, what: str) -> ScalarOrList:
+    vals = np.atleast_1d(np.asarray(v, dtype=float))
+    if not np.all(np.isfinite(vals)) or np.any(vals < 0):
+        raise ValueError(f"{what} must be finite and non-negative")
+    return v
+
+
+# ---------------------------------------------------------------- config
+class UKFSettings(Section):
+    """Settings of the CD-UKF (section 3.1)."""
+
+    kappa: float = Field(0.0, description="ϰ of eq. (5)")
+    mu: PositiveFloat = Field(1e-3, description="μ of eq. (5)")
+    varsigma: float = Field(2.0, description="ς of eq. (5)")
+    integrator: Literal["euler", "heun", "rk4"] = Field(
+        "rk4", description="explicit Runge-Kutta scheme for the moment ODEs (8)-(9)")
+    substeps: PositiveInt = Field(1, description="integrator steps per sensor interval")
+    measure: Literal["full", "position"] = Field(
+        "full", description="'full': Y = X + r (eq. 4); 'position': only q is measured")
+    initial_velocity_variance: PositiveFloat = Field(
+        1.0, description="P0 of the unmeasured velocities when measure = 'position' (rad²/s²)")
+
+
+class ProcessNoise(Section):
+    """The process noise V of eq. (3)."""
+
+    density: ScalarOrList = Field(
+        1e-6, description="diagonal spectral density of V (state²/s): a scalar, or one value per "
+        "state channel [q..., qd...]; with estimate = true, the prior guess")
+    estimate: bool = Field(False, description="estimate V online from the correction samples of eq. (13) "
+                           "(off by default: see docs/theory.md for why)")
+
+    @field_validator("density")
+    @classmethod
+    def _check_density(cls, v):
+        return _nonnegative(v, "process_noise.density")
+
+
+class _InverseWishartBase(Component):
+    """Shared fields of the inverse-Wishart estimator kinds (section 3.2)."""
+
+    p: PositiveFloat = Field(1.0, description="the constant p of the mode, eq. (15)")
+    prior_shape: NonNegativeFloat = Field(1.0, description="ε₀, the prior shape of eq. (11)")
+    prior_scale: ScalarOrList = Field(
+        0.03, description="Diag(Φ₀), the prior scale of eq. (12), for the measured channels: a scalar or "
+        "one value per channel; the initial estimate is Φ₀/(ε₀ + 1 + p)")
+    bias_correction: bool = Field(
+        False, description="subtract diag(H P⁻ Hᵀ) from the innovation samples (Sage–Husa style)")
+    floor: PositiveFloat = Field(1e-12, description="smallest variance an estimate may take")
+    ukf: UKFSettings = Field(default_factory=UKFSettings)
+    process_noise: ProcessNoise = Field(default_factory=ProcessNoise)
+
+    @field_validator("prior_scale")
+    @classmethod
+    def _check_prior_scale(cls, v):
+        _nonnegative(v, "prior_scale")
+        if np.any(np.atleast_1d(v) <= 0):
+            raise ValueError("prior_scale must be positive")
+        return v
+
+    # memory of the kind: overridden by subclasses
+    def _memory(self) -> dict:
+        return {"memory": "cumulative"}
+
+    def build(self, dynamics, m: int, n: int, sensor_period: float,
+              agents: Sequence[int] | None = None) -> "FollowerEstimator":
+        """The runtime estimator for ``n`` agents with ``m`` joints."""
+        ukf = CDUKF(dynamics, m, kappa=self.ukf.kappa, mu=self.ukf.mu, varsigma=self.ukf.varsigma,
+                    measure=self.ukf.measure, integrator=self.ukf.integrator, substeps=self.ukf.substeps)
+        common = dict(p=self.p, prior_shape=self.prior_shape, floor=self.floor, **self._memory())
+        noise_R = InverseWishart(prior_scale=_channels(self.prior_scale, ukf.p, "prior_scale"),
+                                 bias_correction=self.bias_correction, **common)
+        V0 = _channels(self.process_noise.density, ukf.L, "process_noise.density")
+        noise_V = None
+        if self.process_noise.estimate:
+            # prior mode = V0 h, so that V̂ starts at V0
+            scale_V = np.maximum(V0 * sensor_period, self.floor) * (self.prior_shape + 1.0 + self.p)
+            noise_V = InverseWishart(prior_scale=scale_V, **common)
+        return FollowerEstimator(ukf, noise_R, noise_V, V0, sensor_period,
+                                 initial_velocity_variance=self.ukf.initial_velocity_variance,
+                                 agents=agents)
+
+
+def _channels(v: ScalarOrList, d: int, what: str) -> np.ndarray:
+    a = np.asarray(v, dtype=float)
+    if a.ndim == 0:
+        return np.full(d, float(a))
+    if a.shape != (d,):
+        raise ValueError(f"{what} needs 1 or {d} values, got {a.size}")
+    return a.copy()
+
+
+class InverseWishartConfig(_InverseWishartBase):
+    """The paper's recursion (11)-(12) as printed: every sample counts forever."""
+
+    kind: Literal["inverse-wishart"] = "inverse-wishart"
+
+
+class WindowedInverseWishartConfig(_InverseWishartBase):
+    """Eqs. (11)-(12) over a sliding window of the last ``window`` samples."""
+
+    kind: Literal["inverse-wishart-window"] = "inverse-wishart-window"
+    window: PositiveInt = Field(100, description="N, the number of samples remembered")
+
+    def _memory(self) -> dict:
+        return {"memory": "window", "window": self.window}
+
+
+class ForgettingInverseWishartConfig(_InverseWishartBase):
+    """Eqs. (11)-(12) with exponential forgetting λ: memory ≈ 1/(1−λ) samples."""
+
+    kind: Literal["inverse-wishart-forgetting"] = "inverse-wishart-forgetting"
+    forgetting: float = Field(0.99, gt=0.0, lt=1.0, description="λ, the discount per sample")
+
+    def _memory(self) -> dict:
+        return {"memory": "forgetting", "forgetting": self.forgetting}
+
+
+BUILTIN_ESTIMATORS = (InverseWishartConfig, WindowedInverseWishartConfig, ForgettingInverseWishartConfig)
+
+
+# ---------------------------------------------------------------- runtime
+@dataclass
+class EstimatorState:
+    """Evolving estimator quantities for ``n`` agents.
+
+    mean (n, L), cov (n, L, L): filter moments (posterior after ``update``,
+    prior after ``predict``).  qdd_hat, qdd_var (n, m): predicted acceleration
+    and its variance over the last interval.  R (n, p): R̂ used by the next
+    update.  V (n, L): V̂ density used by the next prediction.
+    """
+
+    t: float
+    mean: np.ndarray
+    cov: np.ndarray
+    qdd_hat: np.ndarray
+    qdd_var: np.ndarray
+    R: np.ndarray
+    V: np.ndarray
+    noise_R: IWState
+    noise_V: IWState | None
+
+    def copy(self) -> "EstimatorState":
+        return copy.deepcopy(self)
+
+
+class FollowerEstimator:
+    """CD-UKF + online inverse-Wishart noise estimation for ``n`` followers.
+
+    Parameters
+    ----------
+    ukf : the filter
+    noise_R : estimator of the measurement noise (p channels)
+    noise_V : estimator of the process noise (L channels), or None to keep V fixed
+    V0 : (L,) process-noise density used when not estimated, and V̂'s prior
+    sensor_period : h (s)
+    initial_velocity_variance : P0 of unmeasured velocities
+    agents : 1-based agent numbers, for messages
+    """
+
+    def __init__(self, ukf: CDUKF, noise_R: InverseWishart, noise_V: InverseWishart | None,
+                 V0: np.ndarray, sensor_period: float, *, initial_velocity_variance: float = 1.0,
+                 agents: Sequence[int] | None = None) -> None:
+        self.ukf = ukf
+        self.noise_R = noise_R
+        self.noise_V = noise_V
+        self.V0 = np.asarray(V0, dtype=float)
+        self.h = float(sensor_period)
+        self.initial_velocity_variance = float(initial_velocity_variance)
+        self.agents = tuple(agents) if agents is not None else None
+
+    @property
+    def m(self) -> int:
+        return self.ukf.m
+
+    def init(self, y0: np.ndarray, t0: float = 0.0) -> EstimatorState:
+        """The posterior at the first measurement ``y0 (n, p)``.
+
+        The mean is the measurement (unmeasured velocities start at 0); the
+        covariance is the prior R̂ on measured channels.
+        """
+        n = y0.shape[0]
+        L, p, m = self.ukf.L, self.ukf.p, self.ukf.m
+        nR = self.noise_R.init(n, p)
+        R = self.noise_R.estimate(nR)
+        mean = np.zeros((n, L))
+        mean[:, :p] = y0
+        var = np.full((n, L), self.initial_velocity_variance)
+        var[:, :p] = R
+        cov = np.zeros((n, L, L))
+        cov[:, np.arange(L), np.arange(L)] = var
+        nV = self.noise_V.init(n, L) if self.noise_V is not None else None
+        V = self.noise_V.estimate(nV) / self.h if nV is not None else np.broadcast_to(self.V0, (n, L)).copy()
+        return EstimatorState(t0, mean, cov, np.zeros((n, m)), np.zeros((n, m)), R, V, nR, nV)
+
+    def update(self, state: EstimatorState, y: np.ndarray, t: float) -> EstimatorState:
+        """Measurement update at ``t`` with ``y (n, p)``, then the noise estimates.
+
+        ``state`` is consumed (its noise posteriors are updated in place).
+        """
+        upd = self.ukf.update(state.mean, state.cov, y, state.R, t=t, agents=self.agents)
+        nR = self.noise_R.step(state.noise_R, upd.innovation, upd.hph)      # eq. (14)
+        R = self.noise_R.estimate(nR)
+        nV, V = state.noise_V, state.V
+        if self.noise_V is not None:
+            # eq. (13): X+ - F(X+ prev) = K * innovation.  No bias correction here: the
+            # Sage-Husa correction of this sample (subtract P- - P+ - V h) diverged in our
+            # trials on the Omni (docs/theory.md), so bias_correction applies to R only.
+            nV = self.noise_V.step(nV, upd.correction)
+            V = self.noise_V.estimate(nV) / self.h
+        return EstimatorState(t, upd.mean, upd.cov, state.qdd_hat, state.qdd_var, R, V, nR, nV)
+
+    def predict(self, state: EstimatorState, tau: np.ndarray, h: float | None = None) -> EstimatorState:
+        """Propagate over one interval with ``tau (n, m)`` held (eqs. 8-9)."""
+        h = self.h if h is None else h
+        pred = self.ukf.predict(state.mean, state.cov, tau, state.V, h, t=state.t, agents=self.agents)
+        return EstimatorState(state.t + h, pred.mean, pred.cov, pred.qdd_hat, pred.qdd_var,
+                              state.R, state.V, state.noise_R, state.noise_V)
+
+    def noise_level(self, state: EstimatorState) -> np.ndarray:
+        """ω of eq. (15) for the joint positions, ``(n, m)``: what is transmitted."""
+        return state.R[:, : self.m]
