@@ -24,3 +24,29 @@ class Section(BaseModel):
     """A frozen, ``extra="forbid"`` config section that is not pluggable."""
 
     model_config = ConfigDict(frozen=True, extra="forbid", validate_default=True)
+
+
+class BuildContext:
+    """What a component's ``build(ctx)`` may need to know about the scenario.
+
+    Attributes
+    ----------
+    robot : the :class:`~noisesel.robot.RobotModel` of every follower
+    n : number of followers in the scenario
+    m : joints per follower (``robot.nv``)
+    sensor_period : h (s)
+    receivers : 0-based indices of the agents this runtime object serves
+        (all agents in the simulator; one agent in an FMU)
+    """
+
+    def __init__(self, robot, n: int, sensor_period: float, receivers=None) -> None:
+        self.robot = robot
+        self.n = int(n)
+        self.m = int(robot.nv)
+        self.sensor_period = float(sensor_period)
+        self.receivers = tuple(range(self.n)) if receivers is None else tuple(int(r) for r in receivers)
+
+    @property
+    def agents(self) -> tuple[int, ...]:
+        """1-based agent numbers of the receivers, for messages."""
+        return tuple(r + 1 for r in self.receivers)

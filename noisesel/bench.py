@@ -66,8 +66,8 @@ def bench_filter(robot=None, agents=(4, 64), repeats: int = 5, steps: int = 50) 
     rows = []
     for integrator in ("rk4", "heun", "euler"):
         for n in agents:
-            est = WindowedInverseWishartConfig(window=100, ukf={"integrator": integrator}).build(
-                robot.forward_dynamics, robot.nv, n, 1e-3)
+            est = WindowedInverseWishartConfig(window=100, ukf={"integrator": integrator}).build_for(
+                robot.forward_dynamics, robot.nv, 1e-3)
             rng = np.random.default_rng(1)
             x = np.column_stack([np.zeros(n), np.ones(n), -1.6 * np.ones(n), np.zeros((n, 3))])
             ys = x + rng.normal(size=(steps, n, 6)) * 0.1

@@ -117,7 +117,7 @@ def fig2_step(robot: RobotModel, *, duration: float = 8.0, t_step: float = 4.0, 
     names = list(kinds)
     n = len(names)
     # one agent per estimator kind, all seeing the same plant and the same noise
-    ests = [cfg.build(robot.forward_dynamics, 3, 1, h, agents=[2]) for cfg in kinds.values()]
+    ests = [cfg.build_for(robot.forward_dynamics, 3, h, agents=[2]) for cfg in kinds.values()]
     rng = np.random.default_rng(seed)
     steps = int(round(duration / h))
     q = np.tile([0.0, 1.0, -1.6], (n, 1))

@@ -25,7 +25,7 @@ from typing import Annotated, Literal, Sequence, Union
 import numpy as np
 from pydantic import Field, NonNegativeFloat, PositiveFloat, PositiveInt, field_validator
 
-from .base import Component, Section
+from .base import BuildContext, Component, Section
 from .noise import InverseWishart, IWState
 from .ukf import CDUKF
 
@@ -107,9 +107,13 @@ class _InverseWishartBase(Component):
     def _memory(self) -> dict:
         return {"memory": "cumulative"}
 
-    def build(self, dynamics, m: int, n: int, sensor_period: float,
-              agents: Sequence[int] | None = None) -> "FollowerEstimator":
-        """The runtime estimator for ``n`` agents with ``m`` joints."""
+    def build(self, ctx: BuildContext) -> "FollowerEstimator":
+        """The runtime estimator for the receivers of ``ctx``."""
+        return self.build_for(ctx.robot.forward_dynamics, ctx.m, ctx.sensor_period, agents=ctx.agents)
+
+    def build_for(self, dynamics, m: int, sensor_period: float,
+                  agents: Sequence[int] | None = None) -> "FollowerEstimator":
+        """The runtime estimator for any batched acceleration model with ``m`` joints."""
         ukf = CDUKF(dynamics, m, kappa=self.ukf.kappa, mu=self.ukf.mu, varsigma=self.ukf.varsigma,
                     measure=self.ukf.measure, integrator=self.ukf.integrator, substeps=self.ukf.substeps)
         common = dict(p=self.p, prior_shape=self.prior_shape, floor=self.floor, **self._memory())
@@ -216,7 +220,13 @@ class FollowerEstimator:
 
     @property
     def m(self) -> int:
+        """Joints per agent."""
         return self.ukf.m
+
+    @property
+    def p(self) -> int:
+        """Measured channels per agent (2m, or m when only positions are measured)."""
+        return self.ukf.p
 
     def init(self, y0: np.ndarray, t0: float = 0.0) -> EstimatorState:
         """The posterior at the first measurement ``y0 (n, p)``.

@@ -18,7 +18,7 @@ H = 1e-3
 
 def _run(robot, cfg, R_true, steps=1500, seed=3, n=3, V_true=0.0):
     rng = np.random.default_rng(seed)
-    est = cfg.build(robot.forward_dynamics, 3, n, H, agents=range(1, n + 1))
+    est = cfg.build_for(robot.forward_dynamics, 3, H, agents=range(1, n + 1))
     p = est.ukf.p
     q = np.tile([0.1, 1.0, -1.6], (n, 1))
     v = np.zeros((n, 3))

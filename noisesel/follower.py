@@ -1,0 +1,161 @@
+"""One follower's complete controller: estimator, selection policy and control law.
+
+:class:`FollowerController` is the *single* implementation that both the
+in-process simulator and the FMU call.  It serves a batch of receiving
+agents (all ``n`` in the simulator, one in an FMU), and its steps are
+pure in the sense of convention 2: they take a :class:`FollowerState` and
+return a new one.
+
+At every sensor instant ``t_k`` the order is
+
+1. ``observe``: the filter update with the measurement ``y_k`` (and the
+   noise estimates), giving the posterior at ``t_k``;
+2. ``message``: what the agent transmits at ``t_k`` (q, q̇, q̈̂, ω);
+3. ``act``: with the messages of its neighbours at ``t_k`` and the leader's
+   reference, refresh the selection if due, compute ``τ_k`` and propagate
+   the filter to ``t_{k+1}`` with ``τ_k`` held.
+
+Messages are exchanged between 2 and 3 without delay (Assumption 1).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import numpy as np
+
+from .base import BuildContext
+from .control import ControlInputs
+from .estimator import EstimatorState
+
+__all__ = ["Message", "FollowerState", "FollowerController"]
+
+Signal = Literal["estimate", "measurement"]
+
+
+@dataclass(frozen=True)
+class Message:
+    """What each agent transmits to its neighbours (named signals, convention 5).
+
+    q (rad), qd (rad/s), qdd_hat (rad/s²), noise_level (ω, rad²): arrays of
+    shape ``(k, m)`` for ``k`` agents.
+    """
+
+    q: np.ndarray
+    qd: np.ndarray
+    qdd_hat: np.ndarray
+    noise_level: np.ndarray
+
+    FIELDS = ("q", "qd", "qdd_hat", "noise_level")
+
+    @classmethod
+    def zeros(cls, n: int, m: int) -> "Message":
+        return cls(*(np.zeros((n, m)) for _ in cls.FIELDS))
+
+    @classmethod
+    def stack(cls, parts: list["Message"]) -> "Message":
+        return cls(*(np.vstack([getattr(p, f) for p in parts]) for f in cls.FIELDS))
+
+
+@dataclass
+class FollowerState:
+    """Evolving quantities of a :class:`FollowerController`.
+
+    est : the estimator state (filter moments, noise posteriors)
+    omega : (r, n, m) the selection weights Ω_ij currently held
+    k : sensor steps taken (the index of the current instant)
+    tau : (r, m) the torque applied since the last instant (N m)
+    y : (r, p) the last measurement
+    diagnostics : (r, m) arrays from the last control step (e, ed, s, bae)
+    """
+
+    est: EstimatorState
+    omega: np.ndarray
+    k: int
+    tau: np.ndarray
+    y: np.ndarray
+    diagnostics: dict
+
+    def copy(self) -> "FollowerState":
+        return copy.deepcopy(self)
+
+
+class FollowerController:
+    """Estimator + selection + control for the receivers of ``ctx``.
+
+    Parameters
+    ----------
+    estimator : runtime estimator (``FollowerEstimator`` or a plugin with the same methods)
+    selection : runtime selection policy
+    controller : runtime controller
+    ctx : the build context (robot, n, sensor period, receivers)
+    transmit : send the filter ``estimate`` of q, q̇, or the raw ``measurement``
+    self_signal : which q, q̇ the agent uses for itself in (18)-(21)
+    """
+
+    def __init__(self, estimator, selection, controller, ctx: BuildContext, *,
+                 transmit: Signal = "estimate", self_signal: Signal = "estimate") -> None:
+        self.estimator = estimator
+        self.selection = selection
+        self.controller = controller
+        self.ctx = ctx
+        self.transmit = transmit
+        self.self_signal = self_signal
+        h = ctx.sensor_period
+        period = getattr(selection, "period", None)
+        self.selection_every = 1 if period is None else max(1, int(round(period / h)))
+
+    @property
+    def receivers(self) -> tuple[int, ...]:
+        return self.ctx.receivers
+
+    def start(self, y0: np.ndarray, t0: float = 0.0) -> FollowerState:
+        """The state at the first measurement ``y0 (r, p)``."""
+        r, n, m = len(self.receivers), self.ctx.n, self.ctx.m
+        est = self.estimator.init(np.asarray(y0, dtype=float), t0)
+        return FollowerState(est, np.ones((r, n, m)), 0, np.zeros((r, m)), np.array(y0, dtype=float), {})
+
+    def observe(self, state: FollowerState, y: np.ndarray, t: float) -> FollowerState:
+        """Measurement update at ``t`` with ``y (r, p)`` (step 1)."""
+        est = self.estimator.update(state.est, np.asarray(y, dtype=float), t)
+        return replace(state, est=est, k=state.k + 1, y=np.array(y, dtype=float))
+
+    def _own(self, state: FollowerState, signal: Signal) -> tuple[np.ndarray, np.ndarray]:
+        m = self.ctx.m
+        if signal == "measurement":
+            return state.y[:, :m], state.y[:, m : 2 * m]
+        return state.est.mean[:, :m], state.est.mean[:, m:]
+
+    def message(self, state: FollowerState) -> Message:
+        """What the receivers transmit at the current instant (step 2), shape ``(r, m)`` each."""
+        q, qd = self._own(state, self.transmit)
+        return Message(q.copy(), qd.copy(), state.est.qdd_hat.copy(), self.estimator.noise_level(state.est).copy())
+
+    def act(self, state: FollowerState, inbox: Message, adjacency: np.ndarray, b: np.ndarray,
+            leader: tuple[np.ndarray, np.ndarray, np.ndarray], t: float) -> tuple[FollowerState, np.ndarray]:
+        """Selection, control law and filter prediction (step 3).
+
+        Parameters
+        ----------
+        inbox : every sender's message, ``(n, m)`` arrays (rows of non-neighbours are ignored)
+        adjacency : (r, n) the receivers' rows of A at ``t``
+        b : (r,) the receivers' leader links
+        leader : q0, q̇0, q̈0 at ``t``, each ``(m,)``
+
+        Returns
+        -------
+        the new state (filter propagated to ``t + h``) and ``tau (r, m)`` (N m)
+        """
+        omega = state.omega
+        if state.k % self.selection_every == 0:
+            omega = np.array(self.selection.weights(inbox.noise_level, adjacency, self.receivers), dtype=float)
+        q, qd = self._own(state, self.self_signal)
+        q0, qd0, qdd0 = leader
+        inp = ControlInputs(q=q, qd=qd, qdd_var=state.est.qdd_var, nbr_q=inbox.q, nbr_qd=inbox.qd,
+                            nbr_qdd=inbox.qdd_hat, weights=adjacency[:, :, None] * omega,
+                            adjacency=adjacency, b=b, q0=q0, qd0=qd0, qdd0=qdd0)
+        tau, diag = self.controller.torque(inp)
+        est = self.estimator.predict(state.est, tau, self.ctx.sensor_period)
+        return replace(state, est=est, omega=omega, tau=tau, diagnostics=diag), tau

@@ -1,0 +1,101 @@
+"""Communication graphs (section 2.1) and Assumption 2.
+
+``A[i, j] > 0`` means follower ``i`` receives follower ``j``'s message;
+``b[i] > 0`` means follower ``i`` receives the leader.  Agents are numbered
+from 1 in every message, as in the paper; arrays are indexed from 0.
+
+A topology may change at given times (links dropping out and coming back).
+Assumption 2 is checked on every interval of the schedule.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse.csgraph import breadth_first_order, connected_components
+
+__all__ = ["named_topology", "assumption2_problems", "Graph"]
+
+
+def named_topology(name: str, n: int) -> np.ndarray:
+    """Adjacency of a named undirected topology on ``n`` followers.
+
+    ``complete``: 1 − I; ``ring``: i ~ i±1 (mod n); ``line``: i ~ i±1;
+    ``star``: follower 1 is the hub.
+    """
+    A = np.zeros((n, n))
+    idx = np.arange(n)
+    if name == "complete":
+        A[:] = 1.0
+        np.fill_diagonal(A, 0.0)
+    elif name == "ring":
+        if n >= 2:
+            A[idx, (idx + 1) % n] = 1.0
+            A[(idx + 1) % n, idx] = 1.0
+            np.fill_diagonal(A, 0.0)
+    elif name == "line":
+        A[idx[:-1], idx[1:]] = 1.0
+        A[idx[1:], idx[:-1]] = 1.0
+    elif name == "star":
+        A[0, 1:] = 1.0
+        A[1:, 0] = 1.0
+    else:
+        raise ValueError(f"unknown topology {name!r}")
+    return A
+
+
+def assumption2_problems(A: np.ndarray, b: np.ndarray) -> list[str]:
+    """Why ``(A, b)`` violates Assumption 2, or an empty list.
+
+    The follower graph must be connected (weakly, for a directed ``A``), and
+    every follower must receive the leader's information, directly or
+    through neighbours (the leader is the root of a spanning tree).
+    """
+    n = A.shape[0]
+    out: list[str] = []
+    if not np.any(b > 0):
+        out.append("no follower receives the leader (b is all zero)")
+    sym = (A > 0) | (A > 0).T
+    ncomp, labels = connected_components(sym.astype(float), directed=False)
+    if ncomp > 1:
+        groups = [sorted(int(i) + 1 for i in np.flatnonzero(labels == c)) for c in range(ncomp)]
+        out.append(f"the follower graph is disconnected: components {groups}")
+    if not out:
+        # information flows j -> i when A[i, j] > 0; add the leader as node n
+        flow = np.zeros((n + 1, n + 1))
+        flow[:n, :n] = (A > 0).T
+        flow[n, :n] = b > 0
+        reached = breadth_first_order(flow, n, directed=True, return_predecessors=False)
+        missing = sorted(set(range(1, n + 1)) - {int(i) + 1 for i in reached if i < n})
+        if missing:
+            out.append(f"follower(s) {missing} cannot receive the leader's information through the graph")
+    return out
+
+
+@dataclass(frozen=True)
+class Graph:
+    """A possibly time-varying leader-follower graph.
+
+    Attributes
+    ----------
+    times : (S,) start times of the topology phases, ``times[0] == 0``
+    adjacency : (S, n, n) A on each phase
+    b : (n,) leader links
+    """
+
+    times: np.ndarray
+    adjacency: np.ndarray
+    b: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return int(self.b.shape[0])
+
+    def phase(self, t: float) -> int:
+        """Index of the topology phase active at time ``t``."""
+        return int(np.searchsorted(self.times, t, side="right") - 1)
+
+    def at(self, t: float) -> np.ndarray:
+        """A at time ``t``, shape ``(n, n)``."""
+        return self.adjacency[self.phase(t)]

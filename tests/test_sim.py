@@ -1,0 +1,105 @@
+"""The closed-loop simulator and the Python API."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import noisesel
+from noisesel.config import load_config, with_overrides
+from noisesel.errors import DivergenceError
+from noisesel.sim import Scenario, _Stream
+
+from .conftest import CONFIGS
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return load_config(CONFIGS / "paper.toml")
+
+
+def _short(cfg, duration=0.2, **more):
+    return with_overrides(cfg, {"simulation.duration": duration, **more})
+
+
+def test_api_runs_both_selection_modes(paper):
+    res = noisesel.simulate(_short(paper))
+    assert list(res) == ["with-selection", "without-selection"]
+    r = res["with-selection"]
+    T = len(r.t)
+    assert T == 201 and r.t[-1] == pytest.approx(0.2)
+    for name in ("q", "qd", "q_hat", "tau", "noise_level", "selection"):
+        assert getattr(r, name).shape == (T, 4, 3), name
+    assert r.q_leader.shape == (T, 3)
+    assert r.wall_time > 0 and r.config.selection.kind == "noise-threshold"
+    assert res["without-selection"].config.selection.kind == "all-neighbors"
+    assert np.all(res["without-selection"].selection == 1.0)
+
+
+def test_variants_share_noise_and_initial_state(paper):
+    res = noisesel.simulate(_short(paper, 0.05))
+    a, b = res["with-selection"], res["without-selection"]
+    assert np.array_equal(a.q[0], b.q[0])
+    assert np.array_equal(a.q_hat[0], b.q_hat[0])  # the first estimate is the first measurement
+
+
+def test_same_seed_gives_identical_arrays(paper):
+    cfg = _short(paper.variant("with-selection"), 0.1)
+    r1, r2 = Scenario(cfg).run(), Scenario(cfg).run()
+    for k in r1.ARRAYS:
+        assert np.array_equal(getattr(r1, k), getattr(r2, k)), k
+    r3 = Scenario(with_overrides(cfg, {"simulation.seed": 2})).run()
+    assert not np.array_equal(r1.q, r3.q)
+
+
+def test_adding_an_agent_keeps_the_others_noise():
+    s4, s5 = _Stream(3, 1, 4, 6), _Stream(3, 1, 5, 6)
+    for _ in range(2000):  # across a chunk boundary
+        assert np.array_equal(s4.next(), s5.next()[:4])
+
+
+def test_initial_positions_are_within_the_ranges(paper):
+    sc = Scenario(_short(paper.variant("with-selection")))
+    q0 = sc.initial_positions()
+    lo, hi = np.array([[-np.pi / 3, np.pi / 3], [0, 1.79], [-2.45, -0.25]]).T
+    assert np.all(q0 >= lo) and np.all(q0 <= hi)
+
+
+def test_noise_schedule_is_applied(paper):
+    sc = Scenario(paper.variant("with-selection"))
+    assert sc.variances_at(5.999)[2, 0] == 0.01 and sc.variances_at(6.0)[2, 0] == 1.0
+    assert sc.variances_at(8.0)[0, 0] == 0.3 and sc.variances_at(8.0)[2, 0] == 0.01
+    assert sc.variances_at(7.0)[2, 3] == 1.0  # velocity noise = velocity_factor x R
+
+
+def test_decimation(paper):
+    cfg = _short(paper.variant("with-selection"), 0.1, **{"output.decimation": 10})
+    r = Scenario(cfg).run()
+    assert len(r.t) == 11 and np.allclose(np.diff(r.t), 0.01)
+
+
+def test_divergence_names_agent_joint_and_time(paper):
+    cfg = _short(paper.variant("with-selection"), 0.5, **{"controller.kappa": 1e308,
+                                                           "noise.schedule": [{"t": 0.0, "R": 0.0}]})
+    with pytest.raises(DivergenceError, match=r"agent \d.* not finite at t ?= ?\d"):
+        Scenario(cfg).run()
+
+
+@pytest.mark.slow
+def test_noise_free_paper_setup_converges(paper):
+    """Noise off: every follower is within 1e-2 rad of the leader after 8 s (we measure < 2e-3)."""
+    cfg = with_overrides(paper.variant("with-selection"), {"simulation.duration": 9.0,
+                                                           "noise.schedule": [{"t": 0.0, "R": 0.0}],
+                                                           "output.decimation": 10})
+    r = Scenario(cfg).run()
+    late = r.t >= 8.0
+    assert np.abs(r.tracking_error[late]).max() < 1e-2
+
+
+def test_plant_divergence_names_agent_joint_and_time():
+    from noisesel.sim import _divergence
+
+    q = np.zeros((2, 3))
+    q[1, 2] = np.nan
+    with pytest.raises(DivergenceError, match=r"agent 2, joint 3 \(c\) position is not finite at t = 1\.5 s"):
+        _divergence(q, np.zeros((2, 3)), np.zeros((2, 3)), 1.5, ("a", "b", "c"))
