@@ -98,13 +98,173 @@ def figures(
     console.print(f"wrote {out / 'fig1_iw_density.png'} and {out / 'fig2_variance_step.png'}")
 
 
+def _parse_sets(items: list[str]) -> dict:
+    """``key=value`` pairs; values are read as TOML (so 4, 0.1, true, [1, 2], "x"), else as text."""
+    import tomllib
+
+    from .errors import Problem
+
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(Problem("--set", f"expected key=value, got {item!r}"))
+        key, raw = item.split("=", 1)
+        try:
+            out[key.strip()] = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key.strip()] = raw
+    return out
+
+
+def _load_with_overrides(config: Path, sets: list[str], seed: Optional[int]):
+    from .config import load_config, with_overrides
+
+    cfg = load_config(config)
+    overrides = _parse_sets(sets)
+    if seed is not None:
+        overrides["simulation.seed"] = seed
+    return with_overrides(cfg, overrides) if overrides else cfg
+
+
+def _run_with_progress(cfg, variants: Optional[list[str]] = None):
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from .sim import Results, Scenario
+
+    names = variants or cfg.variant_names() or ["base"]
+    results = Results()
+    T = cfg.simulation.duration
+    with Progress(TextColumn("[bold]{task.description:>20}"), BarColumn(), TextColumn("{task.fields[info]}"),
+                  TimeElapsedColumn(), console=console, transient=False) as bar:
+        tasks = {n: bar.add_task(n, total=T, info="waiting") for n in names}
+        for name in names:
+            vcfg = cfg if name == "base" and not cfg.variant_names() else cfg.variant(name)
+            task = tasks[name]
+
+            def report(ts, tw, _task=task):
+                rtf = ts / tw if tw > 0 else float("inf")
+                bar.update(_task, completed=ts, info=f"t = {ts:6.2f} / {T:g} s   RTF {rtf:5.2f}")
+
+            bar.update(task, info="building")
+            results[name] = Scenario(vcfg).run(variant=name, progress=report)
+    return results
+
+
+def _headline(summary) -> Table:
+    focus = summary.focus_agent - 1
+    joints = list(range(min(2, len(summary.joints))))
+    table = Table(title=f"agent {summary.focus_agent}: |q - q0| (rad), max / RMS per window")
+    table.add_column("variant", no_wrap=True)
+    table.add_column("window", no_wrap=True)
+    for j in joints:
+        table.add_column(f"j{j + 1} max", justify="right")
+        table.add_column(f"j{j + 1} RMS", justify="right")
+    for name, v in summary.variants.items():
+        for k, w in enumerate(summary.windows):
+            st = v.tracking_error[w.name]
+            cells = []
+            for j in joints:
+                cells += [f"{st.max[focus][j]:.4f}", f"{st.rms[focus][j]:.4f}"]
+            table.add_row(name if k == 0 else "", w.name, *cells, end_section=k == len(summary.windows) - 1)
+    return table
+
+
 @app.command()
 @_user_errors
 def run(
     config: Path = typer.Argument(..., help="Scenario TOML, e.g. configs/paper.toml."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Results folder (default results/<config name>)."),
+    seed: Optional[int] = typer.Option(None, "--seed", help="Override simulation.seed."),
+    sets: list[str] = typer.Option([], "--set", help="Override a config value: key=value (repeatable)."),
+    variant: list[str] = typer.Option([], "--variant", help="Run only this variant (repeatable)."),
+    figures: bool = typer.Option(True, "--figures/--no-figures", help="Write the PNG figures."),
 ) -> None:
     """Run a scenario and write results, figures and a summary."""
-    _not_implemented("noisesel run")
+    from .errors import DivergenceError
+    from .report import write_results
+
+    cfg = _load_with_overrides(config, sets, seed)
+    for v in variant:
+        cfg.variant(v)  # unknown names fail now, before any work
+    out_dir = out or (Path(cfg.output.dir) if cfg.output.dir else Path("results") / cfg.name)
+    try:
+        results = _run_with_progress(cfg, list(variant) or None)
+        with console.status("writing results and figures..."):
+            summary = write_results(results, out_dir, config_text=cfg.to_toml(relative_to=out_dir), config_path=str(config),
+                                    figures=figures and cfg.output.figures)
+    except KeyboardInterrupt:
+        err_console.print("[bold red]interrupted:[/] no results were written")
+        raise typer.Exit(code=130) from None
+    except DivergenceError as exc:
+        err_console.print(f"[bold red]diverged:[/] {exc}; no results were written")
+        raise typer.Exit(code=1) from None
+    console.print(_headline(summary))
+    for name, v in summary.variants.items():
+        console.print(f"{name}: wall {v.wall_time_s:.1f} s, real-time factor {v.real_time_factor:.2f}")
+    console.print(f"results: [bold]{out_dir}[/]")
+
+
+def _sweep_table(agg: dict, seeds: str) -> Table:
+    table = Table(title=f"agent {agg['focus_agent']}: |q - q0| (rad) over seeds {seeds}: mean (min-max)")
+    table.add_column("window", no_wrap=True)
+    table.add_column("joint")
+    names = list(agg["variants"])
+    for v in names:
+        table.add_column(f"{v} max", justify="right")
+        table.add_column(f"{v} RMS", justify="right")
+    keys = list(agg["variants"][names[0]]["errors"])
+    rows = sorted({(k.split("|")[0], k.split("|")[2]) for k in keys}, key=lambda r: (keys.index(
+        f"{r[0]}|max|{r[1]}"),))
+    fmt = lambda d: f"{d['mean']:.4f} ({d['min']:.3f}-{d['max']:.3f})"  # noqa: E731
+    for window, joint in rows:
+        cells = []
+        for v in names:
+            e = agg["variants"][v]["errors"]
+            cells += [fmt(e[f"{window}|max|{joint}"]), fmt(e[f"{window}|rms|{joint}"])]
+        table.add_row(window, joint, *cells)
+    return table
+
+
+@app.command()
+@_user_errors
+def sweep(
+    config: Path = typer.Argument(..., help="Scenario TOML."),
+    seeds: str = typer.Option("1-5", help="Seeds: '1-5', '1,3,7' or '2-4,9'."),
+    sets: list[str] = typer.Option([], "--set", help="Override a config value: key=value (repeatable)."),
+    jobs: int = typer.Option(2, min=1, help="Parallel processes."),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="Write the per-seed summaries and the "
+                                            "aggregate here."),
+) -> None:
+    """Run a scenario over several seeds and aggregate errors and detection delays (no files unless --json)."""
+    import json
+
+    from .study import aggregate, parse_seeds
+    from .study import sweep as run_sweep
+
+    seed_list = parse_seeds(seeds)
+    cfg = _load_with_overrides(config, sets, None)  # validate before forking
+    overrides = _parse_sets(sets)
+    with console.status(f"{len(seed_list)} seeds x {len(cfg.variant_names() or ['base'])} variants...") as st:
+        done = []
+
+        def tick(s):
+            done.append(s)
+            st.update(f"{len(done)}/{len(seed_list)} seeds done")
+
+        summaries = run_sweep(config, seed_list, overrides, jobs=jobs, on_done=tick)
+    agg = aggregate(summaries)
+    console.print(_sweep_table(agg, seeds))
+    first = next(iter(agg["variants"].values()))
+    det = Table(title="noise-step detection delay (s): max over seeds (missed)")
+    det.add_column("step")
+    det.add_column("max delay", justify="right")
+    for key, d in first["detection_delay_s"].items():
+        det.add_row(key, "never" if d["max"] is None else f"{d['max']:.3f}" + (f" ({d['missed']})" if d["missed"]
+                                                                                 else ""))
+    console.print(det)
+    if json_out is not None:
+        json_out.write_text(json.dumps({"overrides": overrides, "aggregate": agg, "summaries": summaries}, indent=1))
+        console.print(f"wrote {json_out}")
 
 
 @app.command()

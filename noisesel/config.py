@@ -214,11 +214,22 @@ class _ConfigBase(BaseModel):
     def _src(self) -> Optional[str]:
         return str(self._source) if self._source else None
 
-    def to_toml(self) -> str:
-        """The config as TOML text (defaults filled in), readable by :func:`load_config`."""
+    def to_toml(self, relative_to: Optional[Path] = None) -> str:
+        """The config as TOML text (defaults filled in), readable by :func:`load_config`.
+
+        With ``relative_to`` (the folder the text will be saved in), a relative
+        URDF path is rewritten so that it still points at the same file.
+        """
+        import os
+
         import tomli_w
 
-        return tomli_w.dumps(_toml_safe(self.model_dump(mode="json", exclude_none=True)))
+        data = self.model_dump(mode="json", exclude_none=True)
+        urdf = data["robot"].get("urdf")
+        if relative_to is not None and urdf is not None and not Path(urdf).is_absolute():
+            target = (self.base_dir / urdf).resolve()
+            data["robot"]["urdf"] = Path(os.path.relpath(target, Path(relative_to).resolve())).as_posix()
+        return tomli_w.dumps(_toml_safe(data))
 
 
 def _union(section: str):

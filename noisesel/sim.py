@@ -95,7 +95,7 @@ class SimulationResult:
     wall_time: float
     sensor_period: float
     joint_names: tuple[str, ...] = ()
-    warnings: list[str] = field(default_factory=list)
+    effort_limit: np.ndarray = field(default_factory=lambda: np.array([]))
 
     @property
     def duration(self) -> float:
@@ -225,7 +225,8 @@ class Scenario:
             progress(K * h, wall)
         return SimulationResult(variant=variant, t=t_rec[:r], **{k: a[:r] for k, a in rec.items()},
                                 q_leader=ql[:r], qd_leader=qdl[:r], config=cfg, wall_time=wall,
-                                sensor_period=h, joint_names=self.robot.joint_names)
+                                sensor_period=h, joint_names=self.robot.joint_names,
+                                effort_limit=self.robot.limits.effort.copy())
 
 
 def _divergence(q, v, tau, t, joints) -> None:

@@ -1,0 +1,161 @@
+"""The paper's Figs. 2-5 from the results of a run (matplotlib, PNG)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .sim import Results, SimulationResult
+
+__all__ = ["make_run_figures"]
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _selection_run(results: Results) -> tuple[str, SimulationResult]:
+    for name, r in results.items():
+        if r.config.selection.kind != "all-neighbors":
+            return name, r
+    return next(iter(results.items()))
+
+
+def _changing_channels(r: SimulationResult, limit: int = 4) -> list[tuple[int, int]]:
+    R = r.R_true
+    ch = [(a, j) for a in range(R.shape[1]) for j in range(R.shape[2]) if np.ptp(R[:, a, j]) > 0]
+    return ch[:limit]
+
+
+def _step_times(r: SimulationResult) -> list[float]:
+    return [float(ph.t) for ph in r.config.noise.schedule if 0 < ph.t < r.t[-1]]
+
+
+def fig2(results: Results, path: Path, focus: int) -> None:
+    plt = _plt()
+    name, r = _selection_run(results)
+    chans = _changing_channels(r) or [(focus - 1, 0)]
+    steps = _step_times(r)
+    t0 = steps[0] if steps else float(r.t[len(r.t) // 2])
+    fig, (ax, az) = plt.subplots(1, 2, figsize=(12, 4.2), gridspec_kw={"width_ratios": [1.5, 1]})
+    for k, (a, j) in enumerate(chans):
+        c = f"C{k}"
+        lab = f"agent {a + 1}, joint {j + 1}"
+        for axis in (ax, az):
+            axis.plot(r.t, r.noise_level[:, a, j], color=c, lw=0.9, label=f"{lab}: estimate ω")
+            axis.plot(r.t, r.R_true[:, a, j], color=c, lw=1.6, ls="--", label=f"{lab}: true R")
+    ax.set_yscale("log")
+    ax.set_title(f"(a) measurement-noise variance, estimated vs true ({name})")
+    az.set_xlim(t0 - 0.1, t0 + 0.4)
+    az.set_title(f"(b) zoom on the step at t = {t0:g} s")
+    for axis in (ax, az):
+        axis.set_xlabel("time (s)")
+        axis.set_ylabel("position-noise variance (rad²)")
+    ax.legend(fontsize=7, ncol=2, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _neighbours(r: SimulationResult, focus: int) -> list[int]:
+    from .config import build_graph
+
+    g = build_graph(r.config)
+    return [j for j in range(g.n) if np.any(g.adjacency[:, focus - 1, j] > 0)]
+
+
+def fig3(results: Results, path: Path, focus: int, xi) -> None:
+    plt = _plt()
+    name, r = _selection_run(results)
+    nbrs = _neighbours(r, focus)
+    m = r.q.shape[2]
+    joints = list(range(min(2, m)))
+    fig, axes = plt.subplots(1, len(joints), figsize=(6 * len(joints), 4.0), squeeze=False)
+    for col, j in enumerate(joints):
+        ax = axes[0, col]
+        for j_agent in nbrs:
+            (line,) = ax.plot(r.t, r.noise_level[:, j_agent, j], lw=1, label=f"ω of agent {j_agent + 1}")
+            off = r.selection[:, j_agent, j] == 0
+            if np.any(off):
+                ax.fill_between(r.t, 0, 1, where=off, color=line.get_color(), alpha=0.12,
+                                transform=ax.get_xaxis_transform(), label=f"agent {j_agent + 1} deselected")
+        if xi is not None:
+            ax.axhline(xi[j], color="k", ls="--", lw=1.2, label=f"threshold ξ = {xi[j]:g}")
+        ax.set_yscale("log")
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("selection index ω (rad²)")
+        ax.set_title(f"({'ab'[col]}) joint {j + 1}: neighbours of agent {focus} ({name})")
+        ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def fig4(results: Results, path: Path, focus: int) -> None:
+    plt = _plt()
+    first = next(iter(results.values()))
+    m = first.q.shape[2]
+    joints = list(range(min(2, m)))
+    steps = _step_times(first)
+    t_zoom = max(0.0, steps[0] - 1.0) if steps else float(first.t[-1]) / 2
+    fig, axes = plt.subplots(2, len(joints), figsize=(6 * len(joints), 6.5), squeeze=False)
+    for col, j in enumerate(joints):
+        for name, r in results.items():
+            e = r.tracking_error[:, focus - 1, j]
+            for row in (0, 1):
+                axes[row, col].plot(r.t, e, lw=0.9, label=name)
+        late = first.t >= t_zoom
+        lim = max(np.abs(r.tracking_error[late, focus - 1, j]).max() for r in results.values()) * 1.15 or 1e-3
+        axes[1, col].set_xlim(t_zoom, first.t[-1])
+        axes[1, col].set_ylim(-lim, lim)
+        axes[0, col].set_title(f"({'ab'[col]}) agent {focus}, joint {j + 1}: q − q₀")
+        axes[1, col].set_title(f"zoom from t = {t_zoom:g} s")
+        for s in steps:
+            axes[1, col].axvline(s, color="0.6", lw=0.8, ls=":")
+        for row in (0, 1):
+            axes[row, col].set_xlabel("time (s)")
+            axes[row, col].set_ylabel("tracking error (rad)")
+            axes[row, col].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def fig5(results: Results, path: Path) -> None:
+    plt = _plt()
+    runs = list(results.items())[:3]
+    m = runs[0][1].q.shape[2]
+    n = runs[0][1].q.shape[1]
+    fig, axes = plt.subplots(m, len(runs), figsize=(5.5 * len(runs), 2.4 * m), squeeze=False, sharex=True)
+    for col, (name, r) in enumerate(runs):
+        for j in range(m):
+            ax = axes[j, col]
+            for a in range(n):
+                ax.plot(r.t, r.q[:, a, j], lw=0.9, label=f"agent {a + 1}" if n <= 8 else None)
+            ax.plot(r.t, r.q_leader[:, j], "k--", lw=1.3, label="leader")
+            ax.set_ylabel(f"q{j + 1} (rad)")
+            if j == 0:
+                ax.set_title(f"joint tracking ({name})")
+                ax.legend(fontsize=7, ncol=3)
+        axes[-1, col].set_xlabel("time (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def make_run_figures(results: Results, out_dir: Path, summary) -> list[Path]:
+    """Write Figs. 2-5 into ``out_dir``; return their paths."""
+    out_dir = Path(out_dir)
+    paths = [out_dir / f for f in ("fig2_noise_estimate.png", "fig3_selection.png", "fig4_tracking_error.png",
+                                   "fig5_tracking.png")]
+    fig2(results, paths[0], summary.focus_agent)
+    fig3(results, paths[1], summary.focus_agent, summary.xi)
+    fig4(results, paths[2], summary.focus_agent)
+    fig5(results, paths[3])
+    return paths

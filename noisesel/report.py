@@ -1,0 +1,264 @@
+"""What a run writes: summary numbers, time series, figures, written atomically.
+
+A results folder holds
+
+* ``config.toml``: the resolved config (CLI overrides applied, defaults filled in);
+* ``summary.json``: per variant, tracking-error statistics per agent and
+  joint over the whole run and over each noise phase, the times at which
+  selection weights dropped to 0 or came back, the times at which noise
+  levels crossed ξ, the torque peaks, the wall time and the real-time factor;
+  its schema is :class:`Summary` (``noisesel.report.Summary.model_json_schema()``);
+* ``timeseries_<variant>.npz``: every time series (NumPy's documented
+  ``.npz`` format: a zip of ``.npy`` arrays), readable with ``numpy.load``
+  alone; ``README.txt`` lists the arrays and their units;
+* ``fig2_noise_estimate.png`` … ``fig5_tracking.png``: the paper's Figs. 2-5.
+
+The folder is assembled under a hidden temporary name and renamed into place
+only when complete, so an interrupted or failed run never leaves a folder
+that looks finished.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import shutil
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from .sim import Results, SimulationResult
+
+__all__ = ["Summary", "summarize", "write_results", "phase_windows", "threshold_crossings"]
+
+
+# ---------------------------------------------------------------- schema
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class ErrorStats(_Model):
+    """Statistics of |q_i − q_0| (rad), ``[agent][joint]``."""
+
+    max: list[list[float]]
+    rms: list[list[float]]
+
+
+class Window(_Model):
+    name: str
+    start: float
+    end: float
+
+
+class Crossings(_Model):
+    """Times (s) at which a signal of one agent's joint crossed a level."""
+
+    agent: int
+    joint: int
+    down: list[float]
+    up: list[float]
+
+
+class Detection(_Model):
+    """How long after a noise step the noise level ω crossed ξ (``delay`` null: never)."""
+
+    agent: int
+    joint: int
+    t_step: float
+    direction: str
+    delay: Optional[float]
+
+
+class VariantSummary(_Model):
+    selection_kind: str
+    wall_time_s: float
+    real_time_factor: float
+    tracking_error: dict[str, ErrorStats]
+    selection_changes: list[Crossings]
+    noise_level_crossings: list[Crossings]
+    noise_step_detection: list[Detection]
+    torque_max: list[list[float]]
+    effort_exceeded: list[list[bool]]
+
+
+class Summary(_Model):
+    """Schema of ``summary.json``."""
+
+    name: str
+    config: Optional[str]
+    created: str
+    noisesel_version: str
+    agents: list[int]
+    joints: list[str]
+    duration: float
+    sensor_period: float
+    seed: int
+    xi: Optional[list[float]]
+    windows: list[Window]
+    focus_agent: int
+    variants: dict[str, VariantSummary]
+
+
+# ---------------------------------------------------------------- numbers
+def phase_windows(res: SimulationResult) -> list[tuple[str, float, float]]:
+    """The whole run and each noise phase: ``(name, start, end)``."""
+    end = float(res.t[-1])
+    starts = [float(ph.t) for ph in res.config.noise.schedule if ph.t < end]
+    out = [("all", 0.0, end)]
+    if len(starts) > 1:
+        bounds = starts + [end]
+        out += [(f"{a:g}-{b:g} s", a, b) for a, b in zip(bounds[:-1], bounds[1:])]
+    return out
+
+
+def _stats(err: np.ndarray) -> ErrorStats:
+    a = np.abs(err)
+    return ErrorStats(max=a.max(axis=0).tolist(), rms=np.sqrt((a**2).mean(axis=0)).tolist())
+
+
+def threshold_crossings(t: np.ndarray, x: np.ndarray, level: np.ndarray | float, *, strict_zero: bool = False):
+    """Times at which ``x (T, n, m)`` goes below/above ``level`` (per agent and joint).
+
+    With ``strict_zero`` the "down" event is ``x`` becoming exactly 0 (a
+    selection weight dropping out) and "up" is leaving 0.
+    """
+    lev = np.broadcast_to(np.asarray(level, dtype=float), x.shape[1:])
+    above = x > 0 if strict_zero else x > lev
+    out = []
+    for a in range(x.shape[1]):
+        for j in range(x.shape[2]):
+            s = above[:, a, j]
+            ch = np.flatnonzero(s[1:] != s[:-1]) + 1
+            down = [round(float(t[i]), 9) for i in ch if not s[i]]
+            up = [round(float(t[i]), 9) for i in ch if s[i]]
+            if down or up:
+                out.append(Crossings(agent=a + 1, joint=j + 1, down=down, up=up))
+    return out
+
+
+def detection_delays(r: SimulationResult, xi) -> list[Detection]:
+    """For every noise step that moves a true variance across ξ, the delay until ω follows."""
+    out = []
+    if xi is None:
+        return out
+    xi = np.asarray(xi, dtype=float)
+    sched = r.config.noise.schedule
+    R = r.R_true
+    for ph in sched[1:]:
+        if ph.t >= r.t[-1]:
+            continue
+        i = int(np.searchsorted(r.t, ph.t))
+        if i == 0 or i >= len(r.t):
+            continue
+        before, after = R[i - 1], R[i]
+        for a, j in zip(*np.nonzero((before < xi) != (after < xi))):
+            up = bool(after[a, j] >= xi[j])
+            w = r.noise_level[i:, a, j]
+            hit = np.flatnonzero(w > xi[j]) if up else np.flatnonzero(w < xi[j])
+            delay = float(r.t[i + hit[0]] - ph.t) if hit.size else None
+            out.append(Detection(agent=int(a) + 1, joint=int(j) + 1, t_step=float(ph.t),
+                                 direction="up" if up else "down",
+                                 delay=None if delay is None else round(delay, 9)))
+    return out
+
+
+def summarize(results: Results, *, config_path: Optional[str] = None) -> Summary:
+    """The :class:`Summary` of a set of variant results."""
+    from . import __version__
+
+    first = next(iter(results.values()))
+    cfg = first.config
+    n, m = first.q.shape[1:]
+    windows = phase_windows(first)
+    xi = getattr(cfg.selection, "xi", None)
+    xi_vec = None if xi is None else np.broadcast_to(np.asarray(xi, dtype=float), (m,)).tolist()
+    variants = {}
+    for name, r in results.items():
+        err = r.tracking_error
+        te = {}
+        for wname, a, b in windows:
+            mask = (r.t >= a) & ((r.t < b) if wname != "all" else (r.t <= b))
+            te[wname] = _stats(err[mask])
+        lim = r.effort_limit if r.effort_limit.size else np.full(m, np.inf)
+        tmax = np.abs(r.tau).max(axis=0)
+        level = xi_vec if xi_vec is not None else 0.2
+        variants[name] = VariantSummary(
+            selection_kind=r.config.selection.kind, wall_time_s=r.wall_time, real_time_factor=r.real_time_factor,
+            tracking_error=te, selection_changes=threshold_crossings(r.t, r.selection, 0.0, strict_zero=True),
+            noise_level_crossings=threshold_crossings(r.t, r.noise_level, level),
+            noise_step_detection=detection_delays(r, xi_vec),
+            torque_max=tmax.tolist(), effort_exceeded=(tmax > lim).tolist())
+    return Summary(
+        name=cfg.name, config=config_path, created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        noisesel_version=__version__, agents=list(range(1, n + 1)), joints=list(first.joint_names),
+        duration=float(first.t[-1]), sensor_period=first.sensor_period, seed=cfg.simulation.seed, xi=xi_vec,
+        windows=[Window(name=w, start=a, end=b) for w, a, b in windows], focus_agent=_focus_agent(cfg),
+        variants=variants)
+
+
+def _focus_agent(cfg) -> int:
+    """The agent the figures look at: 2 as in the paper, or 1 for a single follower."""
+    return 2 if len(cfg.graph.leader) >= 2 else 1
+
+
+# ---------------------------------------------------------------- writing
+README = """noisesel results: {name}
+
+config.toml              the resolved scenario (defaults filled in, overrides applied)
+summary.json             numbers per variant; schema: noisesel.report.Summary
+timeseries_<variant>.npz NumPy .npz (zip of .npy arrays), read with numpy.load(path):
+    t            (T,)       time, s
+    q, qd        (T, n, m)  true joint positions (rad) and velocities (rad/s)
+    q_hat, qd_hat(T, n, m)  filter estimates (rad, rad/s)
+    tau          (T, n, m)  applied torques, N m (held until the next sample)
+    noise_level  (T, n, m)  transmitted noise levels omega (eq. 15), rad^2
+    selection    (T, n, m)  selection weights diag(Omega_j) (eq. 16), 1
+    R_true       (T, n, m)  true position-noise variances, rad^2
+    q_leader, qd_leader (T, m) leader reference (rad, rad/s)
+  axes: T samples every {dec} sensor period(s) of {h} s; n = {n} agents; m = {m} joints ({joints})
+fig2_noise_estimate.png  estimated vs true measurement-noise variance (paper Fig. 2)
+fig3_selection.png       noise levels of agent {focus}'s neighbours vs the threshold (Fig. 3)
+fig4_tracking_error.png  agent {focus}'s tracking error in every variant (Fig. 4)
+fig5_tracking.png        joint tracking of all followers against the leader (Fig. 5)
+"""
+
+
+def write_results(results: Results, out_dir: Path, *, config_text: str, config_path: Optional[str] = None,
+                  figures: bool = True) -> Summary:
+    """Write every artefact into ``out_dir``, atomically (see module docstring)."""
+    out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    try:
+        summary = summarize(results, config_path=config_path)
+        (tmp / "config.toml").write_text(config_text)
+        first = next(iter(results.values()))
+        for name, r in results.items():
+            np.savez_compressed(tmp / f"timeseries_{name}.npz", **r.arrays())
+        n, m = first.q.shape[1:]
+        (tmp / "README.txt").write_text(README.format(
+            name=summary.name, dec=first.config.output.decimation, h=first.sensor_period, n=n, m=m,
+            joints=", ".join(first.joint_names), focus=summary.focus_agent))
+        if figures:
+            from .plots import make_run_figures
+
+            make_run_figures(results, tmp, summary)
+        # summary last: its presence marks a complete folder
+        (tmp / "summary.json").write_text(json.dumps(summary.model_dump(), indent=2))
+        old = None
+        if out_dir.exists():
+            old = out_dir.parent / f".{out_dir.name}.old-{os.getpid()}"
+            os.replace(out_dir, old)
+        os.replace(tmp, out_dir)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return summary

@@ -1,0 +1,100 @@
+"""Monte-Carlo over seeds: the numbers behind docs/reproduction.md.
+
+``noisesel sweep CONFIG --seeds 1-5 [--set key=value ...]`` runs every
+variant of the scenario for each seed (no files written) and aggregates the
+focus agent's tracking errors per noise phase and the estimator's detection
+delays.  Seeds run in parallel processes (``--jobs``).
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+
+__all__ = ["parse_seeds", "run_seed", "sweep", "aggregate"]
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"1-5"``, ``"1,3,7"`` or ``"2-4,9"`` -> a list of seeds."""
+    out: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        if "-" in part[1:]:
+            a, b = part.split("-", 1) if not part.startswith("-") else part[1:].split("-", 1)
+            out += list(range(int(a), int(b) + 1))
+        elif part:
+            out.append(int(part))
+    return out
+
+
+def run_seed(config_path: str, overrides: dict[str, Any], seed: int) -> dict:
+    """Run every variant for one seed and return the summary as a plain dict."""
+    from .config import load_config, with_overrides
+    from .report import summarize
+    from .sim import simulate
+
+    cfg = with_overrides(load_config(config_path), {**overrides, "simulation.seed": seed})
+    return summarize(simulate(cfg), config_path=config_path).model_dump()
+
+
+def sweep(config_path: str | Path, seeds: list[int], overrides: Optional[dict] = None, jobs: int = 1,
+          on_done=None) -> list[dict]:
+    """Summaries of one run per seed (in seed order)."""
+    overrides = overrides or {}
+    if jobs <= 1:
+        out = []
+        for s in seeds:
+            out.append(run_seed(str(config_path), overrides, s))
+            if on_done:
+                on_done(s)
+        return out
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        futs = {s: pool.submit(run_seed, str(config_path), overrides, s) for s in seeds}
+        out = []
+        for s in seeds:
+            out.append(futs[s].result())
+            if on_done:
+                on_done(s)
+        return out
+
+
+def aggregate(summaries: list[dict]) -> dict:
+    """Mean, min and max over seeds of the focus agent's errors and the detection delays."""
+    first = summaries[0]
+    focus = first["focus_agent"] - 1
+    m = len(first["joints"])
+    joints = list(range(min(2, m)))
+    out: dict = {"seeds": [s["seed"] for s in summaries], "focus_agent": first["focus_agent"], "variants": {}}
+    for vname in first["variants"]:
+        rows = {}
+        for w in first["windows"]:
+            for stat in ("max", "rms"):
+                for j in joints:
+                    vals = np.array([s["variants"][vname]["tracking_error"][w["name"]][stat][focus][j]
+                                     for s in summaries])
+                    rows[f"{w['name']}|{stat}|j{j + 1}"] = {"mean": float(vals.mean()), "min": float(vals.min()),
+                                                           "max": float(vals.max())}
+        det: dict[str, list] = {}
+        for s in summaries:
+            for d in s["variants"][vname]["noise_step_detection"]:
+                key = f"agent {d['agent']} joint {d['joint']} {d['direction']} at {d['t_step']:g} s"
+                det.setdefault(key, []).append(d["delay"])
+        deselect: dict[str, list] = {}
+        for s in summaries:
+            for c in s["variants"][vname]["selection_changes"]:
+                key = f"agent {c['agent']} joint {c['joint']}"
+                deselect.setdefault(key, []).append(c["down"])
+        rtf = [s["variants"][vname]["real_time_factor"] for s in summaries]
+        out["variants"][vname] = {
+            "errors": rows,
+            "detection_delay_s": {k: {"max": (None if any(v is None for v in vals) else float(max(vals))),
+                                      "mean": (None if any(v is None for v in vals) else float(np.mean(vals))),
+                                      "missed": sum(v is None for v in vals)}
+                                  for k, vals in det.items()},
+            "deselection_times_s": deselect,
+            "real_time_factor_median": float(np.median(rtf)),
+        }
+    return out
