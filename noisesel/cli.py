@@ -301,24 +301,35 @@ def cosim(config: Path = typer.Argument(..., help="Scenario TOML.")) -> None:
 
 
 @app.command()
+@_user_errors
 def bench(
     json_out: Optional[Path] = typer.Option(None, "--json", help="Also write the results as JSON here."),
     repeats: int = typer.Option(5, min=1, help="Timed runs per figure (the median is reported)."),
+    quick: bool = typer.Option(False, help="Tiny runs: checks that the harness works, numbers are meaningless."),
+    memory: bool = typer.Option(True, "--memory/--no-memory", help="Measure peak memory of 64 agents over 15 s."),
 ) -> None:
     """Run the performance benchmarks and print their numbers (medians after a warm-up)."""
-    import json
-
     from . import bench as b
 
-    results: dict = {}
-    with console.status("batched ABA..."):
-        results["aba"] = b.bench_aba(repeats=repeats)
-    _print_rows("ABA: µs per item, batched (abaInParallel) vs a loop of pinocchio.aba", results["aba"])
-    with console.status("CD-UKF step..."):
-        results["filter"] = b.bench_filter(repeats=repeats)
-    _print_rows("CD-UKF step (predict + update + noise estimate), Omni", results["filter"])
+    with console.status("benchmarking (a few minutes)..."):
+        res = b.run_all(repeats=repeats, quick=quick, memory=memory)
+    titles = {
+        "aba": "ABA: µs per item, batched (abaInParallel) vs a loop of pinocchio.aba",
+        "paper": "paper scenario, one variant, 1 ms sensor: real-time factor per filter integrator",
+        "components": "per step, 4 agents: filter, controller and plant separately",
+        "scaling": "closed loop: µs per agent-step (batched vs one group per agent)",
+        "robots": "Omni (m = 3) vs UR5 (m = 6), 4 agents on a ring",
+        "fmu": "FMU: µs per doStep",
+    }
+    for key, title in titles.items():
+        if key in res:
+            _print_rows(title, res[key])
+    if "memory" in res:
+        mem = res["memory"]
+        console.print(f"peak memory, {mem['agents']} agents, {mem['simulated_s']:g} s, decimation "
+                      f"{mem['decimation']}: {mem['peak_rss_mib']:.0f} MiB")
     if json_out is not None:
-        json_out.write_text(json.dumps(results, indent=2))
+        json_out.write_text(b.dumps(res))
         console.print(f"wrote {json_out}")
 
 

@@ -25,10 +25,18 @@ from typing import Literal, Protocol, Union
 import numpy as np
 from pydantic import Field, NonNegativeFloat, field_validator
 
+from . import kernels
 from .base import BuildContext, Component
 
-__all__ = ["spow", "consensus_errors", "ControlInputs", "Controller", "NTSMConfig", "NTSM",
+__all__ = ["spow", "ControlInputs", "Controller", "NTSMConfig", "NTSM",
            "BUILTIN_CONTROLLERS", "parse_odd_ratio"]
+
+
+def _f64(a) -> np.ndarray:
+    """``a`` as a C-contiguous float64 array, without a copy when it already is one."""
+    if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous:
+        return a
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 def spow(x: np.ndarray, a: np.ndarray | float) -> np.ndarray:
@@ -39,7 +47,7 @@ def spow(x: np.ndarray, a: np.ndarray | float) -> np.ndarray:
     return np.sign(x) * np.abs(x) ** a
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class ControlInputs:
     """Everything a controller sees at one instant, for ``r`` receivers of ``n`` agents.
 
@@ -71,23 +79,6 @@ class Controller(Protocol):
 
     def torque(self, inp: ControlInputs) -> tuple[np.ndarray, dict[str, np.ndarray]]:  # pragma: no cover
         ...
-
-
-def consensus_errors(inp: ControlInputs, weights: np.ndarray | None = None):
-    """Eqs. (18)-(19) for every receiver.
-
-    ``e_i = Σ_j w_ij ⊙ (q_i − q_j) + b_i (q_i − q0)``, likewise for ė.
-
-    Returns
-    -------
-    e, ed : (r, m); D : (r, m) the diagonal of ``Σ_j a_ij Ω_j + b_i I``.
-    """
-    W = inp.weights if weights is None else weights
-    b = inp.b[:, None]
-    D = W.sum(axis=1) + b
-    e = D * inp.q - np.einsum("rnk,nk->rk", W, inp.nbr_q) - b * inp.q0
-    ed = D * inp.qd - np.einsum("rnk,nk->rk", W, inp.nbr_qd) - b * inp.qd0
-    return e, ed, D
 
 
 def parse_odd_ratio(v) -> Fraction:
@@ -129,6 +120,9 @@ class NTSMConfig(Component):
     no_reference: Literal["all-neighbors", "coast"] = Field(
         "all-neighbors", description="what a joint does when no neighbour is selected and there is no "
         "leader link (D = 0): use all neighbours unweighted, or coast (compensate C q̇ + g only)")
+    neighbor_acceleration: Literal["estimate", "none"] = Field(
+        "estimate", description="feed the neighbours' estimated accelerations forward, as in eq. (21), or "
+        "drop that term (see docs/theory.md: the one-step-old estimate can make sparse graphs chatter)")
 
     @field_validator("alpha")
     @classmethod
@@ -158,75 +152,68 @@ class NTSMConfig(Component):
         rec = list(ctx.receivers)
         return NTSM(ctx.robot, alpha=self.alphas(n)[rec], beta=per_agent(self.beta)[rec],
                     kappa=per_agent(self.kappa)[rec], bae=self.bae, bae_scale=self.bae_scale,
-                    boundary_layer=self.boundary_layer, no_reference=self.no_reference)
+                    boundary_layer=self.boundary_layer, no_reference=self.no_reference,
+                    neighbor_acceleration=self.neighbor_acceleration)
 
 
 class NTSM:
     """Eqs. (18)-(21) for a batch of receivers.
 
+    The algebra runs in :func:`noisesel.kernels.ntsm_law`; the torque is then
+    ``τ = C q̇ + g + M D⁻¹ u = RNEA(q, q̇, D⁻¹ u)``, one batched
+    ``pinocchio.rneaInParallel`` call for all receivers.
+
     Parameters
     ----------
-    robot : the receivers' RobotModel (M, C q̇ + g at their own signals)
+    robot : the receivers' RobotModel
     alpha, beta, kappa : (r,) per-receiver gains
     bae, bae_scale : how B^ae is formed from the own acceleration variance
     boundary_layer : φ ≥ 0; 0 gives sgn(s)
     no_reference : behaviour of a joint with D = 0
+    neighbor_acceleration : ``"estimate"`` feeds Σ a_ij Ω_j q̈̂_j forward as in (21); ``"none"`` drops it
     """
 
+    _BAE = {"zero": 0, "std": 1, "variance": 2}
+
     def __init__(self, robot, *, alpha, beta, kappa, bae="std", bae_scale=1.0, boundary_layer=0.0,
-                 no_reference="all-neighbors") -> None:
+                 no_reference="all-neighbors", neighbor_acceleration="estimate") -> None:
         self.robot = robot
-        self.alpha = np.asarray(alpha, dtype=float)[:, None]
-        self.beta = np.asarray(beta, dtype=float)[:, None]
-        self.kappa = np.asarray(kappa, dtype=float)[:, None]
+        self.ff_gain = 1.0 if neighbor_acceleration == "estimate" else 0.0
+        self.alpha = np.ascontiguousarray(alpha, dtype=float)
+        self.beta = np.ascontiguousarray(beta, dtype=float)
+        self.kappa = np.ascontiguousarray(kappa, dtype=float)
         self.bae = bae
         self.bae_scale = float(bae_scale)
         self.phi = float(boundary_layer)
         self.no_reference = no_reference
 
-    def switching(self, s: np.ndarray) -> np.ndarray:
-        """sgn(s), or sat(s/φ) with a boundary layer."""
-        return np.sign(s) if self.phi == 0.0 else np.clip(s / self.phi, -1.0, 1.0)
+    def desired_acceleration(self, inp: ControlInputs) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """``D⁻¹ u``: the joint acceleration the law asks for, and the diagnostics e, ė, s, B^ae.
 
-    def reference_acceleration(self, inp: ControlInputs):
-        """The braces of eq. (21) and what they are made of.
-
-        Returns
-        -------
-        u : (r, m) ``−ė^(2−α)/(αβ) + Σ_j w_ij q̈̂_j + b_i q̈0 − (B^ae + κ) sgn(s)``
-        D : (r, m) diagonal of ``Σ_j a_ij Ω_j + b_i I`` (after the no-reference rule)
-        diag : dict with e, ed, s, bae
+        ``u`` is the braces of eq. (21); a joint with ``D = 0`` under
+        ``no_reference = "coast"`` asks for 0.
         """
-        W = inp.weights
-        e, ed, D = consensus_errors(inp, W)
-        dead = D <= 0.0
-        if np.any(dead) and self.no_reference == "all-neighbors":
-            # on such joints, fall back to the unweighted neighbours a_ij
-            W = np.where(dead[:, None, :], inp.adjacency[:, :, None], W)
-            e, ed, D = consensus_errors(inp, W)
-            dead = D <= 0.0
-        s = e + self.beta * spow(ed, self.alpha)                                  # eq. (20)
-        if self.bae == "zero":
-            bae = np.zeros((e.shape[0], 1))
-        else:
-            sig = np.sqrt(inp.qdd_var) if self.bae == "std" else inp.qdd_var
-            bae = self.bae_scale * (np.where(dead, 0.0, D - inp.b[:, None]) * sig).sum(axis=1, keepdims=True)
-        u = (-spow(ed, 2.0 - self.alpha) / (self.alpha * self.beta)
-             + np.einsum("rnk,nk->rk", W, inp.nbr_qdd) + inp.b[:, None] * inp.qdd0
-             - (bae + self.kappa) * self.switching(s))
-        u = np.where(dead, 0.0, u)
-        return u, np.where(dead, 1.0, D), {"e": e, "ed": ed, "s": s, "bae": np.broadcast_to(bae, e.shape)}
+        r, m = inp.q.shape
+        acc, e, ed, s = (np.empty((r, m)) for _ in range(4))
+        bae = np.empty(r)
+        c = _f64
+        kernels.ntsm_law(c(inp.q), c(inp.qd), c(inp.qdd_var), c(inp.nbr_q), c(inp.nbr_qd), c(inp.nbr_qdd),
+                         c(inp.weights), c(inp.adjacency), c(inp.b), c(inp.q0), c(inp.qd0), c(inp.qdd0),
+                         self.alpha, self.beta, self.kappa, self._BAE[self.bae], self.bae_scale, self.phi,
+                         self.no_reference == "all-neighbors", self.ff_gain, acc, e, ed, s, bae)
+        return acc, {"e": e, "ed": ed, "s": s, "bae": bae}
+
+    def switching(self, s: np.ndarray) -> np.ndarray:
+        """sgn(s), or sat(s/φ) with a boundary layer (as the kernel applies it)."""
+        return np.sign(s) if self.phi == 0.0 else np.clip(s / self.phi, -1.0, 1.0)
 
     def torque(self, inp: ControlInputs) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Eq. (21), with ``M_i D_i⁻¹`` in the order that makes (22) hold (erratum E4).
 
-        Returns ``tau (r, m)`` (N m) and diagnostics ``e, ed, s, bae``.
+        Returns ``tau (r, m)`` (N m) and diagnostics ``e, ed, s`` (r, m) and ``bae`` (r,).
         """
-        u, D, diag = self.reference_acceleration(inp)
-        M = self.robot.mass_matrix(inp.q)
-        nle = self.robot.nonlinear_effects(inp.q, inp.qd)
-        tau = nle + np.einsum("rij,rj->ri", M, u / D)
-        return tau, diag
+        acc, diag = self.desired_acceleration(inp)
+        return self.robot.inverse_dynamics(inp.q, inp.qd, acc), diag
 
 
 BUILTIN_CONTROLLERS = (NTSMConfig,)

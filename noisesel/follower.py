@@ -21,7 +21,7 @@ Messages are exchanged between 2 and 3 without delay (Assumption 1).
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -30,12 +30,12 @@ from .base import BuildContext
 from .control import ControlInputs
 from .estimator import EstimatorState
 
-__all__ = ["Message", "FollowerState", "FollowerController"]
+__all__ = ["Message", "MESSAGE_FIELDS", "FollowerState", "FollowerController"]
 
 Signal = Literal["estimate", "measurement"]
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Message:
     """What each agent transmits to its neighbours (named signals, convention 5).
 
@@ -48,15 +48,17 @@ class Message:
     qdd_hat: np.ndarray
     noise_level: np.ndarray
 
-    FIELDS = ("q", "qd", "qdd_hat", "noise_level")
-
     @classmethod
     def zeros(cls, n: int, m: int) -> "Message":
-        return cls(*(np.zeros((n, m)) for _ in cls.FIELDS))
+        return cls(*(np.zeros((n, m)) for _ in MESSAGE_FIELDS))
 
     @classmethod
     def stack(cls, parts: list["Message"]) -> "Message":
-        return cls(*(np.vstack([getattr(p, f) for p in parts]) for f in cls.FIELDS))
+        return cls(*(np.vstack([getattr(p, f) for p in parts]) for f in MESSAGE_FIELDS))
+
+
+#: the named signals of a :class:`Message`, in order
+MESSAGE_FIELDS = ("q", "qd", "qdd_hat", "noise_level")
 
 
 @dataclass
@@ -119,8 +121,9 @@ class FollowerController:
 
     def observe(self, state: FollowerState, y: np.ndarray, t: float) -> FollowerState:
         """Measurement update at ``t`` with ``y (r, p)`` (step 1)."""
-        est = self.estimator.update(state.est, np.asarray(y, dtype=float), t)
-        return replace(state, est=est, k=state.k + 1, y=np.array(y, dtype=float))
+        y = np.array(y, dtype=float)
+        est = self.estimator.update(state.est, y, t)
+        return FollowerState(est, state.omega, state.k + 1, state.tau, y, state.diagnostics)
 
     def _own(self, state: FollowerState, signal: Signal) -> tuple[np.ndarray, np.ndarray]:
         m = self.ctx.m
@@ -158,4 +161,4 @@ class FollowerController:
                             adjacency=adjacency, b=b, q0=q0, qd0=qd0, qdd0=qdd0)
         tau, diag = self.controller.torque(inp)
         est = self.estimator.predict(state.est, tau, self.ctx.sensor_period)
-        return replace(state, est=est, omega=omega, tau=tau, diagnostics=diag), tau
+        return FollowerState(est, omega, state.k, tau, state.y, diag), tau

@@ -27,6 +27,8 @@ from typing import Literal
 
 import numpy as np
 
+from . import kernels
+
 __all__ = ["IWState", "InverseWishart", "Memory"]
 
 Memory = Literal["cumulative", "window", "forgetting"]
@@ -96,6 +98,9 @@ class InverseWishart:
         self.forgetting = float(forgetting) if forgetting is not None else None
         self.bias_correction = bool(bias_correction)
         self.floor = float(floor)
+        self._memory_code = {"cumulative": 0, "window": 1, "forgetting": 2}[memory]
+        self._no_ring = np.zeros((1, 1, 1))
+        self._cache: dict = {}
 
     def init(self, n: int, d: int) -> IWState:
         """The prior for ``n`` agents and ``d`` channels."""
@@ -109,43 +114,35 @@ class InverseWishart:
     def step(self, state: IWState, sample: np.ndarray, bias: np.ndarray | None = None) -> IWState:
         """Absorb one noise sample per agent: eqs. (11)-(12), diagonal part.
 
+        The arithmetic runs in :func:`noisesel.kernels.iw_step`.
+
         Parameters
         ----------
         state : updated in place and returned
         sample : (n, d) ΔS of eq. (13) or (14)
         bias : (n, d) expected non-noise part of ``sample²`` (bias correction)
         """
-        sq = sample * sample
-        b = np.zeros_like(sq) if bias is None else bias
-        if self.memory == "cumulative":
-            state.shape = state.shape + 1.0
-            state.scale = state.scale + sq
-            state.bias = state.bias + b
-        elif self.memory == "forgetting":
-            lam = self.forgetting
-            state.shape = lam * state.shape + 1.0
-            state.scale = lam * state.scale + sq
-            state.bias = lam * state.bias + b
-        else:
-            N = self.window
-            h = state.head
-            if state.filled == N:
-                state.scale = state.scale - state.ring[h]
-                state.bias = state.bias - state.ring_bias[h]
-            else:
-                state.filled += 1
-                state.shape = state.shape + 1.0
-            state.ring[h] = sq
-            state.ring_bias[h] = b
-            state.scale = state.scale + sq
-            state.bias = state.bias + b
-            state.head = (h + 1) % N
-            if state.head == 0:
-                # re-sum exactly once per lap, so that add/subtract rounding cannot drift
-                state.scale = np.broadcast_to(self.prior_scale, state.scale.shape) + state.ring.sum(axis=0)
-                state.bias = state.ring_bias.sum(axis=0)
+        n, d = state.scale.shape
+        b = self._zeros(n, d) if bias is None else np.ascontiguousarray(bias, dtype=float)
+        ring = state.ring if state.ring is not None else self._no_ring
+        ring_bias = state.ring_bias if state.ring_bias is not None else self._no_ring
+        state.head, state.filled = kernels.iw_step(
+            self._memory_code, self.forgetting or 0.0, state.shape, state.scale, state.bias, ring, ring_bias,
+            state.head, state.filled, np.ascontiguousarray(sample, dtype=float), b, self._prior(n, d))
         state.count += 1
         return state
+
+    def _zeros(self, n: int, d: int) -> np.ndarray:
+        z = self._cache.get(("z", n, d))
+        if z is None:
+            z = self._cache[("z", n, d)] = np.zeros((n, d))
+        return z
+
+    def _prior(self, n: int, d: int) -> np.ndarray:
+        p = self._cache.get(("p", n, d))
+        if p is None:
+            p = self._cache[("p", n, d)] = np.array(np.broadcast_to(self.prior_scale, (n, d)), dtype=float)
+        return p
 
     def estimate(self, state: IWState) -> np.ndarray:
         """The mode of the posterior, eq. (15): ``Diag(Φ) / (ε + 1 + p)``, shape ``(n, d)``."""

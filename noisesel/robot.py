@@ -134,6 +134,9 @@ def find_example_robot(name: str) -> Path:
 # --------------------------------------------------------------------------
 # helpers
 # --------------------------------------------------------------------------
+def _is_flat(a, nv: int) -> bool:
+    return type(a) is np.ndarray and a.ndim == 2 and a.shape[1] == nv and a.dtype == np.float64 \
+        and a.flags.c_contiguous
 def _gravity_vector(gravity: float | Sequence[float]) -> np.ndarray:
     g = np.asarray(gravity, dtype=float)
     if g.ndim == 0:
@@ -238,6 +241,7 @@ class RobotModel:
         self.threads = max(1, int(threads if threads is not None else (os.cpu_count() or 1)))
         self._data = model.createData()
         self._pool = pin.ModelPool(model, self.threads)
+        self._triu = np.triu_indices(model.nv, 1)
         self._check_inertia(ydf, where)
 
     # ----------------------------------------------------------- builders
@@ -302,7 +306,7 @@ class RobotModel:
         out = np.empty((qf.shape[0], self.nv, self.nv))
         for b in range(qf.shape[0]):
             out[b] = pin.crba(self.model, self._data, qf[b])
-        iu = np.triu_indices(self.nv, 1)
+        iu = self._triu
         out[:, iu[1], iu[0]] = out[:, iu[0], iu[1]]
         return out.reshape(lead + (self.nv, self.nv))
 
@@ -353,9 +357,27 @@ class RobotModel:
         -------
         array, shape ``(..., nv)`` (rad/s^2 or m/s^2)
         """
+        return self._batched(pin.abaInParallel, q, v, tau, out)
+
+    def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray,
+                         out: np.ndarray | None = None) -> np.ndarray:
+        """Torques ``M(q) a + C(q, v) v + g(q)`` by the recursive Newton-Euler algorithm.
+
+        Batched like :meth:`forward_dynamics` (``pinocchio.rneaInParallel``).
+        Shapes ``(..., nv)`` in and out (N m).
+        """
+        return self._batched(pin.rneaInParallel, q, v, a, out)
+
+    def _batched(self, fn, q, v, x, out):
+        nv = self.model.nv
+        if (out is not None and _is_flat(q, nv) and _is_flat(v, nv) and _is_flat(x, nv) and _is_flat(out, nv)
+                and q.shape == v.shape == x.shape == out.shape):
+            # the hot path: (B, nv) contiguous float64 arrays go straight to Pinocchio
+            fn(self.threads if q.shape[0] >= _PARALLEL_MIN_BATCH else 1, self._pool, q.T, v.T, x.T, out.T)
+            return out
         qf, lead = self._flat(q)
         vf, _ = self._flat(v, lead)
-        tf, _ = self._flat(tau, lead)
+        xf, _ = self._flat(x, lead)
         if out is None:
             res = np.empty_like(qf)
         else:
@@ -364,17 +386,20 @@ class RobotModel:
             res = out.reshape(qf.shape)  # a view, since out is contiguous
         # threads only pay off on larger batches; results are bit-identical either way
         threads = self.threads if qf.shape[0] >= _PARALLEL_MIN_BATCH else 1
-        pin.abaInParallel(threads, self._pool, qf.T, vf.T, tf.T, res.T)
+        fn(threads, self._pool, qf.T, vf.T, xf.T, res.T)
         return res.reshape(lead + (self.nv,)) if out is None else out
 
     # ----------------------------------------------------------- internals
     def _flat(self, x: np.ndarray, lead: tuple[int, ...] | None = None) -> tuple[np.ndarray, tuple[int, ...]]:
-        a = np.ascontiguousarray(x, dtype=float)
-        if a.shape[-1:] != (self.nv,):
-            raise ValueError(f"expected last axis of size nv={self.nv}, got shape {a.shape}")
+        if type(x) is np.ndarray and x.dtype == np.float64 and x.flags.c_contiguous:
+            a = x  # the hot path: no copy, no conversion
+        else:
+            a = np.ascontiguousarray(x, dtype=float)
+        if a.shape[-1:] != (self.model.nv,):
+            raise ValueError(f"expected last axis of size nv={self.model.nv}, got shape {a.shape}")
         if lead is not None and a.shape[:-1] != lead:
-            a = np.ascontiguousarray(np.broadcast_to(a, lead + (self.nv,)))
-        return a.reshape(-1, self.nv), a.shape[:-1]
+            a = np.ascontiguousarray(np.broadcast_to(a, lead + (self.model.nv,)))
+        return a.reshape(-1, self.model.nv), a.shape[:-1]
 
     @staticmethod
     def _load_yourdfpy(path: Path):

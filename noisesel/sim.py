@@ -23,11 +23,11 @@ import numpy as np
 from .base import BuildContext
 from .config import Config, build_graph, load_robot
 from .errors import DivergenceError
-from .follower import FollowerController
-from .plant import integrate_plant
+from .follower import MESSAGE_FIELDS, FollowerController, Message
+from .plant import Plant
 from .registry import kinds
 
-__all__ = ["SimulationResult", "Results", "Scenario", "build_follower", "simulate", "noise_variances"]
+__all__ = ["SimulationResult", "Results", "Scenario", "LocalGroup", "build_follower", "simulate", "noise_variances"]
 
 #: purposes of the random streams (the first spawn key)
 STREAM_INITIAL, STREAM_MEASUREMENT, STREAM_PROCESS = 0, 1, 2
@@ -122,6 +122,40 @@ class Results(dict):
     """Results of every variant of a scenario: ``name -> SimulationResult``."""
 
 
+class LocalGroup:
+    """An in-process :class:`~noisesel.follower.FollowerController` with its state.
+
+    This is the interface the simulation loop drives; the co-simulation
+    provides the same methods backed by an FMU.
+    """
+
+    def __init__(self, controller: FollowerController) -> None:
+        self.controller = controller
+        self.receivers = controller.receivers
+        self.state = None
+
+    def start(self, y0: np.ndarray, t0: float) -> None:
+        self.state = self.controller.start(y0, t0)
+
+    def observe(self, y: np.ndarray, t: float) -> None:
+        self.state = self.controller.observe(self.state, y, t)
+
+    def message(self):
+        return self.controller.message(self.state)
+
+    def estimate(self) -> np.ndarray:
+        """The receivers' current filter mean ``(r, L)``."""
+        return self.state.est.mean
+
+    def act(self, inbox, adjacency, b, leader, t) -> np.ndarray:
+        self.state, tau = self.controller.act(self.state, inbox, adjacency, b, leader, t)
+        return tau
+
+    def selection(self) -> np.ndarray:
+        """The selection weights Ω held by the receivers, ``(r, n, m)``."""
+        return self.state.omega
+
+
 class Scenario:
     """Everything one run needs, built once from a validated config."""
 
@@ -159,8 +193,18 @@ class Scenario:
         return np.concatenate([R, self.cfg.noise.velocity_factor * R], axis=1)
 
     def run(self, variant: str = "base", progress: Optional[Callable[[float, float], None]] = None,
-            decimation: Optional[int] = None) -> SimulationResult:
-        """Simulate the scenario; ``progress(t_sim, t_wall)`` is called about every 50 ms of wall time."""
+            decimation: Optional[int] = None, groups: Optional[list] = None) -> SimulationResult:
+        """Simulate the scenario.
+
+        Parameters
+        ----------
+        progress : ``progress(t_sim, t_wall)``, called about every 50 ms of wall time
+        decimation : store every k-th sample (default: ``output.decimation``)
+        groups : the controllers, as objects with the :class:`LocalGroup` interface
+            (default: one in-process group serving every follower).  The
+            co-simulation passes one FMU-backed group per follower; the
+            benchmark's baseline passes one in-process group per follower.
+        """
         cfg, n, m, h = self.cfg, self.n, self.m, self.h
         dec = decimation or cfg.output.decimation
         K = self.steps
@@ -172,50 +216,90 @@ class Scenario:
         meas = _Stream(cfg.simulation.seed, STREAM_MEASUREMENT, n, 2 * m)
         proc = _Stream(cfg.simulation.seed, STREAM_PROCESS, n, 2 * m) if np.any(self.process_density > 0) else None
         proc_std = np.sqrt(self.process_density * h)
-        fol, b = self.follower, self.graph.b
+        b = self.graph.b
+        groups = groups if groups is not None else [LocalGroup(self.follower)]
+        single = len(groups) == 1 and tuple(groups[0].receivers) == tuple(range(n))
+        rows = [np.asarray(g.receivers) for g in groups]
+        plant = Plant(self.robot, cfg.simulation.plant_integrator, cfg.simulation.plant_substeps)
         q = self.initial_positions()
         v = np.zeros((n, m))
+        # everything that depends only on time is computed once, vectorised
+        t_all = np.arange(K + 1) * h
+        Q0, QD0, QDD0 = (np.ascontiguousarray(x) for x in self.leader(t_all[:, None]))
+        noise_phase = np.searchsorted(self.noise_times, t_all, side="right") - 1
+        var_phase = [np.concatenate([R, cfg.noise.velocity_factor * R], axis=1) for R in self.noise_R]
+        std_phase = [np.sqrt(vp)[:, : self.p] for vp in var_phase]
+        graph_phase = np.searchsorted(self.graph.times, t_all, side="right") - 1
+        p = self.p
 
-        def measure(t):
-            var = self.variances_at(t)
-            y = np.concatenate([q, v], axis=1) + meas.next() * np.sqrt(var)
-            return y[:, : self.p], var
+        def measure(k):
+            z = meas.next()[:, :p]
+            return np.concatenate([q, v], axis=1)[:, :p] + z * std_phase[noise_phase[k]]
 
-        y, var = measure(0.0)
-        state = fol.start(y, 0.0)
+        inbox = Message.zeros(n, m)
+        tau = np.zeros((n, m))
+        posterior = np.zeros((n, 2 * m))
+        omega = np.ones((n, n, m))
+        y = measure(0)
+        for g, rw in zip(groups, rows):
+            g.start(y[rw], 0.0)
         wall0 = time.perf_counter()
         last_report = wall0
         r = 0
+        last_omega, sel = None, None
         for k in range(K + 1):
-            t = k * h
-            if k > 0:
-                state = fol.observe(state, y, t)
-            msg = fol.message(state)
-            posterior = state.est.mean
-            A = self.graph.at(t)
-            lead = self.leader(t)
-            state, tau = fol.act(state, msg, A, b, lead, t)
+            t = t_all[k]
+            # 1-2: every agent updates its filter with y_k and publishes its message
+            if single:
+                g = groups[0]
+                if k > 0:
+                    g.observe(y, t)
+                inbox = g.message()
+                posterior = g.estimate()
+            else:
+                for g, rw in zip(groups, rows):
+                    if k > 0:
+                        g.observe(y[rw], t)
+                    msg = g.message()
+                    for f in MESSAGE_FIELDS:
+                        getattr(inbox, f)[rw] = getattr(msg, f)
+                    posterior[rw] = g.estimate()
+            # 3: every agent acts on its neighbours' messages of the same instant
+            A = self.graph.adjacency[graph_phase[k]]
+            lead = (Q0[k], QD0[k], QDD0[k])
+            if single:
+                tau = groups[0].act(inbox, A, b, lead, t)
+            else:
+                for g, rw in zip(groups, rows):
+                    tau[rw] = g.act(inbox, A[rw], b[rw], lead, t)
             if k % dec == 0:
                 t_rec[r] = t
                 rec["q"][r], rec["qd"][r] = q, v
                 rec["q_hat"][r], rec["qd_hat"][r] = posterior[:, :m], posterior[:, m:]
                 rec["tau"][r] = tau
-                rec["noise_level"][r] = msg.noise_level
-                deg = A.sum(axis=0)
-                rec["selection"][r] = np.where(deg[:, None] > 0, np.einsum("ij,ijk->jk", A, state.omega)
-                                               / np.maximum(deg, 1e-300)[:, None], 1.0)
-                rec["R_true"][r] = var[:, :m]
-                ql[r], qdl[r] = lead[0], lead[1]
+                rec["noise_level"][r] = inbox.noise_level
+                om = groups[0].selection() if single else None
+                if om is None:
+                    for g, rw in zip(groups, rows):
+                        omega[rw] = g.selection()
+                    om = omega
+                if om is not last_omega or not single:
+                    last_omega = om
+                    deg = A.sum(axis=0)
+                    sel = np.where(deg[:, None] > 0, np.einsum("ij,ijk->jk", A, om)
+                                   / np.maximum(deg, 1e-300)[:, None], 1.0)
+                rec["selection"][r] = sel
+                rec["R_true"][r] = self.noise_R[noise_phase[k]]
+                ql[r], qdl[r] = Q0[k], QD0[k]
                 r += 1
             if k == K:
                 break
             w = proc.next() * proc_std if proc is not None else None
-            q, v = integrate_plant(self.robot, q, v, tau, h, integrator=cfg.simulation.plant_integrator,
-                                   substeps=cfg.simulation.plant_substeps, process_noise=w)
-            if not (np.isfinite(q).all() and np.isfinite(v).all() and np.isfinite(tau).all()):
+            q, v = plant.step(q, v, tau, h, w)
+            if not np.isfinite(q.sum() + v.sum() + tau.sum()):
                 _divergence(q, v, tau, t + h, self.robot.joint_names)
-            y, var = measure(t + h)
-            if progress is not None:
+            y = measure(k + 1)
+            if progress is not None and not k % 64:
                 now = time.perf_counter()
                 if now - last_report > 0.05:
                     progress(t + h, now - wall0)
@@ -238,7 +322,27 @@ def _divergence(q, v, tau, t, joints) -> None:
                                   f"not finite at t = {t:.6g} s")
 
 
-def simulate(config: Config, *, variants: Optional[Iterable[str]] = None,
+def _variant_config(config: Config, name: str) -> Config:
+    return config if name == "base" and not config.variant_names() else config.variant(name)
+
+
+def _worker(toml_text: str, source: Optional[str], name: str, queue) -> dict:
+    """Run one variant in a worker process; return plain data (configs do not pickle)."""
+    import tomllib
+
+    from .config import parse_config, with_overrides
+
+    cfg = parse_config(tomllib.loads(toml_text), source=source, check=False)
+    # one ABA thread per process: the processes already use the cores (results are bit-identical)
+    vcfg = with_overrides(_variant_config(cfg, name), {"robot.threads": 1})
+    cb = (lambda ts, tw: queue.put((name, ts, tw))) if queue is not None else None
+    res = Scenario(vcfg).run(variant=name, progress=cb)
+    return {f: getattr(res, f) for f in SimulationResult.ARRAYS} | {
+        "wall_time": res.wall_time, "sensor_period": res.sensor_period, "joint_names": res.joint_names,
+        "effort_limit": res.effort_limit}
+
+
+def simulate(config: Config, *, variants: Optional[Iterable[str]] = None, jobs: int = 1,
              progress: Optional[Callable[[str, float, float], None]] = None) -> Results:
     """Run a scenario: every declared variant (or just ``variants``), sharing noise realisations.
 
@@ -248,6 +352,7 @@ def simulate(config: Config, *, variants: Optional[Iterable[str]] = None,
     ----------
     config : a validated config (:func:`noisesel.load_config`)
     variants : names of the variants to run (default: all)
+    jobs : run up to this many variants at once in separate processes (same results)
     progress : optional ``progress(variant, t_sim, t_wall)`` callback
 
     Returns
@@ -255,9 +360,39 @@ def simulate(config: Config, *, variants: Optional[Iterable[str]] = None,
     Results: ``variant name -> SimulationResult``
     """
     names = list(variants) if variants is not None else (config.variant_names() or ["base"])
+    vcfgs = {name: _variant_config(config, name) for name in names}
     out = Results()
-    for name in names:
-        cfg = config if name == "base" and not config.variant_names() else config.variant(name)
-        cb = (lambda ts, tw, _n=name: progress(_n, ts, tw)) if progress is not None else None
-        out[name] = Scenario(cfg).run(variant=name, progress=cb)
+    if jobs <= 1 or len(names) <= 1:
+        for name in names:
+            cb = (lambda ts, tw, _n=name: progress(_n, ts, tw)) if progress is not None else None
+            out[name] = Scenario(vcfgs[name]).run(variant=name, progress=cb)
+        return out
+    import multiprocessing as mp
+    import queue as _queue
+    from concurrent.futures import ProcessPoolExecutor
+
+    ctx = mp.get_context("spawn")  # no fork: Pinocchio's thread pool and numba do not survive it safely
+    toml_text = config.to_toml()
+    source = str(config.source) if config.source else None
+    with ctx.Manager() as manager, ProcessPoolExecutor(max_workers=min(jobs, len(names)), mp_context=ctx) as pool:
+        q = manager.Queue() if progress is not None else None
+        futs = {name: pool.submit(_worker, toml_text, source, name, q) for name in names}
+        while not all(f.done() for f in futs.values()):
+            try:
+                name, ts, tw = q.get(timeout=0.1) if q is not None else (None, 0, 0)
+                if name is not None:
+                    progress(name, ts, tw)
+            except _queue.Empty:
+                pass
+            if q is None:
+                for f in futs.values():
+                    f.exception()
+        for name, f in futs.items():
+            data = f.result()
+            out[name] = SimulationResult(variant=name, config=vcfgs[name], **data)
+        while q is not None:
+            try:
+                progress(*q.get_nowait())
+            except _queue.Empty:
+                break
     return out

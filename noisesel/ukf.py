@@ -27,21 +27,20 @@ equals ``A P + P A^T + V`` to 1e-9 relative on a linear model at mu = 1e-3.
 
 from __future__ import annotations
 
+import inspect
 import warnings
 from dataclasses import dataclass, field
 from typing import Callable, Literal, Sequence
 
 import numpy as np
 
+from . import kernels
 from .errors import DivergenceError, NumericalWarning
 
 __all__ = [
     "UnscentedWeights",
     "unscented_weights",
     "literal_weight_matrix",
-    "sigma_deviations",
-    "unscented_mean",
-    "unscented_cross",
     "safe_cholesky",
     "CDUKF",
     "Prediction",
@@ -102,55 +101,18 @@ def literal_weight_matrix(w: UnscentedWeights) -> np.ndarray:
 
 
 # ---------------------------------------------------------------- UT pieces
-def sigma_deviations(chol: np.ndarray, c: float, out: np.ndarray | None = None) -> np.ndarray:
-    """Sigma-point deviations ``c [0, S, −S]`` (the sigma points minus the mean).
-
-    Parameters
-    ----------
-    chol : (n, L, L) lower Cholesky factors ``S`` of the covariances
-    c : spread √(L + λ)
-    out : optional (n, 2L+1, L) buffer
-
-    Returns
-    -------
-    (n, 2L+1, L): row 0 is exactly zero, rows 1..L are ``c S[:, :, j]``,
-    rows L+1..2L their negatives.
-    """
-    n, L, _ = chol.shape
-    if out is None:
-        out = np.empty((n, 2 * L + 1, L))
-    out[:, 0] = 0.0
-    np.multiply(np.swapaxes(chol, 1, 2), c, out=out[:, 1 : L + 1])
-    np.negative(out[:, 1 : L + 1], out=out[:, L + 1 :])
-    return out
+def _f64(a) -> np.ndarray:
+    """``a`` as a C-contiguous float64 array, without a copy when it already is one."""
+    if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous:
+        return a
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
-def unscented_mean(Y: np.ndarray, wm: np.ndarray) -> np.ndarray:
-    """Weighted mean ``Y W^m`` taken about the central point.
-
-    ``Y_0 + Σ_{i≥1} w_i (Y_i − Y_0)``: equal to ``Σ_i w_i Y_i`` because the
-    weights sum to one, but without cancelling ±1e6 weights.
-
-    Parameters
-    ----------
-    Y : (n, N, k) transformed sigma points
-    wm : (N,) mean weights
-
-    Returns
-    -------
-    (n, k)
-    """
-    Y0 = Y[:, 0]
-    return Y0 + np.einsum("i,nik->nk", wm[1:], Y[:, 1:] - Y0[:, None])
-
-
-def unscented_cross(dev_a: np.ndarray, dev_b: np.ndarray, wc: np.ndarray) -> np.ndarray:
-    """``Σ_i w^c_i a_i b_iᵀ`` for deviation arrays ``a (n, N, ka)``, ``b (n, N, kb)``.
-
-    This is ``chi W^mc Fᵀ`` of eqs. (9)-(10) in mean-centred form.
-    Returns ``(n, ka, kb)``.
-    """
-    return np.matmul(np.swapaxes(dev_a, 1, 2) * wc, dev_b)
+def _shaped(a, shape) -> np.ndarray:
+    """``a`` broadcast to ``shape`` as a contiguous float64 array (no work when it already is)."""
+    if type(a) is np.ndarray and a.shape == shape and a.dtype == np.float64 and a.flags.c_contiguous:
+        return a
+    return np.ascontiguousarray(np.broadcast_to(a, shape), dtype=np.float64)
 
 
 def _agent_label(agents: Sequence[int] | None, a: int) -> int:
@@ -225,6 +187,15 @@ BUTCHER: dict[str, tuple[tuple[tuple[float, ...], ...], tuple[float, ...]]] = {
 Integrator = Literal["euler", "heun", "rk4"]
 
 
+def _combine(y: np.ndarray, dt: float, coeffs, ks) -> np.ndarray:
+    """``y + dt Σ c_j k_j`` over the non-zero coefficients."""
+    out = None
+    for c, k in zip(coeffs, ks):
+        if c:
+            out = k * (dt * c) if out is None else out + k * (dt * c)
+    return y + out if out is not None else y
+
+
 def explicit_rk_step(deriv: Callable, y: tuple[np.ndarray, ...], dt: float, scheme: str):
     """One explicit Runge-Kutta step of ``dy/dt = deriv(y)`` for a tuple of arrays.
 
@@ -247,11 +218,11 @@ def explicit_rk_step(deriv: Callable, y: tuple[np.ndarray, ...], dt: float, sche
     for s, b in enumerate(b_tab):
         ys = y
         if s > 0:
-            ys = tuple(yi + dt * sum(a * k[i] for a, k in zip(a_tab[s - 1], ks) if a) for i, yi in enumerate(y))
+            ys = tuple(_combine(yi, dt, a_tab[s - 1], [k[i] for k in ks]) for i, yi in enumerate(y))
         dy, aux = deriv(ys)
         ks.append(dy)
         stages.append((b, aux))
-    y_next = tuple(yi + dt * sum(b * k[i] for b, k in zip(b_tab, ks)) for i, yi in enumerate(y))
+    y_next = tuple(_combine(yi, dt, b_tab, [k[i] for k in ks]) for i, yi in enumerate(y))
     return y_next, stages
 
 #: Signature of the acceleration model: ``qdd = f(q, v, tau)`` on ``(..., m)`` arrays.
@@ -327,6 +298,31 @@ class CDUKF:
         self.p = self.L if measure == "full" else self.m
         self.integrator = integrator
         self.substeps = int(substeps)
+        self._ws: dict[int, dict] = {}
+        try:
+            self._fd_out = "out" in inspect.signature(dynamics).parameters
+        except (TypeError, ValueError):
+            self._fd_out = False
+
+    # ------------------------------------------------------------ workspaces
+    def _buffers(self, n: int) -> dict:
+        """Per-batch-size scratch arrays, allocated once (no allocation in the hot loop)."""
+        ws = self._ws.get(n)
+        if ws is None:
+            N, L, m = 2 * self.L + 1, self.L, self.m
+            ws = {"S": np.empty((n, L, L)), "Q": np.empty((n, N, m)), "V": np.empty((n, N, m)),
+                  "T": np.empty((n, N, m)), "A": np.empty((n, N, m))}
+            ws["flat"] = tuple(ws[k].reshape(n * N, m) for k in ("Q", "V", "T", "A"))
+            self._ws[n] = ws
+        return ws
+
+    def _accelerations(self, ws: dict) -> np.ndarray:
+        Qf, Vf, Tf, Af = ws["flat"]
+        if self._fd_out:
+            self.dynamics(Qf, Vf, Tf, out=Af)
+        else:
+            Af[...] = self.dynamics(Qf, Vf, Tf)
+        return ws["A"]
 
     # ------------------------------------------------------------ eqs (8)-(9)
     def moment_derivatives(self, mean: np.ndarray, cov: np.ndarray, tau: np.ndarray, V: np.ndarray, *,
@@ -334,7 +330,9 @@ class CDUKF:
         """Right-hand sides of eqs. (8)-(9) at one instant.
 
         Sigma points are formed from the *current* ``(mean, cov)``, as in
-        Särkkä's method.
+        Särkkä's method.  The linear block ``dq/dt = q̇`` is transformed in
+        closed form, the acceleration block through the sigma points
+        (:func:`noisesel.kernels.accel_moments`).
 
         Parameters
         ----------
@@ -345,28 +343,28 @@ class CDUKF:
         -------
         dmean (n, L), dcov (n, L, L), acc_mean (n, m), acc_var (n, m)
         """
-        S, _ = safe_cholesky(cov, t=t, agents=agents)
-        dev = sigma_deviations(S, self.weights.c)
-        chi = mean[:, None, :] + dev
-        n, N, L = chi.shape
-        m = self.m
-        F = np.empty_like(chi)
-        F[..., :m] = chi[..., m:]
-        tau_b = np.broadcast_to(tau[:, None, :], (n, N, m))
-        F[..., m:] = self.dynamics(chi[..., :m], chi[..., m:], tau_b)
-        Fbar = unscented_mean(F, self.weights.wm)
-        dF = F - Fbar[:, None, :]
-        cross = unscented_cross(dev, dF, self.weights.wc)
-        dcov = cross + np.swapaxes(cross, 1, 2)
-        idx = np.arange(L)
-        dcov[:, idx, idx] += V
-        acc_dev = dF[..., m:]
-        acc_var = np.einsum("i,nik->nk", self.weights.wc, acc_dev * acc_dev)
-        return Fbar, dcov, Fbar[:, m:], acc_var
+        ws = self._buffers(mean.shape[0])
+        ws["T"][...] = tau[:, None, :]
+        return self._derivatives(_f64(mean), _f64(cov), _shaped(V, mean.shape), ws, t, agents)
+
+    def _derivatives(self, mean, cov, V, ws, t, agents):
+        n, L, m = mean.shape[0], self.L, self.m
+        w = self.weights
+        if kernels.sigma_inputs(mean, cov, w.c, ws["S"], ws["Q"], ws["V"]) >= 0:
+            _, cov = safe_cholesky(cov, t=t, agents=agents)
+            kernels.sigma_inputs(mean, cov, w.c, ws["S"], ws["Q"], ws["V"])
+        A = self._accelerations(ws)
+        dm, dP = np.empty((n, L)), np.empty((n, L, L))
+        am, av = np.empty((n, m)), np.empty((n, m))
+        kernels.accel_moments(mean, cov, ws["S"], A, w.c, w.wm[1], w.wc[0], V, dm, dP, am, av)
+        return dm, dP, am, av
 
     def predict(self, mean: np.ndarray, cov: np.ndarray, tau: np.ndarray, V: np.ndarray, h: float, *,
                 t: float = 0.0, agents: Sequence[int] | None = None) -> Prediction:
         """Integrate eqs. (8)-(9) over ``[t, t + h]`` with ``tau`` held.
+
+        Each stage of the explicit Runge-Kutta scheme re-forms the sigma
+        points from its own ``(mean, cov)``.
 
         Parameters
         ----------
@@ -375,27 +373,41 @@ class CDUKF:
         V (n, L): diagonal process-noise spectral density (state²/s)
         h: interval length (s)
         """
+        mean, cov = _f64(mean), _f64(cov)
+        n = mean.shape[0]
+        ws = self._buffers(n)
+        ws["T"][...] = tau[:, None, :]
+        V = _shaped(V, mean.shape)
+        a_tab, b_tab = BUTCHER[self.integrator]
         dt = h / self.substeps
-        acc_hat = np.zeros((mean.shape[0], self.m))
-        acc_var = np.zeros_like(acc_hat)
+        acc_hat = np.zeros((n, self.m))
+        acc_var = np.zeros((n, self.m))
         for sub in range(self.substeps):
             t0 = t + sub * dt
-
-            def deriv(y):
-                dm, dP, am, av = self.moment_derivatives(y[0], y[1], tau, V, t=t0, agents=agents)
-                return (dm, dP), (am, av)
-
-            (mean, cov), stages = explicit_rk_step(deriv, (mean, cov), dt, self.integrator)
-            cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
-            for b, (am, av) in stages:
-                acc_hat += (b / self.substeps) * am
-                acc_var += (b / self.substeps) * av
+            km, kP = [], []
+            for s in range(len(b_tab)):
+                if s == 0:
+                    ms, Ps = mean, cov
+                else:
+                    ms, Ps = _combine(mean, dt, a_tab[s - 1], km), _combine(cov, dt, a_tab[s - 1], kP)
+                dm, dP, am, av = self._derivatives(ms, Ps, V, ws, t0, agents)
+                km.append(dm)
+                kP.append(dP)
+                wgt = b_tab[s] / self.substeps
+                acc_hat += wgt * am
+                acc_var += wgt * av
+            mean, cov = _combine(mean, dt, b_tab, km), _combine(cov, dt, b_tab, kP)
         return Prediction(mean, cov, acc_hat, acc_var)
 
     # ------------------------------------------------------------ update
     def update(self, mean: np.ndarray, cov: np.ndarray, y: np.ndarray, R: np.ndarray, *,
                t: float | None = None, agents: Sequence[int] | None = None) -> Update:
-        """The discrete update after eq. (10).
+        """The discrete update after eq. (10) (:func:`noisesel.kernels.linear_update`).
+
+        The measurement (4) is linear, so the sigma-point sums of (10) are
+        exactly ``Py = H P⁻ Hᵀ + R`` and ``Pxy = P⁻ Hᵀ``; they are evaluated
+        in that closed form.  ``tests/test_ukf.py`` checks it against the
+        sigma-point form and against the exact Kalman filter.
 
         Parameters
         ----------
@@ -403,30 +415,14 @@ class CDUKF:
         y (n, p): measurement
         R (n, p): diagonal measurement-noise covariance
         """
-        w = self.weights
-        S, cov = safe_cholesky(cov, t=t, agents=agents, what="prior covariance")
-        dev = sigma_deviations(S, w.c)
-        # Y = H chi with H selecting the first p state components
-        dev_y = dev[..., : self.p]
-        Ybar = mean[:, : self.p] + unscented_mean(dev_y, w.wm)
-        dY = dev_y - (Ybar - mean[:, : self.p])[:, None, :]
-        Py = unscented_cross(dY, dY, w.wc)                      # eq. (10) without R
-        hph = np.diagonal(Py, axis1=1, axis2=2).copy()
-        idx = np.arange(self.p)
-        Py[:, idx, idx] += R
-        Pxy = unscented_cross(dev, dY, w.wc)
-        # K = Pxy Py^-1, Py symmetric: solve Py K^T = Pxy^T
-        try:
-            K = np.swapaxes(np.linalg.solve(Py, np.swapaxes(Pxy, 1, 2)), 1, 2)
-        except np.linalg.LinAlgError:
-            bad = [_agent_label(agents, a) for a in range(Py.shape[0]) if not np.all(np.isfinite(Py[a]))
-                   or np.linalg.matrix_rank(Py[a]) < self.p]
-            raise DivergenceError(f"agent(s) {bad}: innovation covariance is singular"
-                                  + (f" at t={t:.6g} s" if t is not None else "")) from None
-        innovation = y - Ybar
-        correction = np.einsum("nlp,np->nl", K, innovation)
-        post_mean = mean + correction
-        post_cov = cov - K @ Py @ np.swapaxes(K, 1, 2)
-        post_cov = 0.5 * (post_cov + np.swapaxes(post_cov, 1, 2))
-        dcov = np.diagonal(cov, axis1=1, axis2=2) - np.diagonal(post_cov, axis1=1, axis2=2)
-        return Update(post_mean, post_cov, innovation, correction, hph, dcov)
+        mean, cov = _f64(mean), _f64(cov)
+        n, L, p = mean.shape[0], self.L, self.p
+        out = (np.empty((n, L)), np.empty((n, L, L)), np.empty((n, p)), np.empty((n, L)), np.empty((n, p)),
+               np.empty((n, L)))
+        if not np.isfinite(cov.sum()):
+            safe_cholesky(cov, t=t, agents=agents, what="prior covariance")  # raises, naming the agent
+        bad = kernels.linear_update(mean, cov, _f64(y), _shaped(R, (n, p)), *out)
+        if bad >= 0:
+            raise DivergenceError(f"agent {_agent_label(agents, bad)}: innovation covariance is singular"
+                                  + (f" at t={t:.6g} s" if t is not None else ""))
+        return Update(*out)

@@ -7,7 +7,7 @@ import pytest
 from pydantic import ValidationError
 
 from noisesel.base import BuildContext
-from noisesel.control import NTSM, ControlInputs, NTSMConfig, consensus_errors, parse_odd_ratio, spow
+from noisesel.control import NTSM, ControlInputs, NTSMConfig, parse_odd_ratio, spow
 from noisesel.selection import AllNeighborsConfig, NoiseThresholdConfig, noise_threshold_weights
 
 M = 3
@@ -64,6 +64,22 @@ def test_alpha_must_be_odd_ratio_in_1_2(v, ok):
             parse_odd_ratio(v)
 
 
+def consensus_errors(inp, W=None):
+    """Eqs. (18)-(19) written out with loops: the test's reference."""
+    W = inp.weights if W is None else W
+    r, n = W.shape[:2]
+    e, ed, D = (np.zeros((r, M)) for _ in range(3))
+    for i in range(r):
+        for j in range(n):
+            e[i] += W[i, j] * (inp.q[i] - inp.nbr_q[j])
+            ed[i] += W[i, j] * (inp.qd[i] - inp.nbr_qd[j])
+            D[i] += W[i, j]
+        e[i] += inp.b[i] * (inp.q[i] - inp.q0)
+        ed[i] += inp.b[i] * (inp.qd[i] - inp.qd0)
+        D[i] += inp.b[i]
+    return e, ed, D
+
+
 def _inputs(rng, robot, r=4, n=4, b=None, omega=None, adjacency=None):
     A = (1 - np.eye(n)) if adjacency is None else adjacency
     om = rng.uniform(0, 1, size=(r, n, M)) if omega is None else omega
@@ -77,15 +93,13 @@ def _inputs(rng, robot, r=4, n=4, b=None, omega=None, adjacency=None):
 
 
 # ---------------------------------------------------------------- the law
-def test_consensus_errors_are_eqs_18_19(rng, omni_model):
+def test_kernel_errors_are_eqs_18_19(rng, omni_model):
+    ctl = NTSM(omni_model, alpha=np.full(4, 1.4), beta=np.full(4, 1.0), kappa=np.full(4, 8.0))
     inp = _inputs(rng, omni_model)
-    e, ed, D = consensus_errors(inp)
-    for i in range(4):
-        ref = sum(inp.weights[i, j] * (inp.q[i] - inp.nbr_q[j]) for j in range(4)) + inp.b[i] * (inp.q[i] - inp.q0)
-        refd = sum(inp.weights[i, j] * (inp.qd[i] - inp.nbr_qd[j]) for j in range(4)) + inp.b[i] * (
-            inp.qd[i] - inp.qd0)
-        assert np.allclose(e[i], ref) and np.allclose(ed[i], refd)
-        assert np.allclose(D[i], inp.weights[i].sum(0) + inp.b[i])
+    _, diag = ctl.desired_acceleration(inp)
+    e, ed, _ = consensus_errors(inp)
+    assert np.allclose(diag["e"], e, rtol=1e-13, atol=1e-14) and np.allclose(diag["ed"], ed, rtol=1e-13, atol=1e-14)
+    assert np.allclose(diag["s"], e + spow(ed, 1.4))
 
 
 @pytest.mark.parametrize("bae", ["std", "variance", "zero"])
@@ -98,7 +112,7 @@ def test_closed_loop_error_dynamics_equal_eq22(rng, omni_model, bae):
         qdd = omni_model.forward_dynamics(inp.q, inp.qd, tau)  # the plant's response, eq. (1)
         e, ed, D = consensus_errors(inp)
         lhs = D * qdd - np.einsum("rnk,nk->rk", inp.weights, inp.nbr_qdd) - inp.b[:, None] * inp.qdd0
-        rhs = -spow(ed, 2 - 1.4) / 1.4 - (diag["bae"] + 8.0) * np.sign(diag["s"])
+        rhs = -spow(ed, 2 - 1.4) / 1.4 - (diag["bae"][:, None] + 8.0) * np.sign(diag["s"])
         assert np.allclose(lhs, rhs, rtol=1e-9, atol=1e-9)
 
 
@@ -106,7 +120,9 @@ def test_printed_order_of_eq21_breaks_eq22(rng, omni_model):
     """Erratum E4: D⁻¹ M (as printed) instead of M D⁻¹ does not give (22)."""
     ctl = NTSM(omni_model, alpha=np.full(4, 1.4), beta=np.full(4, 1.0), kappa=np.full(4, 8.0))
     inp = _inputs(rng, omni_model)
-    u, D, _ = ctl.reference_acceleration(inp)
+    acc, _ = ctl.desired_acceleration(inp)
+    D = consensus_errors(inp)[2]
+    u = D * acc
     Mq = omni_model.mass_matrix(inp.q)
     tau_printed = omni_model.nonlinear_effects(inp.q, inp.qd) + np.einsum("rij,rj->ri", Mq, u) / D
     qdd = omni_model.forward_dynamics(inp.q, inp.qd, tau_printed)
@@ -130,8 +146,8 @@ def test_no_selected_neighbour_and_no_leader(rng, omni_model):
     coast = NTSM(omni_model, alpha=np.full(4, 1.4), beta=np.ones(4), kappa=np.full(4, 8.0), no_reference="coast")
     tau_c, _ = coast.torque(inp)
     qdd = omni_model.forward_dynamics(inp.q, inp.qd, tau_c)
-    u, D, _ = coast.reference_acceleration(inp)
-    assert u[1, 0] == 0.0 and np.isclose(qdd[1, 0], 0.0, atol=1e-9)  # joint 1 of agent 2 coasts
+    assert np.isclose(qdd[1, 0], 0.0, atol=1e-9)  # joint 1 of agent 2 coasts: tau = C qd + g there
+    assert np.all(np.isfinite(tau_c))
 
 
 def _replace(inp, **kw):
@@ -149,15 +165,28 @@ def test_boundary_layer_saturates(rng, omni_model):
 def test_bae_uses_own_acceleration_std(rng, omni_model):
     inp = _inputs(rng, omni_model)
     ctl = NTSM(omni_model, alpha=np.full(4, 1.4), beta=np.ones(4), kappa=np.full(4, 8.0), bae="std", bae_scale=3.0)
-    _, _, diag = ctl.reference_acceleration(inp)
+    _, diag = ctl.desired_acceleration(inp)
     W = inp.weights.sum(axis=1)
-    assert np.allclose(diag["bae"][:, 0], 3.0 * (W * np.sqrt(inp.qdd_var)).sum(axis=1))
+    assert np.allclose(diag["bae"], 3.0 * (W * np.sqrt(inp.qdd_var)).sum(axis=1))
+    var = NTSM(omni_model, alpha=np.full(4, 1.4), beta=np.ones(4), kappa=np.full(4, 8.0), bae="variance")
+    assert np.allclose(var.desired_acceleration(inp)[1]["bae"], (W * inp.qdd_var).sum(axis=1))
+
+
+def test_boundary_layer_changes_the_law(rng, omni_model):
+    inp = _inputs(rng, omni_model)
+    base = NTSM(omni_model, alpha=np.full(4, 1.4), beta=np.ones(4), kappa=np.full(4, 8.0))
+    soft = NTSM(omni_model, alpha=np.full(4, 1.4), beta=np.ones(4), kappa=np.full(4, 8.0), boundary_layer=1e6)
+    a0, d = base.desired_acceleration(inp)
+    a1, _ = soft.desired_acceleration(inp)
+    D = consensus_errors(inp)[2]
+    # with a huge layer, sat(s/φ) ~ 0: the switching term (B + κ) sgn(s) / D disappears
+    assert np.allclose(a0 - a1, -(d["bae"][:, None] + 8.0) * np.sign(d["s"]) / D, rtol=1e-5, atol=1e-5)
 
 
 def test_ntsm_config_per_agent_gains(omni_model):
     cfg = NTSMConfig(alpha=["7/5", "9/7", [5, 3], 1.4], beta=[1, 2, 3, 4], kappa=8)
     ctl = cfg.build(BuildContext(omni_model, 4, 1e-3, receivers=[2]))
-    assert np.allclose(ctl.alpha[:, 0], [5 / 3]) and np.allclose(ctl.beta[:, 0], [3]) and ctl.kappa[0, 0] == 8
+    assert np.allclose(ctl.alpha, [5 / 3]) and np.allclose(ctl.beta, [3]) and ctl.kappa[0] == 8
     with pytest.raises(ValidationError, match="odd"):
         NTSMConfig(alpha="6/5")
     with pytest.raises(ValidationError, match="positive"):

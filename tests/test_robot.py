@@ -282,3 +282,11 @@ def test_forward_dynamics_does_not_depend_on_batching(omni_model, rng):
     small = omni_model.forward_dynamics(q[:3], v[:3], tau[:3])
     single = omni_model.forward_dynamics(q[:1], v[:1], tau[:1])
     assert np.array_equal(big[:3], small) and np.array_equal(big[:1], single)
+
+
+def test_inverse_dynamics_is_m_a_plus_nle(any_robot, rng):
+    q, v, a = _states(any_robot, rng, 40)
+    tau = any_robot.inverse_dynamics(q, v, a)
+    ref = np.einsum("bij,bj->bi", any_robot.mass_matrix(q), a) + any_robot.nonlinear_effects(q, v)
+    assert np.allclose(tau, ref, rtol=1e-10, atol=1e-10 * max(1.0, np.abs(ref).max()))
+    assert np.allclose(any_robot.forward_dynamics(q, v, tau), a, rtol=1e-7, atol=1e-7)

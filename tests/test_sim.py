@@ -78,6 +78,7 @@ def test_decimation(paper):
     assert len(r.t) == 11 and np.allclose(np.diff(r.t), 0.01)
 
 
+@pytest.mark.filterwarnings("ignore::noisesel.errors.NumericalWarning")
 def test_divergence_names_agent_joint_and_time(paper):
     cfg = _short(paper.variant("with-selection"), 0.5, **{"controller.kappa": 1e308,
                                                            "noise.schedule": [{"t": 0.0, "R": 0.0}]})

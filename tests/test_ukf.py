@@ -11,13 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from noisesel.errors import DivergenceError, NumericalWarning
-from noisesel.ukf import (
-    CDUKF,
-    literal_weight_matrix,
-    safe_cholesky,
-    sigma_deviations,
-    unscented_weights,
-)
+from noisesel.ukf import CDUKF, literal_weight_matrix, safe_cholesky, unscented_weights
+
+from .ukf_reference import sigma_deviations, sigma_point_update
 
 M = 3
 L = 2 * M
@@ -139,6 +135,20 @@ def test_cd_ukf_equals_exact_discrete_kalman_filter(linear, measure):
         assert np.allclose(upd.cov[0], Pk, rtol=1e-9, atol=1e-11)
         assert np.allclose(upd.hph[0], np.diag(H @ pred.cov[0] @ H.T), rtol=1e-9)
         mean, P = upd.mean, upd.cov
+
+
+def test_closed_form_update_equals_sigma_point_sums(rng):
+    """The update evaluates eq. (10)'s sums in closed form; they equal the sigma-point sums."""
+    ukf = CDUKF(lambda q, v, t: q, M, mu=1e-3)
+    n = 4
+    mean = rng.normal(size=(n, L))
+    P = _spd(rng, n)
+    y = rng.normal(size=(n, L))
+    R = rng.uniform(0.01, 0.1, size=(n, L))
+    upd = ukf.update(mean, P, y, R)
+    m_ref, P_ref = sigma_point_update(mean, P, y, R, ukf.weights, L)
+    assert np.allclose(upd.mean, m_ref, rtol=1e-9, atol=1e-12)
+    assert np.allclose(upd.cov, P_ref, rtol=1e-9, atol=1e-12)
 
 
 # ---------------------------------------------------------------- the Omni

@@ -1,0 +1,346 @@
+"""Compiled numerical kernels of the hot path (numba), batched over agents.
+
+Everything here is a pure function of numpy arrays that writes into
+caller-provided output buffers.  Pinocchio's batched ABA and RNEA run between
+the kernels; nothing else in a simulation step loops in Python over agents or
+sigma points.
+
+Shapes: ``n`` agents, ``m`` joints, ``L = 2m`` states, ``N = 2L + 1`` sigma points.
+
+Why a closed form for part of the unscented transform
+------------------------------------------------------
+The process model is ``f(q, q̇) = [q̇; a(q, q̇, τ)]``.  Its first block is
+linear, and the unscented transform of a linear map is exact: the sigma
+points give ``E[q̇] = m_q̇`` and ``Cov(X, q̇) = P[:, m:]`` exactly.  Only the
+acceleration block ``a`` needs the sigma points.  With symmetric sigma points
+``m ± c S_j`` and ``w_i = 1/(2c²)`` for ``i ≥ 1``, the mean-centred sums of
+eqs. (8)-(9) become
+
+    ā      = a_0 + w Σ_j (a_+j + a_−j − 2 a_0)
+    Cov(X, a) = (1 / 2c) Σ_j S_j (a_+j − a_−j)ᵀ,
+
+where the -1e6 weight of the central point never multiplies anything
+(``docs/theory.md``).  The same holds for the linear measurement (4): the
+sums of (10) are exactly ``H P Hᵀ`` and ``P Hᵀ``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["sigma_inputs", "accel_moments", "linear_update", "ntsm_law"]
+
+_OPTS = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
+
+
+@njit(**_OPTS)
+def sigma_inputs(mean, cov, c, S, Q, V):
+    """Cholesky factors and the sigma points' positions and velocities.
+
+    Parameters
+    ----------
+    mean : (n, L); cov : (n, L, L); c : spread √(L + λ)
+
+    Outputs (written)
+    -----------------
+    S : (n, L, L) lower Cholesky factors of ``cov``
+    Q, V : (n, N, m) positions and velocities of ``mean + c [0, S, −S]``
+
+    Returns
+    -------
+    -1 if every factorisation succeeded and is finite, else the index of the
+    first agent that failed (the caller repairs it and calls again).
+    """
+    n, L = mean.shape
+    m = L // 2
+    for a in range(n):
+        P = cov[a]
+        ok = True
+        for i in range(L):
+            for j in range(L):
+                if not np.isfinite(P[i, j]):
+                    ok = False
+        if not ok:
+            return a
+        try:
+            Sa = np.linalg.cholesky(P)
+        except Exception:  # numba raises LinAlgError for a matrix that is not positive definite
+            return a
+        S[a] = Sa
+        for k in range(m):
+            Q[a, 0, k] = mean[a, k]
+            V[a, 0, k] = mean[a, m + k]
+        for j in range(L):
+            for k in range(m):
+                dq = c * Sa[k, j]
+                dv = c * Sa[m + k, j]
+                Q[a, 1 + j, k] = mean[a, k] + dq
+                Q[a, 1 + L + j, k] = mean[a, k] - dq
+                V[a, 1 + j, k] = mean[a, m + k] + dv
+                V[a, 1 + L + j, k] = mean[a, m + k] - dv
+    return -1
+
+
+@njit(**_OPTS)
+def accel_moments(mean, cov, S, A, c, w, wc0, Vdiag, dm, dP, acc_mean, acc_var):
+    """Right-hand sides of eqs. (8)-(9) from the sigma points' accelerations.
+
+    Parameters
+    ----------
+    mean : (n, L); cov : (n, L, L); S : (n, L, L) its Cholesky factors
+    A : (n, N, m) accelerations of the sigma points (row 0 central, then +S_j, then −S_j)
+    c : spread; w : weight of a non-central point, 1/(2c²); wc0 : central covariance weight
+    Vdiag : (n, L) diagonal process-noise density
+
+    Outputs (written)
+    -----------------
+    dm : (n, L) dX̄/dt;  dP : (n, L, L) dP/dt
+    acc_mean, acc_var : (n, m) unscented mean and variance of the acceleration
+    """
+    n, L = mean.shape
+    m = L // 2
+    inv2c = 0.5 / c
+    cross = np.empty((L, L))
+    for a in range(n):
+        for k in range(m):
+            a0 = A[a, 0, k]
+            s = 0.0
+            for j in range(L):
+                s += (A[a, 1 + j, k] - a0) + (A[a, 1 + L + j, k] - a0)
+            abar = a0 + w * s
+            acc_mean[a, k] = abar
+            d0 = a0 - abar
+            v = wc0 * d0 * d0
+            for j in range(L):
+                dp = A[a, 1 + j, k] - abar
+                dn = A[a, 1 + L + j, k] - abar
+                v += w * (dp * dp + dn * dn)
+            acc_var[a, k] = v if v > 0.0 else 0.0
+            dm[a, k] = mean[a, m + k]
+            dm[a, m + k] = abar
+        for l in range(L):
+            for k in range(m):
+                cross[l, k] = cov[a, l, m + k]
+                s = 0.0
+                for j in range(L):
+                    s += S[a, l, j] * (A[a, 1 + j, k] - A[a, 1 + L + j, k])
+                cross[l, m + k] = inv2c * s
+        for i in range(L):
+            for j in range(L):
+                dP[a, i, j] = cross[i, j] + cross[j, i]
+            dP[a, i, i] += Vdiag[a, i]
+
+
+@njit(**_OPTS)
+def linear_update(mean, cov, y, R, post_mean, post_cov, innovation, correction, hph, dcov):
+    """The discrete update after eq. (10) for ``Y = H X + r``, ``H`` = the first ``p`` states.
+
+    Parameters
+    ----------
+    mean (n, L), cov (n, L, L): prior; y (n, p): measurement; R (n, p): diagonal noise
+
+    Outputs (written)
+    -----------------
+    post_mean (n, L), post_cov (n, L, L): posterior
+    innovation (n, p): ``Y − Ŷ⁻`` (eq. 14);  correction (n, L): ``K ν`` (eq. 13)
+    hph (n, p): ``diag(H P⁻ Hᵀ)``;  dcov (n, L): ``diag(P⁻ − P⁺)``
+
+    Returns
+    -------
+    -1, or the index of the first agent whose innovation covariance is singular.
+    """
+    n, L = mean.shape
+    p = y.shape[1]
+    for a in range(n):
+        Py = cov[a, :p, :p].copy()
+        for i in range(p):
+            Py[i, i] += R[a, i]
+            hph[a, i] = cov[a, i, i]
+        Pxy = cov[a, :, :p]
+        try:
+            Kt = np.linalg.solve(Py, np.ascontiguousarray(Pxy.T))  # Py Kᵀ = Pxyᵀ
+        except Exception:
+            return a
+        for i in range(p):
+            innovation[a, i] = y[a, i] - mean[a, i]
+        for l in range(L):
+            s = 0.0
+            for i in range(p):
+                s += Kt[i, l] * innovation[a, i]
+            correction[a, l] = s
+            post_mean[a, l] = mean[a, l] + s
+        # P+ = P- - K Py Kᵀ = P- - K Pxyᵀ  (since K Py = Pxy)
+        for i in range(L):
+            for j in range(i, L):
+                s = 0.0
+                for k in range(p):
+                    s += Kt[k, i] * Pxy[j, k]
+                s2 = 0.0
+                for k in range(p):
+                    s2 += Kt[k, j] * Pxy[i, k]
+                v = cov[a, i, j] - 0.5 * (s + s2)
+                post_cov[a, i, j] = v
+                post_cov[a, j, i] = v
+        for l in range(L):
+            dcov[a, l] = cov[a, l, l] - post_cov[a, l, l]
+    return -1
+
+
+@njit(**_OPTS)
+def _spow(x, e):
+    if x > 0.0:
+        return x**e
+    if x < 0.0:
+        return -((-x) ** e)
+    return 0.0
+
+
+@njit(**_OPTS)
+def ntsm_law(q, qd, qdd_var, nbr_q, nbr_qd, nbr_qdd, W, adjacency, b, q0, qd0, qdd0, alpha, beta, kappa,
+             bae_mode, bae_scale, phi, fallback_all, ff_gain, acc, e_out, ed_out, s_out, bae_out):
+    """Eqs. (18)-(20) and the braces of (21), divided by D (erratum E4), for r receivers.
+
+    Parameters
+    ----------
+    q, qd, qdd_var : (r, m) own signals and own predicted acceleration variance
+    nbr_q, nbr_qd, nbr_qdd : (n, m) every sender's message
+    W : (r, n, m) ``a_ij Ω_ij``; adjacency : (r, n); b : (r,)
+    q0, qd0, qdd0 : (m,) leader; alpha, beta, kappa : (r,)
+    bae_mode : 0 zero, 1 std, 2 variance; bae_scale; phi : boundary layer (0 = sgn)
+    fallback_all : on a joint with D = 0, use the unweighted neighbours (else coast)
+    ff_gain : 1 to feed the neighbours' estimated accelerations forward (eq. 21), 0 to drop them
+
+    Outputs (written)
+    -----------------
+    acc : (r, m) the acceleration D⁻¹ u that τ = RNEA(q, q̇, acc) realises
+    e_out, ed_out, s_out : (r, m); bae_out : (r,)
+    """
+    r, m = q.shape
+    n = nbr_q.shape[0]
+    for i in range(r):
+        Dk = np.zeros(m)
+        ek = np.zeros(m)
+        edk = np.zeros(m)
+        ffk = np.zeros(m)
+        nbk = np.zeros(m)
+        dead = np.zeros(m, dtype=np.bool_)
+        for k in range(m):
+            d = 0.0
+            e = 0.0
+            ed = 0.0
+            ff = 0.0
+            for j in range(n):
+                wij = W[i, j, k]
+                d += wij
+                e -= wij * nbr_q[j, k]
+                ed -= wij * nbr_qd[j, k]
+                ff += wij * nbr_qdd[j, k]
+            if d <= 0.0 and b[i] <= 0.0 and fallback_all:
+                for j in range(n):
+                    wij = adjacency[i, j]
+                    d += wij
+                    e -= wij * nbr_q[j, k]
+                    ed -= wij * nbr_qd[j, k]
+                    ff += wij * nbr_qdd[j, k]
+            nb = d  # Σ_j w_ij on this joint
+            d += b[i]
+            ek[k] = d * q[i, k] + e - b[i] * q0[k]              # eq. (18)
+            edk[k] = d * qd[i, k] + ed - b[i] * qd0[k]          # eq. (19)
+            ffk[k] = ff_gain * ff + b[i] * qdd0[k]
+            Dk[k] = d
+            dead[k] = d <= 0.0
+            nbk[k] = nb
+        # B^ae = scale * Σ_k (Σ_j w_ij,k) σ_k (or σ_k² as printed), own variance as proxy
+        bae = 0.0
+        for k in range(m):
+            if not dead[k]:
+                if bae_mode == 1:
+                    bae += nbk[k] * np.sqrt(qdd_var[i, k])
+                elif bae_mode == 2:
+                    bae += nbk[k] * qdd_var[i, k]
+        bae_out[i] = bae_scale * bae
+        for k in range(m):
+            s = ek[k] + beta[i] * _spow(edk[k], alpha[i])                          # eq. (20)
+            if phi > 0.0:
+                sw = min(1.0, max(-1.0, s / phi))
+            else:
+                sw = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
+            u = -_spow(edk[k], 2.0 - alpha[i]) / (alpha[i] * beta[i]) + ffk[k] - (bae_out[i] + kappa[i]) * sw
+            acc[i, k] = 0.0 if dead[k] else u / Dk[k]
+            e_out[i, k] = ek[k]
+            ed_out[i, k] = edk[k]
+            s_out[i, k] = s
+
+
+@njit(**_OPTS)
+def rk_combine(q, v, KQ, KV, coeffs, nstages, dt, out_q, out_v):
+    """``out = y + dt Σ_s coeffs[s] K[s]`` for the first ``nstages`` stages, for q and v at once.
+
+    q, v, out_q, out_v : (n, m); KQ, KV : (S, n, m) stage derivatives; coeffs : (S,)
+    """
+    n, m = q.shape
+    for i in range(n):
+        for k in range(m):
+            sq = 0.0
+            sv = 0.0
+            for s in range(nstages):
+                c = coeffs[s]
+                if c != 0.0:
+                    sq += c * KQ[s, i, k]
+                    sv += c * KV[s, i, k]
+            out_q[i, k] = q[i, k] + dt * sq
+            out_v[i, k] = v[i, k] + dt * sv
+
+
+@njit(**_OPTS)
+def iw_step(memory, lam, shape, scale, bias, ring, ring_bias, head, filled, sample, bias_in, prior_scale):
+    """Eqs. (11)-(12) on the diagonal for one sample per agent; returns the new ``(head, filled)``.
+
+    memory : 0 cumulative, 1 window (ring buffers used), 2 forgetting with factor ``lam``.
+    shape (n,), scale (n, d), bias (n, d) are updated in place; ring, ring_bias (N, n, d).
+    """
+    n, d = sample.shape
+    if memory == 0:
+        for a in range(n):
+            shape[a] += 1.0
+            for k in range(d):
+                scale[a, k] += sample[a, k] * sample[a, k]
+                bias[a, k] += bias_in[a, k]
+        return head, filled
+    if memory == 2:
+        for a in range(n):
+            shape[a] = lam * shape[a] + 1.0
+            for k in range(d):
+                scale[a, k] = lam * scale[a, k] + sample[a, k] * sample[a, k]
+                bias[a, k] = lam * bias[a, k] + bias_in[a, k]
+        return head, filled
+    N = ring.shape[0]
+    full = filled == N
+    for a in range(n):
+        if not full:
+            shape[a] += 1.0
+        for k in range(d):
+            sq = sample[a, k] * sample[a, k]
+            if full:
+                scale[a, k] -= ring[head, a, k]
+                bias[a, k] -= ring_bias[head, a, k]
+            ring[head, a, k] = sq
+            ring_bias[head, a, k] = bias_in[a, k]
+            scale[a, k] += sq
+            bias[a, k] += bias_in[a, k]
+    if not full:
+        filled += 1
+    head = (head + 1) % N
+    if head == 0:
+        # re-sum exactly once per lap, so that add/subtract rounding cannot drift
+        for a in range(n):
+            for k in range(d):
+                s = prior_scale[a, k]
+                b = 0.0
+                for j in range(N):
+                    s += ring[j, a, k]
+                    b += ring_bias[j, a, k]
+                scale[a, k] = s
+                bias[a, k] = b
+    return head, filled

@@ -1,0 +1,22 @@
+"""The benchmark harness runs end to end (its numbers are reported, never asserted)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from noisesel.cli import app
+
+
+@pytest.mark.slow
+def test_bench_quick_writes_every_section(tmp_path):
+    out = tmp_path / "bench.json"
+    res = CliRunner().invoke(app, ["bench", "--quick", "--json", str(out)])
+    assert res.exit_code == 0, res.output
+    data = json.loads(out.read_text())
+    for key in ("aba", "paper", "components", "scaling", "robots", "memory"):
+        assert data[key], key
+    assert {r["integrator"] for r in data["paper"]} == {"rk4", "heun", "euler"}
+    assert all(r["rtf"] > 0 for r in data["paper"])
