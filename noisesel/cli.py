@@ -270,20 +270,44 @@ def sweep(
 @app.command()
 @_user_errors
 def validate(config: Path = typer.Argument(..., help="Scenario TOML.")) -> None:
-    """Check a config without running it."""
-    _not_implemented("noisesel validate")
+    """Check a config without running it: every problem with its TOML path; exit 0 or 2."""
+    from .config import load_config
+
+    cfg = load_config(config)
+    names = cfg.variant_names()
+    extra = f" with variants {', '.join(names)}" if names else ""
+    console.print(f"[green]ok[/]: {config} ({len(cfg.graph.leader)} followers{extra})")
 
 
 @app.command()
 def schema() -> None:
-    """Print the JSON Schema of the config."""
-    _not_implemented("noisesel schema")
+    """Print the JSON Schema of the config (for editor completion; see docs/config.md)."""
+    import json
+
+    from .config import config_model
+
+    sys.stdout.write(json.dumps(config_model().model_json_schema(), indent=2) + "\n")
 
 
 @app.command()
 def robots() -> None:
-    """List the example-robot-data robots that can be named in a config."""
-    _not_implemented("noisesel robots")
+    """List the example-robot-data robots that can be named in a config, with their DOF."""
+    from .robot import example_robot_table
+
+    with console.status("reading example-robot-data..."):
+        rows = example_robot_table()
+    if not rows:
+        err_console.print("no example-robot-data installation found (pip install example-robot-data)")
+        raise typer.Exit(code=1)
+    table = Table(title="robot = {name = \"...\"} accepts these names")
+    table.add_column("name", no_wrap=True)
+    table.add_column("DOF", justify="right")
+    table.add_column("joints")
+    table.add_column("note")
+    for r in rows:
+        table.add_row(r["name"], "" if r["dof"] is None else str(r["dof"]),
+                      ", ".join(r["joints"][:8]) + (" ..." if len(r["joints"]) > 8 else ""), r["note"])
+    console.print(table)
 
 
 @app.command("export-fmu")

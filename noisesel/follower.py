@@ -126,15 +126,15 @@ class FollowerController:
         return FollowerState(est, state.omega, state.k + 1, state.tau, y, state.diagnostics)
 
     def _own(self, state: FollowerState, signal: Signal) -> tuple[np.ndarray, np.ndarray]:
+        """Own q and q̇ (contiguous copies, shape (r, m))."""
         m = self.ctx.m
-        if signal == "measurement":
-            return state.y[:, :m], state.y[:, m : 2 * m]
-        return state.est.mean[:, :m], state.est.mean[:, m:]
+        src = state.y if signal == "measurement" else state.est.mean
+        return np.ascontiguousarray(src[:, :m]), np.ascontiguousarray(src[:, m : 2 * m])
 
     def message(self, state: FollowerState) -> Message:
         """What the receivers transmit at the current instant (step 2), shape ``(r, m)`` each."""
         q, qd = self._own(state, self.transmit)
-        return Message(q.copy(), qd.copy(), state.est.qdd_hat.copy(), self.estimator.noise_level(state.est).copy())
+        return Message(q, qd, state.est.qdd_hat.copy(), self.estimator.noise_level(state.est).copy())
 
     def act(self, state: FollowerState, inbox: Message, adjacency: np.ndarray, b: np.ndarray,
             leader: tuple[np.ndarray, np.ndarray, np.ndarray], t: float) -> tuple[FollowerState, np.ndarray]:

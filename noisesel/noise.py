@@ -147,4 +147,6 @@ class InverseWishart:
     def estimate(self, state: IWState) -> np.ndarray:
         """The mode of the posterior, eq. (15): ``Diag(Φ) / (ε + 1 + p)``, shape ``(n, d)``."""
         num = state.scale - state.bias if self.bias_correction else state.scale
-        return np.maximum(num / (state.shape + 1.0 + self.p)[:, None], self.floor)
+        out = np.empty(num.shape)  # C order: a broadcast ufunc may otherwise choose another layout
+        np.divide(num, (state.shape + 1.0 + self.p)[:, None], out=out)
+        return np.maximum(out, self.floor, out=out)

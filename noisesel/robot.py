@@ -30,7 +30,7 @@ import pinocchio as pin
 
 from .errors import ConfigError, Problem
 
-__all__ = ["RobotModel", "example_robots", "find_example_robot"]
+__all__ = ["RobotModel", "example_robots", "example_robot_table", "find_example_robot"]
 
 #: Short names, as the historical example-robot-data loader spelled them,
 #: for URDF files whose stem is not the name users type.
@@ -105,6 +105,31 @@ def example_robots() -> dict[str, Path]:
         if stem in found:
             found.setdefault(alias, found[stem])
     return dict(sorted(found.items()))
+
+
+def example_robot_table() -> list[dict]:
+    """Name, DOF and joints of every example-robot-data robot, as noisesel would load it.
+
+    A robot with joints that noisesel does not support (continuous or
+    multi-DOF joints) is listed with a note instead of a DOF.
+    """
+    rows = []
+    seen: dict[Path, str] = {}
+    for name, path in example_robots().items():
+        alias_of = seen.get(path)
+        seen.setdefault(path, name)
+        try:
+            model = pin.buildModelFromUrdf(str(path))
+        except Exception as exc:  # pragma: no cover - depends on the installed data
+            rows.append({"name": name, "dof": None, "joints": [], "note": f"cannot load: {exc}"})
+            continue
+        joints = [model.names[j] for j in range(1, model.njoints)]
+        bad = [model.names[j] for j in range(1, model.njoints) if model.joints[j].nq != 1 or model.joints[j].nv != 1]
+        note = f"same file as {alias_of!r}" if alias_of else ""
+        if bad:
+            note = (note + "; " if note else "") + f"unsupported joints: {', '.join(bad[:3])}"
+        rows.append({"name": name, "dof": None if bad else int(model.nv), "joints": joints, "note": note})
+    return rows
 
 
 def find_example_robot(name: str) -> Path:
