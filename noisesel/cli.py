@@ -186,7 +186,7 @@ def run(
     cfg = _load_with_overrides(config, sets, seed)
     for v in variant:
         cfg.variant(v)  # unknown names fail now, before any work
-    out_dir = out or (Path(cfg.output.dir) if cfg.output.dir else Path("results") / cfg.name)
+    out_dir = out or (cfg.base_dir / cfg.output.dir if cfg.output.dir else Path("results") / cfg.name)
     try:
         results = _run_with_progress(cfg, list(variant) or None)
         with console.status("writing results and figures..."):
@@ -201,6 +201,12 @@ def run(
     console.print(_headline(summary))
     for name, v in summary.variants.items():
         console.print(f"{name}: wall {v.wall_time_s:.1f} s, real-time factor {v.real_time_factor:.2f}")
+        over = [(a + 1, summary.joints[j], v.torque_max[a][j]) for a, row in enumerate(v.effort_exceeded)
+                for j, x in enumerate(row) if x]
+        if over:
+            listed = ", ".join(f"agent {a} {jn} ({tm:.3g} N m)" for a, jn, tm in over[:6])
+            console.print(f"[yellow]warning:[/] {name}: torque beyond the URDF effort limit: {listed}"
+                          + (" ..." if len(over) > 6 else ""))
     console.print(f"results: [bold]{out_dir}[/]")
 
 

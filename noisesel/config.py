@@ -160,7 +160,8 @@ class SimulationSection(Section):
 class OutputSection(Section):
     """What a run writes."""
 
-    dir: Optional[str] = Field(None, description="results folder (default results/<config name>)")
+    dir: Optional[str] = Field(None, description="results folder, relative to the config's folder and inside it "
+                               "(default: results/<config name> in the working directory)")
     decimation: PositiveInt = Field(1, description="store every k-th sensor sample")
     figures: bool = Field(True, description="write the PNG figures")
 
@@ -625,6 +626,12 @@ def check_config(cfg: _ConfigBase) -> list[Problem]:
                     problems.append(Problem("controller.alpha", f"needs 1 or {n} values; got {a.size}"))
             except ValueError as exc:
                 problems.append(Problem("controller.alpha", str(exc)))
+    # output.dir: a shared config must not write outside its own folder
+    if cfg.output.dir is not None:
+        d = Path(cfg.output.dir)
+        if d.is_absolute() or ".." in d.parts:
+            problems.append(Problem("output.dir", f"{cfg.output.dir!r} leaves the config's folder; a config may "
+                                    "only name a folder inside its own (use --out to write elsewhere)"))
     # variants: each must validate on its own
     for name in cfg.variant_names():
         try:
@@ -645,11 +652,12 @@ def load_robot(cfg: _ConfigBase):
     if r.urdf is not None:
         p = Path(r.urdf)
         if not p.is_absolute():
-            p = cfg.base_dir / p
+            p = (cfg.base_dir / p).resolve()
         try:
             return RobotModel.from_urdf(p, **kw)
         except ConfigError as exc:
-            raise ConfigError([Problem(f"robot.urdf ({pr.where})" if pr.where else "robot.urdf", pr.message)
+            raise ConfigError([Problem(pr.where if pr.where.startswith("robot.") else
+                                       (f"robot.urdf ({pr.where})" if pr.where else "robot.urdf"), pr.message)
                                for pr in exc.problems]) from None
     return RobotModel.from_example(r.name, **kw)
 
