@@ -318,16 +318,81 @@ def robots() -> None:
 
 @app.command("export-fmu")
 @_user_errors
-def export_fmu(config: Path = typer.Argument(..., help="Scenario TOML.")) -> None:
+def export_fmu(
+    config: Path = typer.Argument(..., help="Scenario TOML."),
+    agent: int = typer.Option(..., "--agent", help="Follower (1-based) whose controller the FMU holds."),
+    out: Optional[Path] = typer.Option(None, "--out", help="FMU file or folder (default: noisesel_follower<I>.fmu "
+                                       "in the working directory)."),
+    variant: Optional[str] = typer.Option(None, "--variant", help="Export this variant of the scenario."),
+    sets: list[str] = typer.Option([], "--set", help="Override a config value: key=value (repeatable)."),
+) -> None:
     """Export one follower's controller as an FMI 2.0 co-simulation FMU."""
-    _not_implemented("noisesel export-fmu")
+    from fmpy.validation import validate_fmu
+
+    from .fmu_export import export_fmu as build
+
+    cfg = _load_with_overrides(config, sets, None)
+    if variant is not None:
+        cfg = cfg.variant(variant)
+    elif cfg.variant_names():
+        cfg = cfg.variant(cfg.variant_names()[0])
+    with console.status(f"building the FMU of follower {agent}..."):
+        path = build(cfg, agent, out or Path.cwd())
+        problems = validate_fmu(str(path))
+    if problems:
+        err_console.print("[bold red]the FMU does not validate:[/]\n" + "\n".join(problems))
+        raise typer.Exit(code=1)
+    console.print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB), validated with fmpy")
 
 
 @app.command()
 @_user_errors
-def cosim(config: Path = typer.Argument(..., help="Scenario TOML.")) -> None:
-    """Co-simulate the controller FMUs with fmpy."""
-    _not_implemented("noisesel cosim")
+def cosim(
+    config: Path = typer.Argument(..., help="Scenario TOML."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Results folder (default results/<config name>-cosim)."),
+    fmu_dir: Optional[Path] = typer.Option(None, "--fmu-dir", help="Use the FMUs in this folder "
+                                           "(noisesel_follower<I>.fmu) instead of exporting them."),
+    seed: Optional[int] = typer.Option(None, "--seed", help="Override simulation.seed."),
+    sets: list[str] = typer.Option([], "--set", help="Override a config value: key=value (repeatable)."),
+    variant: list[str] = typer.Option([], "--variant", help="Run only this variant (repeatable)."),
+    figures: bool = typer.Option(True, "--figures/--no-figures", help="Write the PNG figures."),
+) -> None:
+    """Co-simulate the follower-controller FMUs with fmpy; writes the same artefacts as `run`."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from .cosim import cosimulate
+    from .errors import DivergenceError
+    from .report import write_results
+
+    cfg = _load_with_overrides(config, sets, seed)
+    for v in variant:
+        cfg.variant(v)
+    out_dir = out or Path("results") / f"{cfg.name}-cosim"
+    T = cfg.simulation.duration
+    try:
+        with Progress(TextColumn("[bold]{task.description:>20}"), BarColumn(), TextColumn("{task.fields[info]}"),
+                      TimeElapsedColumn(), console=console) as bar:
+            tasks: dict = {}
+
+            def report(name, ts, tw):
+                if name not in tasks:
+                    tasks[name] = bar.add_task(name, total=T, info="")
+                bar.update(tasks[name], completed=ts, info=f"t = {ts:6.2f} / {T:g} s   RTF {ts / max(tw, 1e-9):5.2f}")
+
+            results = cosimulate(cfg, variants=list(variant) or None, fmu_dir=fmu_dir, progress=report)
+        with console.status("writing results and figures..."):
+            summary = write_results(results, out_dir, config_text=cfg.to_toml(relative_to=out_dir),
+                                    config_path=str(config), figures=figures and cfg.output.figures)
+    except KeyboardInterrupt:
+        err_console.print("[bold red]interrupted:[/] no results were written")
+        raise typer.Exit(code=130) from None
+    except DivergenceError as exc:
+        err_console.print(f"[bold red]diverged:[/] {exc}; no results were written")
+        raise typer.Exit(code=1) from None
+    console.print(_headline(summary))
+    for name, v in summary.variants.items():
+        console.print(f"{name}: wall {v.wall_time_s:.1f} s, real-time factor {v.real_time_factor:.2f} (co-simulation)")
+    console.print(f"results: [bold]{out_dir}[/]")
 
 
 @app.command()

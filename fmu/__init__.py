@@ -1,0 +1,1 @@
+"""FMU sources (pythonfmu slave scripts) shipped with noisesel; see docs/fmu.md."""
