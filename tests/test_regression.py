@@ -19,7 +19,8 @@ def test_paper_run_matches_the_pre_optimisation_reference(variant):
     ref = np.load(REF)
     cfg = noisesel.with_overrides(noisesel.load_config(CONFIGS / "paper.toml"),
                                   {"simulation.duration": 2.0, "output.decimation": 10,
-                                   "estimator.ukf.integrator": "rk4"})  # the reference used RK4
+                                   # the reference was computed with RK4 and a fixed V
+                                   "estimator.ukf.integrator": "rk4", "estimator.process_noise.estimate": False})
     r = Scenario(cfg.variant(variant)).run()
     assert np.allclose(r.t, ref[f"{variant}/t"], rtol=0, atol=1e-12)
     assert np.abs(r.q - ref[f"{variant}/q"]).max() <= 1e-9
@@ -50,7 +51,8 @@ def test_heun_filter_stays_within_the_documented_tolerance_of_rk4():
     """configs/paper.toml integrates (8)-(9) with Heun: on the same measurements and torques,
     its estimates stay within 1e-5 rad of RK4's (we measure ~1e-6; the filter's error is ~5e-3)."""
     cfg = noisesel.with_overrides(noisesel.load_config(CONFIGS / "paper.toml").variant("with-selection"),
-                                  {"simulation.duration": 2.0, "estimator.ukf.integrator": "rk4"})
+                                  {"simulation.duration": 2.0, "estimator.ukf.integrator": "rk4",
+                                   "estimator.process_noise.estimate": False})
     sc = Scenario(cfg)
     rec = _Recorder(sc.follower)
     truth = sc.run(groups=[rec])
