@@ -42,9 +42,18 @@ def _user_errors(fn: Callable) -> Callable:
     return wrapper
 
 
-def _not_implemented(what: str) -> None:
-    err_console.print(f"[bold yellow]{what}: not implemented yet[/]")
-    raise typer.Exit(code=3)
+def _version(value: bool) -> None:
+    if value:
+        from . import __version__
+
+        console.print(f"noisesel {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                       help="Print the version and exit.")) -> None:
+    """Noise-estimation-based neighbour selection for networked manipulators."""
 
 
 @app.command("check-model")
@@ -152,19 +161,16 @@ def _run_with_progress(cfg, variants: Optional[list[str]] = None):
 
 def _headline(summary) -> Table:
     focus = summary.focus_agent - 1
-    joints = list(range(min(2, len(summary.joints))))
-    table = Table(title=f"agent {summary.focus_agent}: |q - q0| (rad), max / RMS per window")
+    joints = list(range(len(summary.joints)))
+    table = Table(title=f"agent {summary.focus_agent}: |q - q0| (rad), max / RMS per window and joint")
     table.add_column("variant", no_wrap=True)
     table.add_column("window", no_wrap=True)
     for j in joints:
-        table.add_column(f"j{j + 1} max", justify="right")
-        table.add_column(f"j{j + 1} RMS", justify="right")
+        table.add_column(f"joint {j + 1}", justify="right", no_wrap=True)
     for name, v in summary.variants.items():
         for k, w in enumerate(summary.windows):
             st = v.tracking_error[w.name]
-            cells = []
-            for j in joints:
-                cells += [f"{st.max[focus][j]:.4f}", f"{st.rms[focus][j]:.4f}"]
+            cells = [f"{st.max[focus][j]:.3f} / {st.rms[focus][j]:.3f}" for j in joints]
             table.add_row(name if k == 0 else "", w.name, *cells, end_section=k == len(summary.windows) - 1)
     return table
 
@@ -221,7 +227,7 @@ def _sweep_table(agg: dict, seeds: str) -> Table:
     keys = list(agg["variants"][names[0]]["errors"])
     rows = sorted({(k.split("|")[0], k.split("|")[2]) for k in keys}, key=lambda r: (keys.index(
         f"{r[0]}|max|{r[1]}"),))
-    fmt = lambda d: f"{d['mean']:.4f} ({d['min']:.3f}-{d['max']:.3f})"  # noqa: E731
+    fmt = lambda d: f"{d['mean']:.3f} ({d['min']:.3f}-{d['max']:.3f})"  # noqa: E731
     for window, joint in rows:
         cells = []
         for v in names:
@@ -267,7 +273,8 @@ def sweep(
     for key, d in first["detection_delay_s"].items():
         det.add_row(key, "never" if d["max"] is None else f"{d['max']:.3f}" + (f" ({d['missed']})" if d["missed"]
                                                                                  else ""))
-    console.print(det)
+    if first["detection_delay_s"]:
+        console.print(det)
     if json_out is not None:
         json_out.write_text(json.dumps({"overrides": overrides, "aggregate": agg, "summaries": summaries}, indent=1))
         console.print(f"wrote {json_out}")
@@ -275,11 +282,12 @@ def sweep(
 
 @app.command()
 @_user_errors
-def validate(config: Path = typer.Argument(..., help="Scenario TOML.")) -> None:
+def validate(
+    config: Path = typer.Argument(..., help="Scenario TOML."),
+    sets: list[str] = typer.Option([], "--set", help="Check with this override too: key=value (repeatable)."),
+) -> None:
     """Check a config without running it: every problem with its TOML path; exit 0 or 2."""
-    from .config import load_config
-
-    cfg = load_config(config)
+    cfg = _load_with_overrides(config, sets, None)
     names = cfg.variant_names()
     extra = f" with variants {', '.join(names)}" if names else ""
     console.print(f"[green]ok[/]: {config} ({len(cfg.graph.leader)} followers{extra})")
@@ -296,7 +304,10 @@ def schema() -> None:
 
 
 @app.command()
-def robots() -> None:
+def robots(
+    all_: bool = typer.Option(False, "--all", help="Also list robots noisesel cannot use (free-floating, "
+                              "continuous joints) and aliases."),
+) -> None:
     """List the example-robot-data robots that can be named in a config, with their DOF."""
     from .robot import example_robot_table
 
@@ -305,15 +316,19 @@ def robots() -> None:
     if not rows:
         err_console.print("no example-robot-data installation found (pip install example-robot-data)")
         raise typer.Exit(code=1)
-    table = Table(title="robot = {name = \"...\"} accepts these names")
+    shown = rows if all_ else [r for r in rows if r["dof"] is not None and not r["note"]]
+    table = Table(title='robot = { name = "..." } accepts these' + ("" if all_ else " (--all lists every file)"))
     table.add_column("name", no_wrap=True)
     table.add_column("DOF", justify="right")
-    table.add_column("joints")
-    table.add_column("note")
-    for r in rows:
+    table.add_column("joints" if not all_ else "note / joints")
+    for r in shown:
+        joints = ", ".join(r["joints"][:3]) + (f", ... ({len(r['joints'])})" if len(r["joints"]) > 3 else "")
         table.add_row(r["name"], "" if r["dof"] is None else str(r["dof"]),
-                      ", ".join(r["joints"][:8]) + (" ..." if len(r["joints"]) > 8 else ""), r["note"])
+                      (r["note"] + "; " if r["note"] else "") + joints if all_ else joints)
     console.print(table)
+    if not all_:
+        console.print(f"{len(shown)} of {len(rows)} files shown. Legged robots and humanoids load as fixed-base "
+                      "trees; lock joints you do not want (robot.locked_joints).")
 
 
 @app.command("export-fmu")

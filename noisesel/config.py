@@ -74,7 +74,8 @@ class RobotSection(Section):
     name: Optional[str] = Field(None, description="example-robot-data robot name (`noisesel robots`)")
     locked_joints: dict[str, Number] = Field(default_factory=dict, description="joint -> locked position")
     gravity: Union[Number, list[Number]] = Field(9.81, description="m/s² along −z, or a 3-vector")
-    threads: Optional[PositiveInt] = Field(None, description="threads for the batched ABA (default: cores)")
+    threads: Optional[PositiveInt] = Field(None, description="threads for the batched ABA (default 1; more "
+                                           "only helps on an idle machine, see docs/performance.md)")
 
     @model_validator(mode="after")
     def _one_source(self):
@@ -434,6 +435,8 @@ def load_config(path: str | Path, *, check: bool = True) -> _ConfigBase:
         named by its TOML path.
     """
     p = Path(path)
+    if p.is_dir():
+        raise ConfigError(Problem(str(p), "is a folder; give a scenario .toml file (e.g. configs/paper.toml)"))
     if not p.is_file():
         raise ConfigError(Problem(str(p), "config file not found"))
     try:
@@ -474,13 +477,20 @@ def _apply_overrides(data: dict, overrides: dict, where: str) -> None:
 
 
 def with_overrides(config: _ConfigBase, overrides: dict[str, Any]) -> _ConfigBase:
-    """A new validated config with dotted-key overrides, e.g. ``{"controller.kappa": 4}``."""
+    """A new validated config with dotted-key overrides, e.g. ``{"controller.kappa": 4}``.
+
+    Problems are attributed to "<file> with overrides", since the file itself may be fine.
+    """
     data = config.model_dump(mode="python")
     _apply_overrides(data, overrides, "--set")
-    cfg = _validate(data, source=config.source)
+    label = f"{config._src() or 'config'} with overrides {', '.join(sorted(overrides))}"
+    try:
+        cfg = _validate(data, source=config.source)
+    except ConfigError as exc:
+        raise exc.with_source(label) from None
     problems = check_config(cfg)
     if problems:
-        raise ConfigError(problems, source=config._src())
+        raise ConfigError(problems, source=label)
     return cfg
 
 

@@ -57,9 +57,10 @@ def fig2(results: Results, path: Path, focus: int) -> None:
     for axis in (ax, az):
         axis.set_xlabel("time (s)")
         axis.set_ylabel("position-noise variance (rad²)")
-    ax.legend(fontsize=7, ncol=2, loc="upper left")
+    # below the axes, so that it never hides the steps it describes
+    ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.75, -0.16))
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -116,8 +117,8 @@ def fig4(results: Results, path: Path, focus: int) -> None:
         axes[1, col].set_ylim(-lim, lim)
         axes[0, col].set_title(f"({'ab'[col]}) agent {focus}, joint {j + 1}: q − q₀")
         axes[1, col].set_title(f"zoom from t = {t_zoom:g} s")
-        for s in steps:
-            axes[1, col].axvline(s, color="0.6", lw=0.8, ls=":")
+        for k, s in enumerate(steps):
+            axes[1, col].axvline(s, color="0.6", lw=0.8, ls=":", label="noise step" if k == 0 else None)
         for row in (0, 1):
             axes[row, col].set_xlabel("time (s)")
             axes[row, col].set_ylabel("tracking error (rad)")

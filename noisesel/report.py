@@ -219,7 +219,9 @@ timeseries_<variant>.npz NumPy .npz (zip of .npy arrays), read with numpy.load(p
     R_true       (T, n, m)  true position-noise variances, rad^2
     q_leader, qd_leader (T, m) leader reference (rad, rad/s)
   axes: T samples every {dec} sensor period(s) of {h} s; n = {n} agents; m = {m} joints ({joints})
-fig2_noise_estimate.png  estimated vs true measurement-noise variance (paper Fig. 2)
+"""
+
+README_FIGURES = """fig2_noise_estimate.png  estimated vs true measurement-noise variance (paper Fig. 2)
 fig3_selection.png       noise levels of agent {focus}'s neighbours vs the threshold (Fig. 3)
 fig4_tracking_error.png  agent {focus}'s tracking error in every variant (Fig. 4)
 fig5_tracking.png        joint tracking of all followers against the leader (Fig. 5)
@@ -242,9 +244,11 @@ def write_results(results: Results, out_dir: Path, *, config_text: str, config_p
         for name, r in results.items():
             np.savez_compressed(tmp / f"timeseries_{name}.npz", **r.arrays())
         n, m = first.q.shape[1:]
-        (tmp / "README.txt").write_text(README.format(
-            name=summary.name, dec=first.config.output.decimation, h=first.sensor_period, n=n, m=m,
-            joints=", ".join(first.joint_names), focus=summary.focus_agent))
+        readme = README.format(name=summary.name, dec=first.config.output.decimation, h=first.sensor_period, n=n,
+                               m=m, joints=", ".join(first.joint_names))
+        if figures:
+            readme += README_FIGURES.format(focus=summary.focus_agent)
+        (tmp / "README.txt").write_text(readme)
         if figures:
             from .plots import make_run_figures
 

@@ -107,6 +107,27 @@ def example_robots() -> dict[str, Path]:
     return dict(sorted(found.items()))
 
 
+class _quiet_stderr:
+    """Silence C/C++ writes to file descriptor 2 (not only Python's sys.stderr)."""
+
+    def __enter__(self):
+        try:
+            sys.stderr.flush()
+            self._saved = os.dup(2)
+            self._null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(self._null, 2)
+        except OSError:  # pragma: no cover - no fd 2
+            self._saved = None
+        return self
+
+    def __exit__(self, *exc):
+        if self._saved is not None:
+            os.dup2(self._saved, 2)
+            os.close(self._saved)
+            os.close(self._null)
+        return False
+
+
 def example_robot_table() -> list[dict]:
     """Name, DOF and joints of every example-robot-data robot, as noisesel would load it.
 
@@ -119,7 +140,8 @@ def example_robot_table() -> list[dict]:
         alias_of = seen.get(path)
         seen.setdefault(path, name)
         try:
-            model = pin.buildModelFromUrdf(str(path))
+            with _quiet_stderr():  # urdfdom prints parser complaints straight to fd 2
+                model = pin.buildModelFromUrdf(str(path))
         except Exception as exc:  # pragma: no cover - depends on the installed data
             rows.append({"name": name, "dof": None, "joints": [], "note": f"cannot load: {exc}"})
             continue
@@ -203,8 +225,11 @@ class RobotModel:
     gravity:
         Gravity magnitude along ``-z`` (m/s^2), or a 3-vector in the base frame.
     threads:
-        Threads for the batched ABA (``pinocchio.abaInParallel``); defaults
-        to the number of CPU cores.
+        Threads for the batched ABA/RNEA (``pinocchio.abaInParallel``).  The
+        default is 1: on a busy machine Pinocchio's OpenMP threads contend
+        with other work and a run can become many times slower (measured:
+        35x with two other processes on 2 cores).  Raise it on an idle
+        machine with large batches (``docs/performance.md``).
     name:
         A display name; defaults to the URDF's robot name.
 
@@ -263,7 +288,7 @@ class RobotModel:
         self.locked_joints = dict(locked)
         self.joint_names: tuple[str, ...] = tuple(model.names[j] for j in range(1, model.njoints))
         self.limits = self._limits(ydf, where)
-        self.threads = max(1, int(threads if threads is not None else (os.cpu_count() or 1)))
+        self.threads = max(1, int(threads if threads is not None else 1))
         self._data = model.createData()
         self._pool = pin.ModelPool(model, self.threads)
         self._triu = np.triu_indices(model.nv, 1)

@@ -26,3 +26,18 @@ def test_quickstart_has_exactly_two_setup_commands():
     assert len(setup) == 2
     assert "noisesel run configs/paper.toml" in setup[0]
     assert setup[1] == _ci_test_command()
+
+
+def test_relative_links_and_images_in_docs_exist():
+    """Every relative link or image in README.md and docs/*.md points at a file that exists."""
+    import re
+
+    pages = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    missing = []
+    for page in pages:
+        for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", page.read_text()):
+            if "://" in target or target.startswith("mailto:"):
+                continue
+            if not (page.parent / target).exists():
+                missing.append(f"{page.relative_to(ROOT)} -> {target}")
+    assert not missing, missing
