@@ -26,23 +26,19 @@ import numpy as np
 from pydantic import Field, NonNegativeFloat, field_validator
 
 from . import kernels
+from .arrays import f64
 from .base import BuildContext, Component
 
 __all__ = ["spow", "ControlInputs", "Controller", "NTSMConfig", "NTSM",
            "BUILTIN_CONTROLLERS", "parse_odd_ratio"]
 
 
-def _f64(a) -> np.ndarray:
-    """``a`` as a C-contiguous float64 array, without a copy when it already is one."""
-    if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous:
-        return a
-    return np.ascontiguousarray(a, dtype=np.float64)
-
-
 def spow(x: np.ndarray, a: np.ndarray | float) -> np.ndarray:
-    """Sign-preserving real power ``sgn(x) |x|^a``.
+    """Sign-preserving real power ``sgn(x) |x|^a``, vectorised.
 
-    This is how ``x^(p/q)`` with odd p and q is read in eqs. (20)-(21).
+    This is how ``x^(p/q)`` with odd p and q is read in eqs. (20)-(21).  The
+    compiled law (:func:`noisesel.kernels.ntsm_law`) applies the same rule per
+    scalar; this array version is for analysis and the tests' references.
     """
     return np.sign(x) * np.abs(x) ** a
 
@@ -196,7 +192,7 @@ class NTSM:
         r, m = inp.q.shape
         acc, e, ed, s = (np.empty((r, m)) for _ in range(4))
         bae = np.empty(r)
-        c = _f64
+        c = f64
         kernels.ntsm_law(c(inp.q), c(inp.qd), c(inp.qdd_var), c(inp.nbr_q), c(inp.nbr_qd), c(inp.nbr_qdd),
                          c(inp.weights), c(inp.adjacency), c(inp.b), c(inp.q0), c(inp.qd0), c(inp.qdd0),
                          self.alpha, self.beta, self.kappa, self._BAE[self.bae], self.bae_scale, self.phi,

@@ -52,10 +52,6 @@ class Message:
     def zeros(cls, n: int, m: int) -> "Message":
         return cls(*(np.zeros((n, m)) for _ in MESSAGE_FIELDS))
 
-    @classmethod
-    def stack(cls, parts: list["Message"]) -> "Message":
-        return cls(*(np.vstack([getattr(p, f) for p in parts]) for f in MESSAGE_FIELDS))
-
 
 #: the named signals of a :class:`Message`, in order
 MESSAGE_FIELDS = ("q", "qd", "qdd_hat", "noise_level")

@@ -169,6 +169,8 @@ class Scenario:
         ctx = BuildContext(self.robot, self.n, self.h)
         self.leader = cfg.leader.build(ctx)
         self.noise_times, self.noise_R = noise_variances(cfg, self.n, self.m)
+        #: per noise phase, the variances of [q, q̇] (the velocity's scaled by velocity_factor)
+        self.var_phase = [np.concatenate([R, cfg.noise.velocity_factor * R], axis=1) for R in self.noise_R]
         proc = np.asarray(cfg.noise.process, dtype=float)
         self.process_density = np.broadcast_to(proc, (2 * self.m,)).copy()
         self.p = self.follower.estimator.p
@@ -189,8 +191,7 @@ class Scenario:
 
     def variances_at(self, t: float) -> np.ndarray:
         """True measurement-noise variances of ``[q, q̇]`` at ``t``, ``(n, 2m)``."""
-        R = self.noise_R[int(np.searchsorted(self.noise_times, t, side="right") - 1)]
-        return np.concatenate([R, self.cfg.noise.velocity_factor * R], axis=1)
+        return self.var_phase[int(np.searchsorted(self.noise_times, t, side="right") - 1)]
 
     def run(self, variant: str = "base", progress: Optional[Callable[[float, float], None]] = None,
             decimation: Optional[int] = None, groups: Optional[list] = None) -> SimulationResult:
@@ -227,8 +228,7 @@ class Scenario:
         t_all = np.arange(K + 1) * h
         Q0, QD0, QDD0 = (np.ascontiguousarray(x) for x in self.leader(t_all[:, None]))
         noise_phase = np.searchsorted(self.noise_times, t_all, side="right") - 1
-        var_phase = [np.concatenate([R, cfg.noise.velocity_factor * R], axis=1) for R in self.noise_R]
-        std_phase = [np.sqrt(vp)[:, : self.p] for vp in var_phase]
+        std_phase = [np.sqrt(vp)[:, : self.p] for vp in self.var_phase]
         graph_phase = np.searchsorted(self.graph.times, t_all, side="right") - 1
         p = self.p
 

@@ -35,6 +35,7 @@ from typing import Callable, Literal, Sequence
 import numpy as np
 
 from . import kernels
+from .arrays import f64, f64_shaped
 from .errors import DivergenceError, NumericalWarning
 
 __all__ = [
@@ -46,7 +47,6 @@ __all__ = [
     "Prediction",
     "Update",
     "BUTCHER",
-    "explicit_rk_step",
 ]
 
 
@@ -101,20 +101,6 @@ def literal_weight_matrix(w: UnscentedWeights) -> np.ndarray:
 
 
 # ---------------------------------------------------------------- UT pieces
-def _f64(a) -> np.ndarray:
-    """``a`` as a C-contiguous float64 array, without a copy when it already is one."""
-    if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous:
-        return a
-    return np.ascontiguousarray(a, dtype=np.float64)
-
-
-def _shaped(a, shape) -> np.ndarray:
-    """``a`` broadcast to ``shape`` as a contiguous float64 array (no work when it already is)."""
-    if type(a) is np.ndarray and a.shape == shape and a.dtype == np.float64 and a.flags.c_contiguous:
-        return a
-    return np.ascontiguousarray(np.broadcast_to(a, shape), dtype=np.float64)
-
-
 def _agent_label(agents: Sequence[int] | None, a: int) -> int:
     return int(agents[a]) if agents is not None else a + 1
 
@@ -195,35 +181,6 @@ def _combine(y: np.ndarray, dt: float, coeffs, ks) -> np.ndarray:
             out = k * (dt * c) if out is None else out + k * (dt * c)
     return y + out if out is not None else y
 
-
-def explicit_rk_step(deriv: Callable, y: tuple[np.ndarray, ...], dt: float, scheme: str):
-    """One explicit Runge-Kutta step of ``dy/dt = deriv(y)`` for a tuple of arrays.
-
-    Parameters
-    ----------
-    deriv : ``deriv(y_stage) -> (dy_stage, aux)`` with ``dy_stage`` a tuple
-        shaped like ``y``; ``aux`` is anything the caller wants back per stage
-    y : the state at the start of the step
-    dt : step length
-    scheme : a key of :data:`BUTCHER`
-
-    Returns
-    -------
-    y_next : tuple of arrays
-    stages : list of ``(b_s, aux_s)``, the quadrature weight and aux of each stage
-    """
-    a_tab, b_tab = BUTCHER[scheme]
-    ks: list[tuple[np.ndarray, ...]] = []
-    stages = []
-    for s, b in enumerate(b_tab):
-        ys = y
-        if s > 0:
-            ys = tuple(_combine(yi, dt, a_tab[s - 1], [k[i] for k in ks]) for i, yi in enumerate(y))
-        dy, aux = deriv(ys)
-        ks.append(dy)
-        stages.append((b, aux))
-    y_next = tuple(_combine(yi, dt, b_tab, [k[i] for k in ks]) for i, yi in enumerate(y))
-    return y_next, stages
 
 #: Signature of the acceleration model: ``qdd = f(q, v, tau)`` on ``(..., m)`` arrays.
 Dynamics = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
@@ -345,7 +302,7 @@ class CDUKF:
         """
         ws = self._buffers(mean.shape[0])
         ws["T"][...] = tau[:, None, :]
-        return self._derivatives(_f64(mean), _f64(cov), _shaped(V, mean.shape), ws, t, agents)
+        return self._derivatives(f64(mean), f64(cov), f64_shaped(V, mean.shape), ws, t, agents)
 
     def _derivatives(self, mean, cov, V, ws, t, agents):
         n, L, m = mean.shape[0], self.L, self.m
@@ -373,11 +330,11 @@ class CDUKF:
         V (n, L): diagonal process-noise spectral density (state²/s)
         h: interval length (s)
         """
-        mean, cov = _f64(mean), _f64(cov)
+        mean, cov = f64(mean), f64(cov)
         n = mean.shape[0]
         ws = self._buffers(n)
         ws["T"][...] = tau[:, None, :]
-        V = _shaped(V, mean.shape)
+        V = f64_shaped(V, mean.shape)
         a_tab, b_tab = BUTCHER[self.integrator]
         dt = h / self.substeps
         acc_hat = np.zeros((n, self.m))
@@ -415,13 +372,13 @@ class CDUKF:
         y (n, p): measurement
         R (n, p): diagonal measurement-noise covariance
         """
-        mean, cov = _f64(mean), _f64(cov)
+        mean, cov = f64(mean), f64(cov)
         n, L, p = mean.shape[0], self.L, self.p
         out = (np.empty((n, L)), np.empty((n, L, L)), np.empty((n, p)), np.empty((n, L)), np.empty((n, p)),
                np.empty((n, L)))
         if not np.isfinite(cov.sum()):
             safe_cholesky(cov, t=t, agents=agents, what="prior covariance")  # raises, naming the agent
-        bad = kernels.linear_update(mean, cov, _f64(y), _shaped(R, (n, p)), *out)
+        bad = kernels.linear_update(mean, cov, f64(y), f64_shaped(R, (n, p)), *out)
         if bad >= 0:
             raise DivergenceError(f"agent {_agent_label(agents, bad)}: innovation covariance is singular"
                                   + (f" at t={t:.6g} s" if t is not None else ""))
