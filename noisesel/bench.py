@@ -136,53 +136,59 @@ def bench_scaling(ns=(4, 16, 64), topologies=("ring", "complete"), repeats: int 
     return rows
 
 
-def bench_components(repeats: int = 5, steps: int = 200) -> list[dict]:
-    """µs per filter step (predict + update + noise estimate), per controller step, per plant step (n = 4)."""
+def bench_components(repeats: int = 5, steps: int = 200, agents=(4, 64)) -> list[dict]:
+    """µs per filter step (predict + update + noise estimate) for n agents, and, for 4 agents,
+    per controller step (selection + NTSM) and per plant step."""
     from .follower import Message
     from .plant import Plant
     from .sim import Scenario
 
     rows = []
-    for integ in ("rk4", "euler"):
-        cfg = _paper({"estimator.ukf.integrator": integ, "simulation.duration": 0.2})
-        sc = Scenario(cfg)
-        fol, n, m = sc.follower, sc.n, sc.m
-        rng = np.random.default_rng(3)
-        x = np.column_stack([np.zeros(n), np.ones(n), -1.6 * np.ones(n), np.zeros((n, m))])
-        ys = x + rng.normal(size=(steps, n, 2 * m)) * 0.1
-        tau = sc.robot.gravity(x[:, :m])
-        est = fol.estimator
-        s0 = est.init(ys[0])
+    for n_agents in agents:
+        for integ in ("rk4", "heun", "euler"):
+            cfg = _network(n_agents, "ring") if n_agents != 4 else _paper({"simulation.duration": 0.2})
+            from .config import with_overrides
 
-        def filt():
-            s = s0.copy()
-            for k in range(1, steps):
-                s = est.update(est.predict(s, tau), ys[k], k * 1e-3)
+            cfg = with_overrides(cfg, {"estimator.ukf.integrator": integ})
+            sc = Scenario(cfg)
+            fol, n, m = sc.follower, sc.n, sc.m
+            rng = np.random.default_rng(3)
+            x = np.column_stack([np.zeros(n), np.ones(n), -1.6 * np.ones(n), np.zeros((n, m))])
+            ys = x + rng.normal(size=(steps, n, 2 * m)) * 0.1
+            tau = sc.robot.gravity(x[:, :m])
+            est = fol.estimator
+            s0 = est.init(ys[0])
 
-        st = fol.start(ys[0])
-        inbox = Message(x[:, :m].copy(), x[:, m:].copy(), np.zeros((n, m)), np.full((n, m), 0.01))
-        A, b, lead = sc.graph.adjacency[0], sc.graph.b, sc.leader(0.0)
+            def filt():
+                s = s0.copy()
+                for k in range(1, steps):
+                    s = est.update(est.predict(s, tau), ys[k], k * 1e-3)
 
-        def ctrl():
-            for k in range(steps):
-                fol.selection.weights(inbox.noise_level, A, fol.receivers)
-                fol.controller.torque(_inputs(st, inbox, A, b, lead, fol))
-
-        plant = Plant(sc.robot, "rk4")
-
-        def plnt():
-            q, v = x[:, :m].copy(), x[:, m:].copy()
-            for k in range(steps):
-                q, v = plant.step(q, v, tau, 1e-3)
-
-        for name, fn, div in (("filter (predict+update+IW)", filt, steps - 1), ("controller (selection+NTSM)",
-                                                                               ctrl, steps),
-                              ("plant (RK4)", plnt, steps)):
-            if name.startswith("plant") and integ != "rk4":
+            t = median_time(filt, repeats=repeats) / (steps - 1)
+            rows.append({"component": "filter (predict+update+IW)", "filter_integrator": integ, "agents": n,
+                         "us_per_step": 1e6 * t, "us_per_agent_step": 1e6 * t / n})
+            if n_agents != 4 or integ != "heun":
                 continue
-            t = median_time(fn, repeats=repeats) / div
-            rows.append({"component": name, "filter_integrator": integ if name.startswith("filter") else "-",
-                         "agents": n, "us_per_step": 1e6 * t, "us_per_agent_step": 1e6 * t / n})
+            st = fol.start(ys[0])
+            inbox = Message(x[:, :m].copy(), x[:, m:].copy(), np.zeros((n, m)), np.full((n, m), 0.01))
+            A, b, lead = sc.graph.adjacency[0], sc.graph.b, sc.leader(0.0)
+
+            def ctrl():
+                for k in range(steps):
+                    fol.selection.weights(inbox.noise_level, A, fol.receivers)
+                    fol.controller.torque(_inputs(st, inbox, A, b, lead, fol))
+
+            plant = Plant(sc.robot, "rk4")
+
+            def plnt():
+                q, v = x[:, :m].copy(), x[:, m:].copy()
+                for k in range(steps):
+                    q, v = plant.step(q, v, tau, 1e-3)
+
+            for name, fn in (("controller (selection+NTSM)", ctrl), ("plant (RK4)", plnt)):
+                t = median_time(fn, repeats=repeats) / steps
+                rows.append({"component": name, "filter_integrator": "-", "agents": n, "us_per_step": 1e6 * t,
+                             "us_per_agent_step": 1e6 * t / n})
     return rows
 
 
@@ -236,7 +242,7 @@ def run_all(repeats: int = 5, quick: bool = False, memory: bool = True, fmu: boo
     res = {"machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}, "repeats": reps}
     res["aba"] = bench_aba(repeats=reps, batches=(1, 52) if quick else (1, 4, 52, 208, 832))
     res["paper"] = bench_paper(duration=0.3 if quick else 3.0, repeats=reps)
-    res["components"] = bench_components(repeats=reps, steps=20 if quick else 200)
+    res["components"] = bench_components(repeats=reps, steps=20 if quick else 200, agents=(4,) if quick else (4, 64))
     res["scaling"] = bench_scaling(ns=(4, 16) if quick else (4, 16, 64), repeats=reps)
     res["robots"] = bench_robots(repeats=reps)
     if memory:

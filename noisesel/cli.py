@@ -163,14 +163,18 @@ def _headline(summary) -> Table:
     focus = summary.focus_agent - 1
     joints = list(range(len(summary.joints)))
     table = Table(title=f"agent {summary.focus_agent}: |q - q0| (rad), max / RMS per window and joint")
-    table.add_column("variant", no_wrap=True)
+    wide = len(joints) > 3  # on 80 columns, show only the max; summary.json has the RMS too
+    if wide:
+        table.title = f"agent {summary.focus_agent}: max |q - q0| (rad) per window and joint"
+    table.add_column("variant", no_wrap=True, min_width=max(len(n) for n in summary.variants))
     table.add_column("window", no_wrap=True)
     for j in joints:
-        table.add_column(f"joint {j + 1}", justify="right", no_wrap=True)
+        table.add_column(f"j{j + 1}" if wide else f"joint {j + 1}", justify="right", no_wrap=True)
+    fmt = (lambda a, b: f"{a:.3f}") if wide else (lambda a, b: f"{a:.3f} / {b:.3f}")
     for name, v in summary.variants.items():
         for k, w in enumerate(summary.windows):
             st = v.tracking_error[w.name]
-            cells = [f"{st.max[focus][j]:.3f} / {st.rms[focus][j]:.3f}" for j in joints]
+            cells = [fmt(st.max[focus][j], st.rms[focus][j]) for j in joints]
             table.add_row(name if k == 0 else "", w.name, *cells, end_section=k == len(summary.windows) - 1)
     return table
 
