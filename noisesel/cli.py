@@ -135,30 +135,6 @@ def _load_with_overrides(config: Path, sets: list[str], seed: Optional[int]):
     return with_overrides(cfg, overrides) if overrides else cfg
 
 
-def _run_with_progress(cfg, variants: Optional[list[str]] = None):
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from .sim import Results, Scenario
-
-    names = variants or cfg.variant_names() or ["base"]
-    results = Results()
-    T = cfg.simulation.duration
-    with Progress(TextColumn("[bold]{task.description:>20}"), BarColumn(), TextColumn("{task.fields[info]}"),
-                  TimeElapsedColumn(), console=console, transient=False) as bar:
-        tasks = {n: bar.add_task(n, total=T, info="waiting") for n in names}
-        for name in names:
-            vcfg = cfg if name == "base" and not cfg.variant_names() else cfg.variant(name)
-            task = tasks[name]
-
-            def report(ts, tw, _task=task):
-                rtf = ts / tw if tw > 0 else float("inf")
-                bar.update(_task, completed=ts, info=f"t = {ts:6.2f} / {T:g} s   RTF {rtf:5.2f}")
-
-            bar.update(task, info="building")
-            results[name] = Scenario(vcfg).run(variant=name, progress=report)
-    return results
-
-
 def _headline(summary) -> Table:
     focus = summary.focus_agent - 1
     joints = list(range(len(summary.joints)))
@@ -179,6 +155,49 @@ def _headline(summary) -> Table:
     return table
 
 
+def _simulate_write_report(cfg, config: Path, out_dir: Path, figures: bool, simulate_fn, label: str = "") -> None:
+    """Run ``simulate_fn(progress)`` with a progress bar, write the results atomically and print the headline.
+
+    Ctrl-C and divergence leave nothing behind and exit 130 and 1.
+    """
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from .errors import DivergenceError
+    from .report import write_results
+
+    T = cfg.simulation.duration
+    try:
+        with Progress(TextColumn("[bold]{task.description:>20}"), BarColumn(), TextColumn("{task.fields[info]}"),
+                      TimeElapsedColumn(), console=console) as bar:
+            tasks: dict = {}
+
+            def report(name, ts, tw):
+                if name not in tasks:
+                    tasks[name] = bar.add_task(name, total=T, info="")
+                bar.update(tasks[name], completed=ts, info=f"t = {ts:6.2f} / {T:g} s   RTF {ts / max(tw, 1e-9):5.2f}")
+
+            results = simulate_fn(report)
+        with console.status("writing results and figures..."):
+            summary = write_results(results, out_dir, config_text=cfg.to_toml(relative_to=out_dir),
+                                    config_path=str(config), figures=figures and cfg.output.figures)
+    except KeyboardInterrupt:
+        err_console.print("[bold red]interrupted:[/] no results were written")
+        raise typer.Exit(code=130) from None
+    except DivergenceError as exc:
+        err_console.print(f"[bold red]diverged:[/] {exc}; no results were written")
+        raise typer.Exit(code=1) from None
+    console.print(_headline(summary))
+    for name, v in summary.variants.items():
+        console.print(f"{name}: wall {v.wall_time_s:.1f} s, real-time factor {v.real_time_factor:.2f}{label}")
+        over = [(a + 1, summary.joints[j], v.torque_max[a][j]) for a, row in enumerate(v.effort_exceeded)
+                for j, x in enumerate(row) if x]
+        if over:
+            listed = ", ".join(f"agent {a} {jn} ({tm:.3g} N m)" for a, jn, tm in over[:6])
+            console.print(f"[yellow]warning:[/] {name}: torque beyond the URDF effort limit: {listed}"
+                          + (" ..." if len(over) > 6 else ""))
+    console.print(f"results: [bold]{out_dir}[/]")
+
+
 @app.command()
 @_user_errors
 def run(
@@ -190,55 +209,15 @@ def run(
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Write the PNG figures."),
 ) -> None:
     """Run a scenario and write results, figures and a summary."""
-    from .errors import DivergenceError
-    from .report import write_results
+    from .sim import simulate
 
     cfg = _load_with_overrides(config, sets, seed)
     for v in variant:
         cfg.variant(v)  # unknown names fail now, before any work
     out_dir = out or (cfg.base_dir / cfg.output.dir if cfg.output.dir else Path("results") / cfg.name)
-    try:
-        results = _run_with_progress(cfg, list(variant) or None)
-        with console.status("writing results and figures..."):
-            summary = write_results(results, out_dir, config_text=cfg.to_toml(relative_to=out_dir), config_path=str(config),
-                                    figures=figures and cfg.output.figures)
-    except KeyboardInterrupt:
-        err_console.print("[bold red]interrupted:[/] no results were written")
-        raise typer.Exit(code=130) from None
-    except DivergenceError as exc:
-        err_console.print(f"[bold red]diverged:[/] {exc}; no results were written")
-        raise typer.Exit(code=1) from None
-    console.print(_headline(summary))
-    for name, v in summary.variants.items():
-        console.print(f"{name}: wall {v.wall_time_s:.1f} s, real-time factor {v.real_time_factor:.2f}")
-        over = [(a + 1, summary.joints[j], v.torque_max[a][j]) for a, row in enumerate(v.effort_exceeded)
-                for j, x in enumerate(row) if x]
-        if over:
-            listed = ", ".join(f"agent {a} {jn} ({tm:.3g} N m)" for a, jn, tm in over[:6])
-            console.print(f"[yellow]warning:[/] {name}: torque beyond the URDF effort limit: {listed}"
-                          + (" ..." if len(over) > 6 else ""))
-    console.print(f"results: [bold]{out_dir}[/]")
-
-
-def _sweep_table(agg: dict, seeds: str) -> Table:
-    table = Table(title=f"agent {agg['focus_agent']}: |q - q0| (rad) over seeds {seeds}: mean (min-max)")
-    table.add_column("window", no_wrap=True)
-    table.add_column("joint")
-    names = list(agg["variants"])
-    for v in names:
-        table.add_column(f"{v} max", justify="right")
-        table.add_column(f"{v} RMS", justify="right")
-    keys = list(agg["variants"][names[0]]["errors"])
-    rows = sorted({(k.split("|")[0], k.split("|")[2]) for k in keys}, key=lambda r: (keys.index(
-        f"{r[0]}|max|{r[1]}"),))
-    fmt = lambda d: f"{d['mean']:.3f} ({d['min']:.3f}-{d['max']:.3f})"  # noqa: E731
-    for window, joint in rows:
-        cells = []
-        for v in names:
-            e = agg["variants"][v]["errors"]
-            cells += [fmt(e[f"{window}|max|{joint}"]), fmt(e[f"{window}|rms|{joint}"])]
-        table.add_row(window, joint, *cells)
-    return table
+    names = list(variant) or cfg.variant_names() or ["base"]
+    _simulate_write_report(cfg, config, out_dir, figures,
+                           lambda report: simulate(cfg, variants=names, progress=report))
 
 
 @app.command()
@@ -377,41 +356,15 @@ def cosim(
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Write the PNG figures."),
 ) -> None:
     """Co-simulate the follower-controller FMUs with fmpy; writes the same artefacts as `run`."""
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
     from .cosim import cosimulate
-    from .errors import DivergenceError
-    from .report import write_results
 
     cfg = _load_with_overrides(config, sets, seed)
     for v in variant:
         cfg.variant(v)
     out_dir = out or Path("results") / f"{cfg.name}-cosim"
-    T = cfg.simulation.duration
-    try:
-        with Progress(TextColumn("[bold]{task.description:>20}"), BarColumn(), TextColumn("{task.fields[info]}"),
-                      TimeElapsedColumn(), console=console) as bar:
-            tasks: dict = {}
-
-            def report(name, ts, tw):
-                if name not in tasks:
-                    tasks[name] = bar.add_task(name, total=T, info="")
-                bar.update(tasks[name], completed=ts, info=f"t = {ts:6.2f} / {T:g} s   RTF {ts / max(tw, 1e-9):5.2f}")
-
-            results = cosimulate(cfg, variants=list(variant) or None, fmu_dir=fmu_dir, progress=report)
-        with console.status("writing results and figures..."):
-            summary = write_results(results, out_dir, config_text=cfg.to_toml(relative_to=out_dir),
-                                    config_path=str(config), figures=figures and cfg.output.figures)
-    except KeyboardInterrupt:
-        err_console.print("[bold red]interrupted:[/] no results were written")
-        raise typer.Exit(code=130) from None
-    except DivergenceError as exc:
-        err_console.print(f"[bold red]diverged:[/] {exc}; no results were written")
-        raise typer.Exit(code=1) from None
-    console.print(_headline(summary))
-    for name, v in summary.variants.items():
-        console.print(f"{name}: wall {v.wall_time_s:.1f} s, real-time factor {v.real_time_factor:.2f} (co-simulation)")
-    console.print(f"results: [bold]{out_dir}[/]")
+    _simulate_write_report(cfg, config, out_dir, figures,
+                           lambda report: cosimulate(cfg, variants=list(variant) or None, fmu_dir=fmu_dir,
+                                                     progress=report), label=" (co-simulation)")
 
 
 @app.command()
