@@ -220,6 +220,27 @@ def run(
                            lambda report: simulate(cfg, variants=names, progress=report))
 
 
+def _sweep_table(agg: dict, seeds: str) -> Table:
+    table = Table(title=f"agent {agg['focus_agent']}: |q - q0| (rad) over seeds {seeds}: mean (min-max)")
+    table.add_column("window", no_wrap=True)
+    table.add_column("joint")
+    names = list(agg["variants"])
+    for v in names:
+        table.add_column(f"{v} max", justify="right")
+        table.add_column(f"{v} RMS", justify="right")
+    keys = list(agg["variants"][names[0]]["errors"])
+    rows = sorted({(k.split("|")[0], k.split("|")[2]) for k in keys}, key=lambda r: (keys.index(
+        f"{r[0]}|max|{r[1]}"),))
+    fmt = lambda d: f"{d['mean']:.3f} ({d['min']:.3f}-{d['max']:.3f})"  # noqa: E731
+    for window, joint in rows:
+        cells = []
+        for v in names:
+            e = agg["variants"][v]["errors"]
+            cells += [fmt(e[f"{window}|max|{joint}"]), fmt(e[f"{window}|rms|{joint}"])]
+        table.add_row(window, joint, *cells)
+    return table
+
+
 @app.command()
 @_user_errors
 def sweep(

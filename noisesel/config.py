@@ -41,7 +41,7 @@ from pydantic import (
 
 from .base import Section
 from .errors import ConfigError, Problem
-from .expr import Number, NumberOrList
+from .expr import Number
 from .registry import GROUPS, kinds
 
 __all__ = [
@@ -518,7 +518,6 @@ def check_config(cfg: _ConfigBase) -> list[Problem]:
 
     Returns every problem found (empty when the config is sound).
     """
-    from .robot import RobotModel
 
     problems: list[Problem] = []
     # robot

@@ -25,7 +25,6 @@ from .config import Config, build_graph, load_robot
 from .errors import DivergenceError
 from .follower import MESSAGE_FIELDS, FollowerController, Message
 from .plant import Plant
-from .registry import kinds
 
 __all__ = ["SimulationResult", "Results", "Scenario", "LocalGroup", "build_follower", "simulate", "noise_variances"]
 

@@ -9,7 +9,6 @@ from fmpy.fmi1 import FMICallException
 import noisesel
 from noisesel.config import load_config, with_overrides
 from noisesel.cosim import FMUGroup, cosimulate, export_all
-from noisesel.sim import Scenario
 
 from .conftest import CONFIGS
 
