@@ -9,6 +9,7 @@ explicit state containers owned by the runtime object's caller.
 
 from __future__ import annotations
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict
 
 
@@ -24,6 +25,16 @@ class Section(BaseModel):
     """A frozen, ``extra="forbid"`` config section that is not pluggable."""
 
     model_config = ConfigDict(frozen=True, extra="forbid", validate_default=True)
+
+
+def finite_nonnegative(v, what: str):
+    """Field-validator helper: ``v`` (a number or nested lists) must be finite and >= 0."""
+    a = np.asarray(v, dtype=float)
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{what} must be finite")
+    if np.any(a < 0):
+        raise ValueError(f"{what} must be non-negative")
+    return v
 
 
 class BuildContext:

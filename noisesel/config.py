@@ -39,7 +39,7 @@ from pydantic import (
     model_validator,
 )
 
-from .base import Section
+from .base import Section, finite_nonnegative
 from .errors import ConfigError, Problem
 from .expr import Number
 from .registry import GROUPS, kinds
@@ -55,15 +55,6 @@ DEFAULT_KINDS = {"estimator": "inverse-wishart-window", "selection": "noise-thre
                  "leader": "sinusoid"}
 
 MatrixLike = Union[float, list[float], list[list[float]]]
-
-
-def _finite_nonneg(v, what):
-    a = np.asarray(v, dtype=float)
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{what} must be finite")
-    if np.any(a < 0):
-        raise ValueError(f"{what} must be non-negative")
-    return v
 
 
 # ---------------------------------------------------------------- sections
@@ -114,7 +105,7 @@ class GraphSection(Section):
     @field_validator("leader")
     @classmethod
     def _b(cls, v):
-        return _finite_nonneg(v, "b")
+        return finite_nonnegative(v, "b")
 
 
 class NoisePhase(Section):
@@ -127,7 +118,7 @@ class NoisePhase(Section):
     @field_validator("R")
     @classmethod
     def _R(cls, v):
-        return _finite_nonneg(v, "R")
+        return finite_nonnegative(v, "R")
 
 
 class NoiseSection(Section):

@@ -99,6 +99,12 @@ def parse_odd_ratio(v) -> Fraction:
 AlphaValue = Union[str, float, list[int]]
 
 
+def _alpha_entries(v) -> list:
+    """The α entries of a config value: one value (``"7/5"``, ``1.4``, ``[7, 5]``) or a per-agent list."""
+    is_pair = isinstance(v, list) and len(v) == 2 and all(isinstance(x, int) for x in v)
+    return v if isinstance(v, list) and not is_pair else [v]
+
+
 class NTSMConfig(Component):
     """The NTSM controller of eqs. (20)-(21), with the selection of (18)-(19)."""
 
@@ -123,8 +129,7 @@ class NTSMConfig(Component):
     @field_validator("alpha")
     @classmethod
     def _alpha(cls, v):
-        vals = v if isinstance(v, list) and not (len(v) == 2 and all(isinstance(x, int) for x in v)) else [v]
-        for x in vals:
+        for x in _alpha_entries(v):
             parse_odd_ratio(x)
         return v
 
@@ -137,9 +142,7 @@ class NTSMConfig(Component):
         return v
 
     def alphas(self, n: int) -> np.ndarray:
-        v = self.alpha
-        vals = v if isinstance(v, list) and not (len(v) == 2 and all(isinstance(x, int) for x in v)) else [v]
-        a = np.array([float(parse_odd_ratio(x)) for x in vals])
+        a = np.array([float(parse_odd_ratio(x)) for x in _alpha_entries(self.alpha)])
         return np.full(n, a[0]) if a.size == 1 else a
 
     def build(self, ctx: BuildContext) -> "NTSM":

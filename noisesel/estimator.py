@@ -25,7 +25,7 @@ from typing import Literal, Sequence, Union
 import numpy as np
 from pydantic import Field, NonNegativeFloat, PositiveFloat, PositiveInt, field_validator
 
-from .base import BuildContext, Component, Section
+from .base import BuildContext, Component, Section, finite_nonnegative
 from .noise import InverseWishart, IWState
 from .ukf import CDUKF
 
@@ -41,13 +41,6 @@ __all__ = [
 ]
 
 ScalarOrList = Union[float, list[float]]
-
-
-def _nonnegative(v: ScalarOrList, what: str) -> ScalarOrList:
-    vals = np.atleast_1d(np.asarray(v, dtype=float))
-    if not np.all(np.isfinite(vals)) or np.any(vals < 0):
-        raise ValueError(f"{what} must be finite and non-negative")
-    return v
 
 
 # ---------------------------------------------------------------- config
@@ -78,7 +71,7 @@ class ProcessNoise(Section):
     @field_validator("density")
     @classmethod
     def _check_density(cls, v):
-        return _nonnegative(v, "process_noise.density")
+        return finite_nonnegative(v, "process_noise.density")
 
 
 class _InverseWishartBase(Component):
@@ -98,7 +91,7 @@ class _InverseWishartBase(Component):
     @field_validator("prior_scale")
     @classmethod
     def _check_prior_scale(cls, v):
-        _nonnegative(v, "prior_scale")
+        finite_nonnegative(v, "prior_scale")
         if np.any(np.atleast_1d(v) <= 0):
             raise ValueError("prior_scale must be positive")
         return v
