@@ -397,7 +397,7 @@ def bench(
     memory: bool = typer.Option(True, "--memory/--no-memory", help="Measure peak memory of 64 agents over 15 s."),
 ) -> None:
     """Run the performance benchmarks and print their numbers (medians after a warm-up)."""
-    from . import bench as b
+    from . import benchmarks as b
 
     with console.status("benchmarking (a few minutes)..."):
         res = b.run_all(repeats=repeats, quick=quick, memory=memory)

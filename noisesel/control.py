@@ -23,11 +23,12 @@ from fractions import Fraction
 from typing import Literal, Protocol, Union
 
 import numpy as np
-from pydantic import Field, NonNegativeFloat, field_validator
+from pydantic import NonNegativeFloat, field_validator
 
 from . import kernels
 from .arrays import f64
-from .base import BuildContext, Component
+from .base import BuildContext, CheckContext, Component, param
+from .errors import Problem
 
 __all__ = ["spow", "ControlInputs", "Controller", "NTSMConfig", "NTSM",
            "BUILTIN_CONTROLLERS", "parse_odd_ratio"]
@@ -109,20 +110,25 @@ class NTSMConfig(Component):
     """The NTSM controller of eqs. (20)-(21), with the selection of (18)-(19)."""
 
     kind: Literal["ntsm"] = "ntsm"
-    alpha: Union[AlphaValue, list[AlphaValue]] = Field(
-        "7/5", description="α_i = p/q with odd p, q and 1 < α < 2: one value, or one per agent")
-    beta: Union[float, list[float]] = Field(1.0, description="β_i > 0: one value, or one per agent")
-    kappa: Union[float, list[float]] = Field(8.0, description="κ_i > 0 (rad/s²): one value, or one per agent")
-    bae: Literal["std", "variance", "zero"] = Field(
+    alpha: Union[AlphaValue, list[AlphaValue]] = param(
+        "7/5", description="α_i = p/q with odd p, q and 1 < α < 2: one value, or one per agent", unit="1",
+        fmu="agent")
+    beta: Union[float, list[float]] = param(1.0, description="β_i > 0: one value, or one per agent "
+                                            "(unit s^α rad^(1-α))", fmu="agent")
+    kappa: Union[float, list[float]] = param(8.0, description="κ_i > 0: one value, or one per agent",
+                                             unit="rad/s2", fmu="agent")
+    bae: Literal["std", "variance", "zero"] = param(
         "std", description="B^ae from the agent's own predicted acceleration covariance: "
         "'std' Σ_k D_k σ_k (dimensionally an acceleration), 'variance' Σ_k D_k σ_k² (as printed), 'zero'")
-    bae_scale: NonNegativeFloat = Field(1.0, description="multiplier of B^ae (e.g. 3 for a 3σ bound)")
-    boundary_layer: NonNegativeFloat = Field(
-        0.0, description="φ: use sat(s/φ) instead of sgn(s) against chattering; 0 = sgn, as in the paper")
-    no_reference: Literal["all-neighbors", "coast"] = Field(
+    bae_scale: NonNegativeFloat = param(1.0, description="multiplier of B^ae (e.g. 3 for a 3σ bound)", unit="1",
+                                        fmu="scalar")
+    boundary_layer: NonNegativeFloat = param(
+        0.0, description="φ: use sat(s/φ) instead of sgn(s) against chattering; 0 = sgn, as in the paper",
+        unit="rad", fmu="scalar")
+    no_reference: Literal["all-neighbors", "coast"] = param(
         "all-neighbors", description="what a joint does when no neighbour is selected and there is no "
         "leader link (D = 0): use all neighbours unweighted, or coast (compensate C q̇ + g only)")
-    neighbor_acceleration: Literal["estimate", "none"] = Field(
+    neighbor_acceleration: Literal["estimate", "none"] = param(
         "estimate", description="feed the neighbours' estimated accelerations forward, as in eq. (21), or "
         "drop that term (see docs/theory.md: the one-step-old estimate can make sparse graphs chatter)")
 
@@ -142,8 +148,27 @@ class NTSMConfig(Component):
         return v
 
     def alphas(self, n: int) -> np.ndarray:
+        """α of every agent, ``(n,)`` (a single value is shared)."""
         a = np.array([float(parse_odd_ratio(x)) for x in _alpha_entries(self.alpha)])
         return np.full(n, a[0]) if a.size == 1 else a
+
+    def check(self, ctx: CheckContext) -> list[Problem]:
+        """β, κ and α have one value or one per agent."""
+        n = ctx.n
+        problems = ctx.per_agent("beta", self.beta) + ctx.per_agent("kappa", self.kappa)
+        count = len(_alpha_entries(self.alpha))
+        if count not in (1, n):
+            problems.append(Problem("alpha", f"needs 1 or {n} values; got {count}"))
+        return problems
+
+    def parameter_array(self, path: str, n: int, m: int) -> np.ndarray:
+        return self.alphas(n) if path == "alpha" else super().parameter_array(path, n, m)
+
+    def encode_parameter(self, path: str, value: np.ndarray):
+        if path != "alpha":
+            return super().encode_parameter(path, value)
+        # α is a ratio of odd integers: an FMU sets 1.4, the config keeps "7/5"
+        return [str(Fraction(float(v)).limit_denominator(99)) for v in np.atleast_1d(value)]
 
     def build(self, ctx: BuildContext) -> "NTSM":
         n = ctx.n

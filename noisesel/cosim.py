@@ -29,8 +29,9 @@ from typing import Optional
 
 import numpy as np
 
-from .config import Config
-from .follower import MESSAGE_FIELDS, Message
+from . import signals as S
+from .follower import Message
+from .schema import Config
 
 __all__ = ["FMUGroup", "cosimulate", "export_all"]
 
@@ -52,17 +53,19 @@ class FMUGroup:
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipdir,
                              modelIdentifier=self.md.coSimulation.modelIdentifier,
                              instanceName=instance_name or f"follower{agent}")
-        self.neighbors = sorted({int(name[len("neighbor"):].split(".")[0]) for name in self.vr
-                                 if name.startswith("neighbor")})
-        p = sum(1 for name in self.vr if name.startswith("y["))
-        self._y = [self.vr[f"y[{k + 1}]"] for k in range(p)]
-        self._lead = [self.vr[f"leader.{f}[{k + 1}]"] for f in ("q", "qd", "qdd") for k in range(m)]
-        self._nbr = [self.vr[f"neighbor{j}.{f}[{k + 1}]"] for j in self.neighbors for f in MESSAGE_FIELDS
-                     for k in range(m)]
-        self._msg = [self.vr[f"message.{f}[{k + 1}]"] for f in MESSAGE_FIELDS for k in range(m)]
-        self._est = [self.vr[f"estimate.{f}[{k + 1}]"] for f in ("q", "qd") for k in range(m)]
-        self._tau = [self.vr[f"tau[{k + 1}]"] for k in range(m)]
-        self._sel = [self.vr[f"neighbor{j}.selection[{k + 1}]"] for j in self.neighbors for k in range(m)]
+        self.neighbors = sorted({S.neighbor_of(name) for name in self.vr if S.neighbor_of(name) is not None})
+        #: message signals: the paper's four, then the estimator's own (from the FMU's variables)
+        self.signals = tuple(sig.name for sig in S.MESSAGE) + tuple(sorted(
+            {name.split(".")[1].split("[")[0] for name in self.vr if name.startswith("message.")}
+            - {sig.name for sig in S.MESSAGE}))
+        p = sum(1 for k in range(2 * m) if S.y(k) in self.vr)
+        self._y = [self.vr[S.y(k)] for k in range(p)]
+        self._lead = [self.vr[S.leader(sig.name, k)] for sig in S.LEADER for k in range(m)]
+        self._nbr = [self.vr[S.neighbor(j, f, k)] for j in self.neighbors for f in self.signals for k in range(m)]
+        self._msg = [self.vr[S.message(f, k)] for f in self.signals for k in range(m)]
+        self._est = [self.vr[S.estimate(sig.name, k)] for sig in S.ESTIMATE for k in range(m)]
+        self._tau = [self.vr[S.tau(k)] for k in range(m)]
+        self._sel = [self.vr[S.selection(j, k)] for j in self.neighbors for k in range(m)]
         self.t = 0.0
         self._callbacks = _callbacks(logger) if logger is not None else None
         self.fmu.instantiate(callbacks=self._callbacks, loggingOn=logger is not None)
@@ -76,26 +79,41 @@ class FMUGroup:
         self.observe(y0, t0)
 
     def observe(self, y: np.ndarray, t: float) -> None:
+        """Set the measurement ``y (1, p)`` of communication point ``t``."""
         self.t = t
         self.fmu.setReal(self._y, list(map(float, y[0])))
 
     def message(self) -> Message:
-        v = np.array(self.fmu.getReal(self._msg)).reshape(len(MESSAGE_FIELDS), 1, self.m)
-        return Message(*v)
+        """The agent's message at the current point (after the update with its measurement)."""
+        v = np.array(self.fmu.getReal(self._msg)).reshape(len(self.signals), 1, self.m)
+        base = len(S.MESSAGE)
+        return Message(*v[:base], extra=dict(zip(self.signals[base:], v[base:])))
 
     def estimate(self) -> np.ndarray:
         return np.array(self.fmu.getReal(self._est))[None, :]
 
-    def act(self, inbox: Message, adjacency, b, leader, t: float) -> np.ndarray:
+    def set_inputs(self, inbox: Message, leader) -> None:
+        """Set the neighbours' messages (rows of ``inbox``) and the leader's ``(q0, q̇0, q̈0)``."""
         vals = list(np.concatenate(leader))
         for j in self.neighbors:
-            for f in MESSAGE_FIELDS:
-                vals += list(getattr(inbox, f)[j - 1])
+            for f in self.signals:
+                vals += list(inbox.get(f)[j - 1])
         self.fmu.setReal(self._lead + self._nbr, vals)
-        out = np.array(self.fmu.getReal(self._tau + self._sel))  # tau_k and the selection it used
-        tau = out[: self.m][None, :]
+
+    def torque(self) -> np.ndarray:
+        """τ ``(1, m)`` at the current point, and the selection weights it used (kept for :meth:`selection`)."""
+        out = np.array(self.fmu.getReal(self._tau + self._sel))
         self._last_sel = out[self.m:].reshape(len(self.neighbors), self.m)
+        return out[: self.m][None, :]
+
+    def step(self, t: float) -> None:
+        """doStep from communication point ``t`` over one sensor period."""
         self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=self.h)
+
+    def act(self, inbox: Message, adjacency, b, leader, t: float) -> np.ndarray:
+        self.set_inputs(inbox, leader)
+        tau = self.torque()
+        self.step(t)
         return tau
 
     def selection(self) -> np.ndarray:

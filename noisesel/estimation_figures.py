@@ -5,11 +5,11 @@
 * Fig. 1: the inverse-Wishart density of one variance after 5, 15, 25 and 35
   noise samples, on 500 points of [0, 5e-3], with its mode (eq. 15).  The
   paper does not state the true variance; we use 1e-3.
-* Fig. 2: estimated against true measurement-noise variance of one Omni
-  (agent 2) whose R steps from diag(0.01) to diag(0.1) at t = 4 s, for each
-  estimator kind, with a zoom on the step.  The robot tracks the paper's
-  leader trajectory under a computed-torque law on its own estimates; no
-  network is involved.
+* Fig. 2: estimated against true measurement-noise variance of agent 2,
+  whose R steps from diag(0.01) to diag(0.1) at t = 4 s, for each memory of
+  the inverse-Wishart recursion, with a zoom on the step.  The run is the
+  shipped config ``configs/fig2_noise_step.toml`` through :func:`noisesel.simulate`:
+  the real estimator, controller and plants, one variant per memory.
 """
 
 from __future__ import annotations
@@ -19,18 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .estimator import (
-    ForgettingInverseWishartConfig,
-    InverseWishartConfig,
-    WindowedInverseWishartConfig,
-)
 from .noise import InverseWishart
-from .plant import integrate_plant
-from .robot import RobotModel
 
 __all__ = ["fig1_density", "fig2_step", "make_estimation_figures", "StepResult"]
 
-_ROOT = Path(__file__).resolve().parents[1]
+#: the agent and joint Fig. 2 looks at (1-based agent, 0-based joint)
+FIG2_AGENT, FIG2_JOINT = 2, 0
 
 
 def _plt():
@@ -62,7 +56,7 @@ def fig1_density(path: Path, *, true_variance: float = 1e-3, seed: int = 0) -> d
     modes: dict[int, float] = {}
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     for k, x in enumerate(samples, start=1):
-        est.step(state, np.array([[x]]))
+        state = est.step(state, np.array([[x]]))
         if k not in (5, 15, 25, 35):
             continue
         shape = prior_shape + k
@@ -98,78 +92,42 @@ class StepResult:
         return float(self.t[idx[0]] - t_step) if idx.size else float("inf")
 
 
-def _leader(t: float):
-    f = np.pi / 3
-    q = np.array([-np.pi / 5 * np.sin(f * t), 1.0, -1.6])
-    qd = np.array([-np.pi / 5 * f * np.cos(f * t), 0.0, 0.0])
-    qdd = np.array([np.pi / 5 * f * f * np.sin(f * t), 0.0, 0.0])
-    return q, qd, qdd
+def fig2_step(config=None) -> StepResult:
+    """Run the Fig. 2 scenario (default: the shipped ``fig2_noise_step`` config), every variant.
+
+    Returns agent 2's joint-1 noise level per variant and its true variance.
+    """
+    from .config import load_config
+    from .resources import shipped_config
+    from .sim import simulate
+
+    cfg = config if config is not None else load_config(shipped_config("fig2_noise_step"))
+    results = simulate(cfg)
+    first = next(iter(results.values()))
+    a, j = FIG2_AGENT - 1, FIG2_JOINT
+    return StepResult(first.t, first.R_true[:, a, j], {name: r.noise_level[:, a, j] for name, r in results.items()})
 
 
-def fig2_step(robot: RobotModel, *, duration: float = 8.0, t_step: float = 4.0, low: float = 0.01,
-              high: float = 0.1, h: float = 1e-3, seed: int = 2) -> StepResult:
-    """Run one Omni through the Fig. 2 noise step with each estimator kind."""
-    kinds = {
-        "inverse-wishart (cumulative)": InverseWishartConfig(prior_scale=0.03),
-        "inverse-wishart-window (N=100)": WindowedInverseWishartConfig(window=100, prior_scale=0.03),
-        "inverse-wishart-forgetting (λ=0.99)": ForgettingInverseWishartConfig(forgetting=0.99, prior_scale=0.03),
-    }
-    names = list(kinds)
-    n = len(names)
-    # one agent per estimator kind, all seeing the same plant and the same noise
-    ests = [cfg.build_for(robot.forward_dynamics, 3, h, agents=[2]) for cfg in kinds.values()]
-    rng = np.random.default_rng(seed)
-    steps = int(round(duration / h))
-    q = np.tile([0.0, 1.0, -1.6], (n, 1))
-    v = np.zeros((n, 3))
-    Kp, Kd = 100.0, 20.0
+def make_estimation_figures(out_dir: Path, config=None) -> dict:
+    """Write ``fig1_iw_density.png`` and ``fig2_variance_step.png``; return key numbers.
 
-    def noise(t):
-        r = high if t >= t_step else low
-        return r, rng.normal(size=6) * np.sqrt(r)
-
-    r, z = noise(0.0)
-    states = [e.init((np.hstack([q[i], v[i]]) + z)[None], 0.0) for i, e in enumerate(ests)]
-    t_hist, true_hist = np.empty(steps), np.empty(steps)
-    est_hist = np.empty((n, steps))
-    for k in range(1, steps + 1):
-        t_prev = (k - 1) * h
-        q0, qd0, qdd0 = _leader(t_prev)
-        taus = []
-        for s in states:
-            qh, vh = s.mean[:, :3], s.mean[:, 3:]
-            acc = qdd0 + Kd * (qd0 - vh) + Kp * (q0 - qh)
-            taus.append(robot.nonlinear_effects(qh, vh) + np.einsum("bij,bj->bi", robot.mass_matrix(qh), acc))
-        tau = np.vstack(taus)
-        states = [e.predict(s, tau[i : i + 1]) for i, (e, s) in enumerate(zip(ests, states))]
-        q, v = integrate_plant(robot, q, v, tau, h)
-        t = k * h
-        r, z = noise(t)
-        states = [e.update(s, (np.hstack([q[i], v[i]]) + z)[None], t) for i, (e, s) in enumerate(zip(ests, states))]
-        t_hist[k - 1], true_hist[k - 1] = t, r
-        for i, (e, s) in enumerate(zip(ests, states)):
-            est_hist[i, k - 1] = e.noise_level(s)[0, 0]
-    return StepResult(t_hist, true_hist, dict(zip(names, est_hist)))
-
-
-def make_estimation_figures(out_dir: Path, robot: RobotModel | None = None) -> dict:
-    """Write ``fig1_iw_density.png`` and ``fig2_variance_step.png``; return key numbers."""
+    ``config``: the Fig. 2 scenario (default: the shipped ``configs/fig2_noise_step.toml``).
+    """
     plt = _plt()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     modes = fig1_density(out_dir / "fig1_iw_density.png")
-    robot = robot or RobotModel.from_urdf(_ROOT / "urdf" / "phantom_omni.urdf", gravity=9.8)
-    res = fig2_step(robot)
+    res = fig2_step(config)
     fig, (ax, az) = plt.subplots(1, 2, figsize=(11, 4.0), gridspec_kw={"width_ratios": [1.4, 1]})
     for a in (ax, az):
-        a.step(res.t, res.true, where="post", color="k", lw=1.5, label="true $R_{2,11}$")
+        a.step(res.t, res.true, where="post", color="k", lw=1.5, label=f"true variance, agent {FIG2_AGENT}")
         for name, w in res.estimates.items():
             a.plot(res.t, w, lw=1, label=name)
         a.set_xlabel("time (s)")
         a.set_ylabel("variance of q₁ noise (rad²)")
     az.set_xlim(3.9, 4.5)
     az.set_ylim(0, 0.16)
-    ax.set_title("(a) measurement-noise variance estimate, agent 2, joint 1")
+    ax.set_title(f"(a) measurement-noise variance estimate, agent {FIG2_AGENT}, joint {FIG2_JOINT + 1}")
     az.set_title("(b) zoom on the step at t = 4 s")
     ax.legend(fontsize=8, loc="upper left")
     fig.tight_layout()

@@ -18,14 +18,14 @@ quantity, so its variance estimates ``V h``; ``V̂`` is that estimate over ``h``
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 from typing import Literal, Sequence, Union
 
 import numpy as np
-from pydantic import Field, NonNegativeFloat, PositiveFloat, PositiveInt, field_validator
+from pydantic import NonNegativeFloat, PositiveFloat, PositiveInt, field_validator
 
-from .base import BuildContext, Component, Section, finite_nonnegative
+from .base import BuildContext, CheckContext, Component, Section, finite_nonnegative, param, shape_problem
+from .errors import Problem
 from .noise import InverseWishart, IWState
 from .ukf import CDUKF
 
@@ -47,25 +47,26 @@ ScalarOrList = Union[float, list[float]]
 class UKFSettings(Section):
     """Settings of the CD-UKF (section 3.1)."""
 
-    kappa: float = Field(0.0, description="ϰ of eq. (5)")
-    mu: PositiveFloat = Field(1e-3, description="μ of eq. (5)")
-    varsigma: float = Field(2.0, description="ς of eq. (5)")
-    integrator: Literal["euler", "heun", "rk4"] = Field(
+    kappa: float = param(0.0, description="ϰ of eq. (5)", unit="1", fmu="scalar")
+    mu: PositiveFloat = param(1e-3, description="μ of eq. (5)", unit="1", fmu="scalar")
+    varsigma: float = param(2.0, description="ς of eq. (5)", unit="1", fmu="scalar")
+    integrator: Literal["euler", "heun", "rk4"] = param(
         "rk4", description="explicit Runge-Kutta scheme for the moment ODEs (8)-(9)")
-    substeps: PositiveInt = Field(1, description="integrator steps per sensor interval")
-    measure: Literal["full", "position"] = Field(
+    substeps: PositiveInt = param(1, description="integrator steps per sensor interval", unit="1")
+    measure: Literal["full", "position"] = param(
         "full", description="'full': Y = X + r (eq. 4); 'position': only q is measured")
-    initial_velocity_variance: PositiveFloat = Field(
-        1.0, description="P0 of the unmeasured velocities when measure = 'position' (rad²/s²)")
+    initial_velocity_variance: PositiveFloat = param(
+        1.0, description="P0 of the unmeasured velocities when measure = 'position'", unit="rad2/s2")
 
 
 class ProcessNoise(Section):
     """The process noise V of eq. (3)."""
 
-    density: ScalarOrList = Field(
-        1e-6, description="diagonal spectral density of V (state²/s): a scalar, or one value per "
-        "state channel [q..., qd...]; with estimate = true, the prior guess")
-    estimate: bool = Field(False, description="estimate V online from the correction samples of eq. (13) "
+    density: ScalarOrList = param(
+        1e-6, description="diagonal spectral density of V: a scalar, or one value per state channel "
+        "[q..., qd...] (rad²/s for positions, rad²/s³ for velocities); with estimate = true, the prior guess",
+        unit="state2/s")
+    estimate: bool = param(False, description="estimate V online from the correction samples of eq. (13) "
                            "(off by default: see docs/theory.md for why)")
 
     @field_validator("density")
@@ -77,16 +78,18 @@ class ProcessNoise(Section):
 class _InverseWishartBase(Component):
     """Shared fields of the inverse-Wishart estimator kinds (section 3.2)."""
 
-    p: PositiveFloat = Field(1.0, description="the constant p of the mode, eq. (15)")
-    prior_shape: NonNegativeFloat = Field(1.0, description="ε₀, the prior shape of eq. (11)")
-    prior_scale: ScalarOrList = Field(
+    p: PositiveFloat = param(1.0, description="the constant p of the mode, eq. (15)", unit="1", fmu="scalar")
+    prior_shape: NonNegativeFloat = param(1.0, description="ε₀, the prior shape of eq. (11)", unit="1",
+                                          fmu="scalar")
+    prior_scale: ScalarOrList = param(
         0.03, description="Diag(Φ₀), the prior scale of eq. (12), for the measured channels: a scalar or "
-        "one value per channel; the initial estimate is Φ₀/(ε₀ + 1 + p)")
-    bias_correction: bool = Field(
+        "one value per channel (rad² for positions, (rad/s)² for velocities); the initial estimate is "
+        "Φ₀/(ε₀ + 1 + p)", unit="rad2")
+    bias_correction: bool = param(
         False, description="subtract diag(H P⁻ Hᵀ) from the innovation samples (Sage–Husa style)")
-    floor: PositiveFloat = Field(1e-12, description="smallest variance an estimate may take")
-    ukf: UKFSettings = Field(default_factory=UKFSettings)
-    process_noise: ProcessNoise = Field(default_factory=ProcessNoise)
+    floor: PositiveFloat = param(1e-12, description="smallest variance an estimate may take", unit="rad2")
+    ukf: UKFSettings = param(default_factory=UKFSettings, description="the CD-UKF (section 3.1)")
+    process_noise: ProcessNoise = param(default_factory=ProcessNoise, description="V of eq. (3)")
 
     @field_validator("prior_scale")
     @classmethod
@@ -95,6 +98,20 @@ class _InverseWishartBase(Component):
         if np.any(np.atleast_1d(v) <= 0):
             raise ValueError("prior_scale must be positive")
         return v
+
+    def check(self, ctx: CheckContext) -> list[Problem]:
+        """Vector lengths against the robot's DOF, and measured channels against the transmitted signals."""
+        m = ctx.m
+        pdim = 2 * m if self.ukf.measure == "full" else m
+        problems = [p for p in (shape_problem("prior_scale", self.prior_scale, [(), (pdim,)], "the prior scale"),
+                                shape_problem("process_noise.density", self.process_noise.density, [(), (2 * m,)],
+                                              "the process-noise density")) if p]
+        sim = ctx.simulation
+        if self.ukf.measure == "position" and "measurement" in (sim.transmit, sim.self_signal):
+            problems.append(Problem("ukf.measure", "raw velocity measurements do not exist when only positions "
+                                    "are measured; set simulation.transmit and simulation.self_signal to "
+                                    "'estimate'"))
+        return problems
 
     # memory of the kind: overridden by subclasses
     def _memory(self) -> dict:
@@ -142,7 +159,7 @@ class WindowedInverseWishartConfig(_InverseWishartBase):
     """Eqs. (11)-(12) over a sliding window of the last ``window`` samples."""
 
     kind: Literal["inverse-wishart-window"] = "inverse-wishart-window"
-    window: PositiveInt = Field(100, description="N, the number of samples remembered")
+    window: PositiveInt = param(100, description="N, the number of samples remembered", unit="1", fmu="scalar")
 
     def _memory(self) -> dict:
         return {"memory": "window", "window": self.window}
@@ -152,7 +169,8 @@ class ForgettingInverseWishartConfig(_InverseWishartBase):
     """Eqs. (11)-(12) with exponential forgetting λ: memory ≈ 1/(1−λ) samples."""
 
     kind: Literal["inverse-wishart-forgetting"] = "inverse-wishart-forgetting"
-    forgetting: float = Field(0.99, gt=0.0, lt=1.0, description="λ, the discount per sample")
+    forgetting: float = param(0.99, gt=0.0, lt=1.0, description="λ, the discount per sample", unit="1",
+                              fmu="scalar")
 
     def _memory(self) -> dict:
         return {"memory": "forgetting", "forgetting": self.forgetting}
@@ -162,7 +180,7 @@ BUILTIN_ESTIMATORS = (InverseWishartConfig, WindowedInverseWishartConfig, Forget
 
 
 # ---------------------------------------------------------------- runtime
-@dataclass
+@dataclass(frozen=True)
 class EstimatorState:
     """Evolving estimator quantities for ``n`` agents.
 
@@ -170,6 +188,8 @@ class EstimatorState:
     prior after ``predict``).  qdd_hat, qdd_var (n, m): predicted acceleration
     and its variance over the last interval.  R (n, p): R̂ used by the next
     update.  V (n, L): V̂ density used by the next prediction.
+
+    Steps never modify a state they are given; they return a new one.
     """
 
     t: float
@@ -181,9 +201,6 @@ class EstimatorState:
     V: np.ndarray
     noise_R: IWState
     noise_V: IWState | None
-
-    def copy(self) -> "EstimatorState":
-        return copy.deepcopy(self)
 
 
 class FollowerEstimator:
@@ -242,10 +259,7 @@ class FollowerEstimator:
         return EstimatorState(t0, mean, cov, np.zeros((n, m)), np.zeros((n, m)), R, V, nR, nV)
 
     def update(self, state: EstimatorState, y: np.ndarray, t: float) -> EstimatorState:
-        """Measurement update at ``t`` with ``y (n, p)``, then the noise estimates.
-
-        ``state`` is consumed (its noise posteriors are updated in place).
-        """
+        """Measurement update at ``t`` with ``y (n, p)``, then the noise estimates (a new state)."""
         upd = self.ukf.update(state.mean, state.cov, y, state.R, t=t, agents=self.agents)
         nR = self.noise_R.step(state.noise_R, upd.innovation, upd.hph)      # eq. (14)
         R = self.noise_R.estimate(nR)

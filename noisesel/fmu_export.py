@@ -18,21 +18,39 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
-from .config import Config, load_robot
+from . import signals as S
+from .build import build_graph, load_robot
 from .errors import ConfigError, Problem
+from .schema import Config, toml_safe
 
-__all__ = ["export_fmu", "fmu_source", "neighbors_of", "UNIT_DEFINITIONS"]
+__all__ = ["export_fmu", "fmu_source", "neighbors_of", "base_units"]
 
-#: FMI base-unit exponents of every unit the FMU uses
-UNIT_DEFINITIONS = {
-    "rad": {"rad": 1},
-    "rad/s": {"rad": 1, "s": -1},
-    "rad/s2": {"rad": 1, "s": -2},
-    "rad2": {"rad": 2},
-    "N.m": {"kg": 1, "m": 2, "s": -2},
-    "s": {"s": 1},
-    "1": {},
-}
+#: FMI base units, and the derived symbols a unit string may use, as base-unit exponents
+_SYMBOLS = {"kg": {"kg": 1}, "m": {"m": 1}, "s": {"s": 1}, "A": {"A": 1}, "K": {"K": 1}, "mol": {"mol": 1},
+            "cd": {"cd": 1}, "rad": {"rad": 1}, "N": {"kg": 1, "m": 1, "s": -2}, "1": {}}
+
+
+def base_units(unit: str) -> dict[str, int]:
+    """FMI ``BaseUnit`` exponents of a unit written like ``"N.m"``, ``"rad/s2"``, ``"1/s"`` or ``"rad2"``.
+
+    Factors are joined by ``.``, an optional ``/`` starts the denominator, and a
+    trailing integer is an exponent.  An unknown symbol raises a ConfigError
+    naming the unit (a component declared it with ``param(unit=...)``).
+    """
+    import re
+
+    out: dict[str, int] = {}
+    num, _, den = unit.partition("/")
+    for part, sign in ((num, 1), (den, -1)):
+        for factor in filter(None, part.split(".")):
+            mt = re.fullmatch(r"([A-Za-z]+|1)(\d*)", factor)
+            if mt is None or mt.group(1) not in _SYMBOLS:
+                raise ConfigError(Problem("unit", f"cannot write the unit {unit!r} as FMI base units "
+                                          f"(known symbols: {', '.join(_SYMBOLS)})"))
+            power = int(mt.group(2) or 1) * sign
+            for sym, e in _SYMBOLS[mt.group(1)].items():
+                out[sym] = out.get(sym, 0) + e * power
+    return {k: v for k, v in out.items() if v}
 
 
 def fmu_source() -> Path:
@@ -42,16 +60,12 @@ def fmu_source() -> Path:
         cand = Path(spec.origin).parent / "noisesel_follower.py"
         if cand.is_file():
             return cand
-    cand = Path(__file__).resolve().parents[1] / "fmu" / "noisesel_follower.py"
-    if cand.is_file():
-        return cand
-    raise FileNotFoundError("fmu/noisesel_follower.py not found: reinstall noisesel")
+    raise ConfigError(Problem("noisesel_fmu", "the FMU slave noisesel_follower.py is not installed; "
+                              "reinstall noisesel"))
 
 
 def neighbors_of(cfg: Config, agent: int) -> list[int]:
     """1-based neighbours of ``agent`` over every phase of the topology."""
-    from .config import build_graph
-
     g = build_graph(cfg)
     return [j + 1 for j in range(g.n) if (g.adjacency[:, agent - 1, j] > 0).any()]
 
@@ -79,13 +93,11 @@ def export_fmu(cfg: Config, agent: int, out: Path | str) -> Path:
         # the FMU's config names its own copy of the URDF
         import tomli_w
 
-        from .config import _toml_safe
-
         data = cfg.model_dump(mode="json", exclude_none=True)
         data["robot"]["urdf"] = urdf_name
         data["robot"].pop("name", None)
         data["simulation"]["variants"] = {}
-        (tmp / "config.toml").write_text(tomli_w.dumps(_toml_safe(data)))
+        (tmp / "config.toml").write_text(tomli_w.dumps(toml_safe(data)))
         (tmp / "agent.json").write_text(json.dumps({"agent": agent, "neighbors": neighbors_of(cfg, agent),
                                                     "model_identifier": ident}, indent=1))
         script = tmp / "noisesel_follower.py"
@@ -117,7 +129,7 @@ def _complete_model_description(fmu: Path, slave) -> None:
     ud = ET.Element("UnitDefinitions")
     for u in units_used:
         unit = ET.SubElement(ud, "Unit", name=u)
-        ET.SubElement(unit, "BaseUnit", **{k: str(v) for k, v in UNIT_DEFINITIONS[u].items()})
+        ET.SubElement(unit, "BaseUnit", **{k: str(v) for k, v in base_units(u).items()})
     # FMI 2.0 order: UnitDefinitions comes right after CoSimulation (before LogCategories)
     cosim_idx = list(root).index(root.find("CoSimulation"))
     root.insert(cosim_idx + 1, ud)
@@ -131,7 +143,7 @@ def _complete_model_description(fmu: Path, slave) -> None:
             if real is not None:
                 real.set("unit", slave.units[name])
         if sv.get("causality") == "input":
-            inputs["y" if name.startswith("y[") else "act"].append(idx)
+            inputs["y" if S.is_measurement(name) else "act"].append(idx)
     # structure: messages and estimates depend on y; torque and selection on every input
     structure = root.find("ModelStructure")
     for child in list(structure):
@@ -142,7 +154,7 @@ def _complete_model_description(fmu: Path, slave) -> None:
         if sv.get("causality") != "output":
             continue
         name = sv.get("name")
-        deps = inputs["y"] if name.startswith(("message.", "estimate.")) else inputs["y"] + inputs["act"]
+        deps = inputs["y"] if S.after_update(name) else inputs["y"] + inputs["act"]
         attrib = {"index": str(index_of[name]), "dependencies": " ".join(map(str, deps)),
                   "dependenciesKind": " ".join(["dependent"] * len(deps))}
         ET.SubElement(outputs, "Unknown", attrib)

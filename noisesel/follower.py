@@ -20,15 +20,15 @@ Messages are exchanged between 2 and 3 without delay (Assumption 1).
 
 from __future__ import annotations
 
-import copy
-from dataclasses import dataclass
-from typing import Literal
+from dataclasses import dataclass, field
+from typing import Literal, Sequence
 
 import numpy as np
 
 from .base import BuildContext
 from .control import ControlInputs
 from .estimator import EstimatorState
+from .signals import MESSAGE
 
 __all__ = ["Message", "MESSAGE_FIELDS", "FollowerState", "FollowerController"]
 
@@ -40,24 +40,39 @@ class Message:
     """What each agent transmits to its neighbours (named signals, convention 5).
 
     q (rad), qd (rad/s), qdd_hat (rad/s²), noise_level (ω, rad²): arrays of
-    shape ``(k, m)`` for ``k`` agents.
+    shape ``(k, m)`` for ``k`` agents; ``extra``: the estimator's own signals
+    (:meth:`noisesel.base.Component.message_signals`), by name, same shape.
+    The names come from :mod:`noisesel.signals`.
     """
 
     q: np.ndarray
     qd: np.ndarray
     qdd_hat: np.ndarray
     noise_level: np.ndarray
+    extra: dict = field(default_factory=dict)
 
     @classmethod
-    def zeros(cls, n: int, m: int) -> "Message":
-        return cls(*(np.zeros((n, m)) for _ in MESSAGE_FIELDS))
+    def zeros(cls, n: int, m: int, extra: Sequence[str] = ()) -> "Message":
+        return cls(*(np.zeros((n, m)) for _ in MESSAGE_FIELDS), extra={name: np.zeros((n, m)) for name in extra})
+
+    def names(self) -> tuple[str, ...]:
+        """Every signal of this message, the paper's four first."""
+        return MESSAGE_FIELDS + tuple(self.extra)
+
+    def get(self, name: str) -> np.ndarray:
+        return getattr(self, name) if name in MESSAGE_FIELDS else self.extra[name]
+
+    def assign(self, rows, other: "Message") -> None:
+        """Write ``other``'s signals into rows ``rows`` of this (inbox) message, in place."""
+        for name in self.names():
+            self.get(name)[rows] = other.get(name)
 
 
-#: the named signals of a :class:`Message`, in order
-MESSAGE_FIELDS = ("q", "qd", "qdd_hat", "noise_level")
+#: the paper's four signals of a :class:`Message`, in order (:data:`noisesel.signals.MESSAGE`)
+MESSAGE_FIELDS = tuple(s.name for s in MESSAGE)
 
 
-@dataclass
+@dataclass(frozen=True)
 class FollowerState:
     """Evolving quantities of a :class:`FollowerController`.
 
@@ -76,9 +91,6 @@ class FollowerState:
     y: np.ndarray
     diagnostics: dict
 
-    def copy(self) -> "FollowerState":
-        return copy.deepcopy(self)
-
 
 class FollowerController:
     """Estimator + selection + control for the receivers of ``ctx``.
@@ -91,16 +103,20 @@ class FollowerController:
     ctx : the build context (robot, n, sensor period, receivers)
     transmit : send the filter ``estimate`` of q, q̇, or the raw ``measurement``
     self_signal : which q, q̇ the agent uses for itself in (18)-(21)
+    extra_signals : names of the estimator's own message signals; the runtime
+        estimator provides each as ``signal(state, name) -> (r, m)``
     """
 
     def __init__(self, estimator, selection, controller, ctx: BuildContext, *,
-                 transmit: Signal = "estimate", self_signal: Signal = "estimate") -> None:
+                 transmit: Signal = "estimate", self_signal: Signal = "estimate",
+                 extra_signals: Sequence[str] = ()) -> None:
         self.estimator = estimator
         self.selection = selection
         self.controller = controller
         self.ctx = ctx
         self.transmit = transmit
         self.self_signal = self_signal
+        self.extra_signals = tuple(extra_signals)
         h = ctx.sensor_period
         period = getattr(selection, "period", None)
         self.selection_every = 1 if period is None else max(1, int(round(period / h)))
@@ -130,7 +146,8 @@ class FollowerController:
     def message(self, state: FollowerState) -> Message:
         """What the receivers transmit at the current instant (step 2), shape ``(r, m)`` each."""
         q, qd = self._own(state, self.transmit)
-        return Message(q, qd, state.est.qdd_hat.copy(), self.estimator.noise_level(state.est).copy())
+        extra = {name: np.array(self.estimator.signal(state.est, name), dtype=float) for name in self.extra_signals}
+        return Message(q, qd, state.est.qdd_hat.copy(), self.estimator.noise_level(state.est).copy(), extra)
 
     def act(self, state: FollowerState, inbox: Message, adjacency: np.ndarray, b: np.ndarray,
             leader: tuple[np.ndarray, np.ndarray, np.ndarray], t: float) -> tuple[FollowerState, np.ndarray]:

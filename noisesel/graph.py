@@ -99,3 +99,59 @@ class Graph:
     def at(self, t: float) -> np.ndarray:
         """A at time ``t``, shape ``(n, n)``."""
         return self.adjacency[self.phase(t)]
+
+
+# ---------------------------------------------------------------- from a config
+def adjacency_problems(adjacency) -> tuple[np.ndarray | None, list]:
+    """``(A, problems)`` for a user-given adjacency matrix: square, finite, non-negative, no self-loops."""
+    from .errors import Problem
+
+    try:
+        A = np.asarray(adjacency, dtype=float)
+    except ValueError:
+        return None, [Problem("graph.adjacency", "rows have different lengths")]
+    if A.ndim != 2 or A.shape[0] != A.shape[1]:
+        return None, [Problem("graph.adjacency", f"must be a square matrix; got shape {A.shape}")]
+    if not np.all(np.isfinite(A)) or np.any(A < 0):
+        return None, [Problem("graph.adjacency", "entries must be finite and non-negative")]
+    if np.any(np.diag(A) != 0):
+        return None, [Problem("graph.adjacency", "the diagonal must be zero (no self-loops)")]
+    return A, []
+
+
+def graph_from_section(g, n: int) -> tuple[Graph, list]:
+    """The :class:`Graph` of a ``[graph]`` section on ``n`` followers, and the problems of its schedule.
+
+    Events that name non-existent links are reported and skipped;
+    Assumption 2 is checked on every phase of the schedule.
+    """
+    from .errors import Problem
+
+    A0 = named_topology(g.topology, n) if g.topology is not None else np.asarray(g.adjacency, dtype=float)
+    b = np.asarray(g.leader, dtype=float)
+    problems: list = []
+    times, mats = [0.0], [A0]
+    A = A0.copy()
+    last = 0.0
+    for i, ev in enumerate(g.events):
+        if ev.t <= last:
+            problems.append(Problem(f"graph.events[{i}].t", f"times must increase strictly; {ev.t} follows {last}"))
+        last = ev.t
+        A = A.copy()
+        for key, val in (("remove", 0.0), ("add", 1.0)):
+            for k, (a_i, a_j) in enumerate(getattr(ev, key)):
+                if not (1 <= a_i <= n and 1 <= a_j <= n) or a_i == a_j:
+                    problems.append(Problem(f"graph.events[{i}].{key}[{k}]",
+                                            f"[{a_i}, {a_j}] is not a link between two followers 1..{n}"))
+                    continue
+                A[a_i - 1, a_j - 1] = val
+                if not ev.directed:
+                    A[a_j - 1, a_i - 1] = val
+        times.append(float(ev.t))
+        mats.append(A)
+    for k, Ak in enumerate(mats):
+        for msg in assumption2_problems(Ak, b):
+            where = "graph" if k == 0 else f"graph.events[{k - 1}]"
+            when = "" if k == 0 else f" from t = {times[k]} s"
+            problems.append(Problem(where, f"Assumption 2 is violated{when}: {msg}"))
+    return Graph(np.array(times), np.array(mats), b), problems

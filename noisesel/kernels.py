@@ -274,26 +274,6 @@ def ntsm_law(q, qd, qdd_var, nbr_q, nbr_qd, nbr_qdd, W, adjacency, b, q0, qd0, q
 
 
 @njit(**_OPTS)
-def rk_combine(q, v, KQ, KV, coeffs, nstages, dt, out_q, out_v):
-    """``out = y + dt Σ_s coeffs[s] K[s]`` for the first ``nstages`` stages, for q and v at once.
-
-    q, v, out_q, out_v : (n, m); KQ, KV : (S, n, m) stage derivatives; coeffs : (S,)
-    """
-    n, m = q.shape
-    for i in range(n):
-        for k in range(m):
-            sq = 0.0
-            sv = 0.0
-            for s in range(nstages):
-                c = coeffs[s]
-                if c != 0.0:
-                    sq += c * KQ[s, i, k]
-                    sv += c * KV[s, i, k]
-            out_q[i, k] = q[i, k] + dt * sq
-            out_v[i, k] = v[i, k] + dt * sv
-
-
-@njit(**_OPTS)
 def iw_step(memory, lam, shape, scale, bias, ring, ring_bias, head, filled, sample, bias_in, prior_scale):
     """Eqs. (11)-(12) on the diagonal for one sample per agent; returns the new ``(head, filled)``.
 

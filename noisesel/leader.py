@@ -5,9 +5,8 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from pydantic import Field
-
-from .base import BuildContext, Component
+from .base import BuildContext, CheckContext, Component, param
+from .errors import Problem
 from .expr import NumberOrList
 
 __all__ = ["SinusoidLeaderConfig", "ConstantLeaderConfig", "BUILTIN_LEADERS"]
@@ -39,10 +38,15 @@ class SinusoidLeaderConfig(Component):
     """
 
     kind: Literal["sinusoid"] = "sinusoid"
-    offset: NumberOrList = Field(0.0, description="rad, one value or one per joint")
-    amplitude: NumberOrList = Field(0.0, description="rad, one value or one per joint")
-    frequency: NumberOrList = Field(1.0, description="rad/s, one value or one per joint")
-    phase: NumberOrList = Field(0.0, description="rad, one value or one per joint")
+    offset: NumberOrList = param(0.0, description="centre of the motion: one value or one per joint", unit="rad")
+    amplitude: NumberOrList = param(0.0, description="one value or one per joint", unit="rad")
+    frequency: NumberOrList = param(1.0, description="angular frequency ω = 2π f (not Hz): one value or one "
+                                    "per joint", unit="rad/s")
+    phase: NumberOrList = param(0.0, description="one value or one per joint", unit="rad")
+
+    def check(self, ctx: CheckContext) -> list[Problem]:
+        return [p for k in ("offset", "amplitude", "frequency", "phase")
+                for p in ctx.per_joint(k, getattr(self, k), f"leader.{k}")]
 
     def build(self, ctx: BuildContext) -> _Sinusoid:
         m = ctx.m
@@ -53,7 +57,10 @@ class ConstantLeaderConfig(Component):
     """A constant set point ``q0``."""
 
     kind: Literal["constant"] = "constant"
-    position: NumberOrList = Field(0.0, description="rad, one value or one per joint")
+    position: NumberOrList = param(0.0, description="one value or one per joint", unit="rad")
+
+    def check(self, ctx: CheckContext) -> list[Problem]:
+        return ctx.per_joint("position", self.position, "leader.position")
 
     def build(self, ctx: BuildContext) -> _Sinusoid:
         zero = np.zeros(ctx.m)

@@ -34,7 +34,7 @@ __all__ = ["IWState", "InverseWishart", "Memory"]
 Memory = Literal["cumulative", "window", "forgetting"]
 
 
-@dataclass
+@dataclass(frozen=True)
 class IWState:
     """Evolving posterior of :class:`InverseWishart` for ``n`` agents, ``d`` channels.
 
@@ -59,7 +59,7 @@ class IWState:
     count: int = 0
 
     def copy(self) -> "IWState":
-        """A deep copy (the state is updated in place by :meth:`InverseWishart.step`)."""
+        """A deep copy: new arrays with the same values."""
         return IWState(self.shape.copy(), self.scale.copy(), self.bias.copy(),
                        None if self.ring is None else self.ring.copy(),
                        None if self.ring_bias is None else self.ring_bias.copy(),
@@ -105,32 +105,38 @@ class InverseWishart:
     def init(self, n: int, d: int) -> IWState:
         """The prior for ``n`` agents and ``d`` channels."""
         scale = np.array(np.broadcast_to(self.prior_scale, (n, d)), dtype=float)
-        state = IWState(np.full(n, self.prior_shape), scale, np.zeros((n, d)))
+        ring = ring_bias = None
         if self.memory == "window":
-            state.ring = np.zeros((self.window, n, d))
-            state.ring_bias = np.zeros((self.window, n, d))
-        return state
+            ring, ring_bias = np.zeros((self.window, n, d)), np.zeros((self.window, n, d))
+        return IWState(np.full(n, self.prior_shape), scale, np.zeros((n, d)), ring, ring_bias)
 
     def step(self, state: IWState, sample: np.ndarray, bias: np.ndarray | None = None) -> IWState:
         """Absorb one noise sample per agent: eqs. (11)-(12), diagonal part.
 
         The arithmetic runs in :func:`noisesel.kernels.iw_step`.
 
+        The kernel works in place, so it is given a copy: ``state`` itself is
+        never changed, and an earlier state stays valid (FMU rollback, replays).
+
         Parameters
         ----------
-        state : updated in place and returned
+        state : the posterior before the sample (not modified)
         sample : (n, d) ΔS of eq. (13) or (14)
         bias : (n, d) expected non-noise part of ``sample²`` (bias correction)
+
+        Returns
+        -------
+        the posterior after the sample (a new :class:`IWState`)
         """
         n, d = state.scale.shape
         b = self._zeros(n, d) if bias is None else np.ascontiguousarray(bias, dtype=float)
-        ring = state.ring if state.ring is not None else self._no_ring
-        ring_bias = state.ring_bias if state.ring_bias is not None else self._no_ring
-        state.head, state.filled = kernels.iw_step(
-            self._memory_code, self.forgetting or 0.0, state.shape, state.scale, state.bias, ring, ring_bias,
-            state.head, state.filled, np.ascontiguousarray(sample, dtype=float), b, self._prior(n, d))
-        state.count += 1
-        return state
+        new = state.copy()
+        ring = new.ring if new.ring is not None else self._no_ring
+        ring_bias = new.ring_bias if new.ring_bias is not None else self._no_ring
+        head, filled = kernels.iw_step(
+            self._memory_code, self.forgetting or 0.0, new.shape, new.scale, new.bias, ring, ring_bias,
+            new.head, new.filled, np.ascontiguousarray(sample, dtype=float), b, self._prior(n, d))
+        return IWState(new.shape, new.scale, new.bias, new.ring, new.ring_bias, head, filled, state.count + 1)
 
     def _zeros(self, n: int, d: int) -> np.ndarray:
         z = self._cache.get(("z", n, d))

@@ -21,8 +21,9 @@ def _plt():
 
 
 def _selection_run(results: Results) -> tuple[str, SimulationResult]:
+    """The first variant whose selection ever drops a weight below 1 (else the first): it shows the action."""
     for name, r in results.items():
-        if r.config.selection.kind != "all-neighbors":
+        if np.any(r.selection < 1.0):
             return name, r
     return next(iter(results.items()))
 
@@ -65,7 +66,7 @@ def fig2(results: Results, path: Path, focus: int) -> None:
 
 
 def _neighbours(r: SimulationResult, focus: int) -> list[int]:
-    from .config import build_graph
+    from .build import build_graph
 
     g = build_graph(r.config)
     return [j for j in range(g.n) if np.any(g.adjacency[:, focus - 1, j] > 0)]

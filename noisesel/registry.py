@@ -91,6 +91,6 @@ def kinds(section: str) -> dict[str, type[Component]]:
 def clear_cache() -> None:
     """Forget discovered plugins (after installing one in a running process)."""
     kinds.cache_clear()
-    from . import config
+    from . import schema
 
-    config.config_model.cache_clear()
+    schema.config_model.cache_clear()

@@ -173,8 +173,10 @@ def summarize(results: Results, *, config_path: Optional[str] = None) -> Summary
     cfg = first.config
     n, m = first.q.shape[1:]
     windows = phase_windows(first)
-    xi = getattr(cfg.selection, "xi", None)
-    xi_vec = None if xi is None else np.broadcast_to(np.asarray(xi, dtype=float), (m,)).tolist()
+    # the level noise levels are compared with, if the selection policy has one (the first variant that does)
+    levels = [r.config.selection.noise_threshold(m) for r in results.values()]
+    xi = next((x for x in levels if x is not None), None)
+    xi_vec = None if xi is None else np.asarray(xi, dtype=float).tolist()
     variants = {}
     for name, r in results.items():
         err = r.tracking_error
@@ -184,11 +186,10 @@ def summarize(results: Results, *, config_path: Optional[str] = None) -> Summary
             te[wname] = _stats(err[mask])
         lim = r.effort_limit if r.effort_limit.size else np.full(m, np.inf)
         tmax = np.abs(r.tau).max(axis=0)
-        level = xi_vec if xi_vec is not None else 0.2
         variants[name] = VariantSummary(
             selection_kind=r.config.selection.kind, wall_time_s=r.wall_time, real_time_factor=r.real_time_factor,
             tracking_error=te, selection_changes=threshold_crossings(r.t, r.selection, 0.0, strict_zero=True),
-            noise_level_crossings=threshold_crossings(r.t, r.noise_level, level),
+            noise_level_crossings=[] if xi_vec is None else threshold_crossings(r.t, r.noise_level, xi_vec),
             noise_step_detection=detection_delays(r, xi_vec),
             torque_max=tmax.tolist(), effort_exceeded=(tmax > lim).tolist())
     return Summary(

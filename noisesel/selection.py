@@ -19,9 +19,10 @@ from __future__ import annotations
 from typing import Literal, Protocol, Sequence, Union
 
 import numpy as np
-from pydantic import Field, PositiveFloat, field_validator
+from pydantic import PositiveFloat, field_validator
 
-from .base import BuildContext, Component
+from .base import BuildContext, CheckContext, Component, param
+from .errors import Problem
 
 __all__ = ["SelectionPolicy", "NoiseThresholdConfig", "AllNeighborsConfig", "noise_threshold_weights",
            "BUILTIN_SELECTION"]
@@ -80,9 +81,10 @@ class NoiseThresholdConfig(Component):
     """The paper's policy: drop a neighbour's joint when its noise level exceeds ξ."""
 
     kind: Literal["noise-threshold"] = "noise-threshold"
-    xi: Union[float, list[float]] = Field(0.2, description="ξ, the noise-level threshold per joint, in [0, 1) (rad²)")
-    period: PositiveFloat = Field(0.1, description="T_ns, seconds between selection updates; a multiple "
-                                  "of the sensor period")
+    xi: Union[float, list[float]] = param(0.2, description="ξ, the noise-level threshold per joint, in [0, 1)",
+                                          unit="rad2", fmu="joint")
+    period: PositiveFloat = param(0.1, description="T_ns, the time between selection updates; a multiple "
+                                  "of the sensor period", unit="s", fmu="scalar")
 
     @field_validator("xi")
     @classmethod
@@ -92,9 +94,21 @@ class NoiseThresholdConfig(Component):
             raise ValueError("ξ must lie in [0, 1): the weight 1 − ω must stay positive below the threshold")
         return v
 
+    def check(self, ctx: CheckContext) -> list[Problem]:
+        """ξ has one value or one per joint; T_ns is a whole multiple of the sensor period."""
+        problems = ctx.per_joint("xi", self.xi, "ξ")
+        h = ctx.sensor_period
+        ratio = self.period / h
+        if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
+            problems.append(Problem("period", f"T_ns = {self.period} s must be a whole multiple of the sensor "
+                                    f"period {h} s"))
+        return problems
+
+    def noise_threshold(self, m: int) -> np.ndarray:
+        return np.array(np.broadcast_to(np.asarray(self.xi, dtype=float), (m,)))
+
     def build(self, ctx: BuildContext) -> _ThresholdPolicy:
-        xi = np.asarray(self.xi, dtype=float)
-        return _ThresholdPolicy(np.full(ctx.m, float(xi)) if xi.ndim == 0 else xi, self.period)
+        return _ThresholdPolicy(self.noise_threshold(ctx.m), self.period)
 
 
 class AllNeighborsConfig(Component):

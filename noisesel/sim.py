@@ -21,34 +21,17 @@ from typing import Callable, Iterable, Optional
 import numpy as np
 
 from .base import BuildContext
-from .config import Config, build_graph, load_robot
+from .build import build_follower, build_graph, load_robot, noise_variances
 from .errors import DivergenceError
-from .follower import MESSAGE_FIELDS, FollowerController, Message
+from .follower import Message
 from .plant import Plant
+from .schema import Config
 
 __all__ = ["SimulationResult", "Results", "Scenario", "LocalGroup", "build_follower", "simulate", "noise_variances"]
 
 #: purposes of the random streams (the first spawn key)
 STREAM_INITIAL, STREAM_MEASUREMENT, STREAM_PROCESS = 0, 1, 2
 _CHUNK = 1024
-
-
-def build_follower(cfg: Config, robot, receivers: Optional[Iterable[int]] = None) -> FollowerController:
-    """The FollowerController of a config for the given receivers (default: all followers)."""
-    n = len(cfg.graph.leader)
-    ctx = BuildContext(robot, n, cfg.noise.sensor_period, receivers)
-    return FollowerController(cfg.estimator.build(ctx), cfg.selection.build(ctx), cfg.controller.build(ctx), ctx,
-                              transmit=cfg.simulation.transmit, self_signal=cfg.simulation.self_signal)
-
-
-def noise_variances(cfg: Config, n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
-    """The measurement-noise schedule: phase start times ``(P,)`` and position variances ``(P, n, m)``."""
-    times = np.array([ph.t for ph in cfg.noise.schedule], dtype=float)
-    R = np.empty((len(times), n, m))
-    for i, ph in enumerate(cfg.noise.schedule):
-        a = np.asarray(ph.R, dtype=float)
-        R[i] = a if a.ndim == 2 else (a[:, None] if a.ndim == 1 else a) * np.ones((n, m))
-    return times, R
 
 
 class _Stream:
@@ -235,7 +218,7 @@ class Scenario:
             z = meas.next()[:, :p]
             return np.concatenate([q, v], axis=1)[:, :p] + z * std_phase[noise_phase[k]]
 
-        inbox = Message.zeros(n, m)
+        inbox = Message.zeros(n, m, self.follower.extra_signals)
         tau = np.zeros((n, m))
         posterior = np.zeros((n, 2 * m))
         omega = np.ones((n, n, m))
@@ -259,9 +242,7 @@ class Scenario:
                 for g, rw in zip(groups, rows):
                     if k > 0:
                         g.observe(y[rw], t)
-                    msg = g.message()
-                    for f in MESSAGE_FIELDS:
-                        getattr(inbox, f)[rw] = getattr(msg, f)
+                    inbox.assign(rw, g.message())
                     posterior[rw] = g.estimate()
             # 3: every agent acts on its neighbours' messages of the same instant
             A = self.graph.adjacency[graph_phase[k]]
@@ -329,7 +310,7 @@ def _worker(toml_text: str, source: Optional[str], name: str, queue) -> dict:
     """Run one variant in a worker process; return plain data (configs do not pickle)."""
     import tomllib
 
-    from .config import parse_config, with_overrides
+    from .loading import parse_config, with_overrides
 
     cfg = parse_config(tomllib.loads(toml_text), source=source, check=False)
     # one ABA thread per process: the processes already use the cores (results are bit-identical)

@@ -37,6 +37,7 @@ import numpy as np
 from . import kernels
 from .arrays import f64, f64_shaped
 from .errors import DivergenceError, NumericalWarning
+from .integrators import Integrator, rk_step, tableau
 
 __all__ = [
     "UnscentedWeights",
@@ -46,7 +47,6 @@ __all__ = [
     "CDUKF",
     "Prediction",
     "Update",
-    "BUTCHER",
 ]
 
 
@@ -162,26 +162,6 @@ def safe_cholesky(P: np.ndarray, *, t: float | None = None, agents: Sequence[int
     return S, P
 
 
-# ---------------------------------------------------------------- integrators
-#: Explicit Runge-Kutta tableaux (a, b) for the moment ODEs.
-BUTCHER: dict[str, tuple[tuple[tuple[float, ...], ...], tuple[float, ...]]] = {
-    "euler": ((), (1.0,)),
-    "heun": (((1.0,),), (0.5, 0.5)),
-    "rk4": (((0.5,), (0.0, 0.5), (0.0, 0.0, 1.0)), (1 / 6, 1 / 3, 1 / 3, 1 / 6)),
-}
-
-Integrator = Literal["euler", "heun", "rk4"]
-
-
-def _combine(y: np.ndarray, dt: float, coeffs, ks) -> np.ndarray:
-    """``y + dt Σ c_j k_j`` over the non-zero coefficients."""
-    out = None
-    for c, k in zip(coeffs, ks):
-        if c:
-            out = k * (dt * c) if out is None else out + k * (dt * c)
-    return y + out if out is not None else y
-
-
 #: Signature of the acceleration model: ``qdd = f(q, v, tau)`` on ``(..., m)`` arrays.
 Dynamics = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
@@ -243,8 +223,7 @@ class CDUKF:
     def __init__(self, dynamics: Dynamics, m: int, *, kappa: float = 0.0, mu: float = 1e-3,
                  varsigma: float = 2.0, measure: Literal["full", "position"] = "full",
                  integrator: Integrator = "rk4", substeps: int = 1) -> None:
-        if integrator not in BUTCHER:
-            raise ValueError(f"unknown integrator {integrator!r}; choose from {sorted(BUTCHER)}")
+        self.tableau = tableau(integrator)
         if substeps < 1:
             raise ValueError("substeps must be >= 1")
         self.dynamics = dynamics
@@ -335,25 +314,22 @@ class CDUKF:
         ws = self._buffers(n)
         ws["T"][...] = tau[:, None, :]
         V = f64_shaped(V, mean.shape)
-        a_tab, b_tab = BUTCHER[self.integrator]
+        tab = self.tableau
         dt = h / self.substeps
         acc_hat = np.zeros((n, self.m))
         acc_var = np.zeros((n, self.m))
+        t0 = t
+
+        def deriv(y, s):
+            dm, dP, am, av = self._derivatives(y[0], y[1], V, ws, t0, agents)
+            wgt = tab.b[s] / self.substeps
+            acc_hat[...] += wgt * am
+            acc_var[...] += wgt * av
+            return dm, dP
+
         for sub in range(self.substeps):
             t0 = t + sub * dt
-            km, kP = [], []
-            for s in range(len(b_tab)):
-                if s == 0:
-                    ms, Ps = mean, cov
-                else:
-                    ms, Ps = _combine(mean, dt, a_tab[s - 1], km), _combine(cov, dt, a_tab[s - 1], kP)
-                dm, dP, am, av = self._derivatives(ms, Ps, V, ws, t0, agents)
-                km.append(dm)
-                kP.append(dP)
-                wgt = b_tab[s] / self.substeps
-                acc_hat += wgt * am
-                acc_var += wgt * av
-            mean, cov = _combine(mean, dt, b_tab, km), _combine(cov, dt, b_tab, kP)
+            mean, cov = rk_step(deriv, (mean, cov), dt, tab)
         return Prediction(mean, cov, acc_hat, acc_var)
 
     # ------------------------------------------------------------ update

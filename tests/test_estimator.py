@@ -83,12 +83,28 @@ def test_position_only_measurement(omni_model):
     assert np.sqrt((errs[200:, :, 3:] ** 2).mean()) < 0.5  # velocities inferred from positions
 
 
-def test_state_copy_is_independent(omni_model):
+@pytest.mark.parametrize("cfg", [WindowedInverseWishartConfig(window=3),
+                                 ForgettingInverseWishartConfig(process_noise={"estimate": True}),
+                                 InverseWishartConfig(bias_correction=True)], ids=["window", "forgetting", "cumulative"])
+def test_steps_never_modify_the_state_they_are_given(omni_model, cfg):
+    """predict/update return new states: the old one stays valid, so replaying a step gives the same result."""
+    import copy
+
     R_true = np.full((3, 6), 0.01)
-    est, s, _, _ = _run(omni_model, WindowedInverseWishartConfig(window=10), R_true, steps=5)
-    c = s.copy()
-    s2 = est.update(est.predict(s, np.zeros((3, 3))), np.zeros((3, 6)), 1.0)
-    assert c.noise_R.count == 5 and s2.noise_R.count == 6
+    est, s, _, _ = _run(omni_model, cfg, R_true, steps=5)
+    snapshot = copy.deepcopy(s)
+    y = np.full((3, 6), 0.05)
+    first = est.update(est.predict(s, np.zeros((3, 3))), y, 1.0)
+    again = est.update(est.predict(s, np.zeros((3, 3))), y, 1.0)   # the same step from the same state
+    for name in ("mean", "cov", "R", "V"):
+        assert np.array_equal(getattr(s, name), getattr(snapshot, name)), name
+        assert np.array_equal(getattr(first, name), getattr(again, name)), name
+    for a, b in ((s.noise_R, snapshot.noise_R), (s.noise_V, snapshot.noise_V)):
+        if a is not None:
+            assert a.count == b.count and np.array_equal(a.scale, b.scale) and np.array_equal(a.shape, b.shape)
+            if a.ring is not None:
+                assert np.array_equal(a.ring, b.ring) and a.head == b.head
+    assert first.noise_R.count == s.noise_R.count + 1
 
 
 @pytest.mark.parametrize("bad", [{"mu": 0}, {"integrator": "rk5"}, {"substeps": 0}, {"measure": "all"}])
@@ -113,8 +129,8 @@ def test_estimation_figures_are_written(tmp_path):
     for name in ("fig1_iw_density.png", "fig2_variance_step.png"):
         assert (tmp_path / name).stat().st_size > 10_000
     delays = res["fig2_midpoint_delay_s"]
-    assert delays["inverse-wishart-window (N=100)"] < 0.5
-    assert delays["inverse-wishart-forgetting (λ=0.99)"] < 0.5
-    assert delays["inverse-wishart (cumulative)"] > 1.0
+    assert delays["window"] < 0.5
+    assert delays["forgetting"] < 0.5
+    assert delays["cumulative"] > 1.0
     modes = list(res["fig1_modes"].values())
     assert modes == sorted(modes) and modes[-1] < 1e-3  # the mode approaches the truth from below

@@ -37,7 +37,7 @@ def test_model_description_has_units_structure_and_parameters(fmus):
     by_name = {v.name: v for v in md.modelVariables}
     assert by_name["y[1]"].unit == "rad" and by_name["y[4]"].unit == "rad/s"
     assert by_name["tau[1]"].unit == "N.m" and by_name["neighbor1.qdd_hat[1]"].unit == "rad/s2"
-    assert by_name["kappa"].causality == "parameter" and float(by_name["kappa"].start) == 8.0
+    assert by_name["controller.kappa"].causality == "parameter" and float(by_name["controller.kappa"].start) == 8.0
     assert all(v.description for v in md.modelVariables)
     outputs = [v for v in md.modelVariables if v.causality == "output"]
     assert len(md.outputs) == len(outputs) == len(md.initialUnknowns)

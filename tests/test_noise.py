@@ -22,7 +22,7 @@ def test_mode_is_eq15_after_k_samples(rng):
     s = est.init(2, D)
     xs = rng.normal(size=(50, 2, D)) * 0.1
     for x in xs:
-        est.step(s, x)
+        s = est.step(s, x)
     ref = (0.05 + (xs**2).sum(0)) / (2.0 + 50 + 1 + 1.0)
     assert np.allclose(est.estimate(s), ref, rtol=1e-14)
     assert np.all(s.shape == 52.0)
@@ -43,7 +43,7 @@ def test_cumulative_converges_within_statistical_bounds(rng):
     s = est.init(4, D)
     N = 20000
     for x in rng.normal(size=(N, 4, D)) * np.sqrt(true):
-        est.step(s, x)
+        s = est.step(s, x)
     rel = est.estimate(s) / true - 1.0
     # sample variance of N Gaussians: relative std sqrt(2/N) ~ 1%; the prior and p shift by ~4/N
     assert np.all(np.abs(rel) < 4 * np.sqrt(2 / N))
@@ -56,7 +56,7 @@ def test_window_equals_brute_force_over_last_samples(rng):
     xs = rng.normal(size=(200, 2, D))
     bs = rng.uniform(0, 0.1, size=(200, 2, D))
     for k, (x, b) in enumerate(zip(xs, bs), start=1):
-        est.step(s, x, b)
+        s = est.step(s, x, b)
         lo = max(0, k - N)
         num = 0.05 + (xs[lo:k] ** 2).sum(0) - bs[lo:k].sum(0)
         ref = np.maximum(num / (2.0 + (k - lo) + 1 + 1), est.floor)
@@ -69,7 +69,7 @@ def test_forgetting_equals_discounted_sums(rng):
     s = est.init(1, D)
     xs = rng.normal(size=(60, 1, D))
     for x in xs:
-        est.step(s, x)
+        s = est.step(s, x)
     k = len(xs)
     w = lam ** np.arange(k - 1, -1, -1)
     shape = lam**k * 2.0 + w.sum()
@@ -81,11 +81,11 @@ def _step_delay(est, rng, n_before=2000, n_after=1000, lo=0.01, hi=0.1, agents=2
     """Samples after a lo->hi step until the estimate first exceeds the midpoint (median over agents)."""
     s = est.init(agents, 1)
     for x in rng.normal(size=(n_before, agents, 1)) * np.sqrt(lo):
-        est.step(s, x)
+        s = est.step(s, x)
     crossed = np.full(agents, -1)
     trace = []
     for k, x in enumerate(rng.normal(size=(n_after, agents, 1)) * np.sqrt(hi), start=1):
-        est.step(s, x)
+        s = est.step(s, x)
         w = est.estimate(s)[:, 0]
         trace.append(w)
         crossed[(crossed < 0) & (w > (lo + hi) / 2)] = k
@@ -125,8 +125,8 @@ def test_bias_correction_removes_prior_variance(rng):
                          bias_correction=True)
     s1, s2 = raw.init(100, 1), cor.init(100, 1)
     for x in rng.normal(size=(2000, 100, 1)) * np.sqrt(R + hph):
-        raw.step(s1, x, np.full_like(x, hph))
-        cor.step(s2, x, np.full_like(x, hph))
+        s1 = raw.step(s1, x, np.full_like(x, hph))
+        s2 = cor.step(s2, x, np.full_like(x, hph))
     assert raw.estimate(s1).mean() == pytest.approx(R + hph, rel=0.05)
     assert cor.estimate(s2).mean() == pytest.approx(R, rel=0.05)
 
@@ -136,16 +136,16 @@ def test_floor_keeps_estimates_positive():
                          bias_correction=True, floor=1e-9)
     s = est.init(1, 1)
     for _ in range(10):
-        est.step(s, np.zeros((1, 1)), np.ones((1, 1)))
+        s = est.step(s, np.zeros((1, 1)), np.ones((1, 1)))
     assert est.estimate(s)[0, 0] == 1e-9
 
 
 def test_state_copy_is_deep(rng):
     est = _iw("window", window=4)
     s = est.init(1, D)
-    est.step(s, rng.normal(size=(1, D)))
+    s = est.step(s, rng.normal(size=(1, D)))
     c = s.copy()
-    est.step(s, rng.normal(size=(1, D)))
+    s = est.step(s, rng.normal(size=(1, D)))
     assert c.filled == 1 and s.filled == 2
     assert not np.shares_memory(c.ring, s.ring)
 

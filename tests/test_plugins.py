@@ -14,9 +14,11 @@ import tomli_w
 
 from noisesel import registry
 from noisesel.base import BuildContext
+from noisesel.build import build_graph, check_context
 from noisesel.config import load_config, with_overrides
 from noisesel.control import ControlInputs
-from noisesel.errors import ConfigError
+from noisesel.errors import ConfigError, Problem
+from noisesel.fmu_export import base_units
 
 from .conftest import CONFIGS, ROOT
 
@@ -107,10 +109,27 @@ def _round_trip(comp):
     assert cls.model_validate(tomllib.loads(text)) == comp
 
 
+def _contract(comp, check_ctx, n, m):
+    """The component contract: checks return problems, FMU parameters read back and round-trip."""
+    problems = comp.check(check_ctx)
+    assert isinstance(problems, list) and all(isinstance(p, Problem) for p in problems)
+    assert problems == [], f"{comp.kind}: its defaults fail its own check on the paper scenario: {problems}"
+    for tun in comp.fmu_parameters():
+        full = comp.parameter_array(tun.path, n, m)
+        assert full.shape == {"scalar": (), "agent": (n,), "joint": (m,)}[tun.per], tun
+        assert tun.unit is None or base_units(tun.unit) is not None
+        own = full[1] if tun.per == "agent" else full
+        assert comp.with_parameters({tun.path: own}, agent=1, n=n, m=m) == comp, tun
+    for sig in comp.message_signals():
+        assert sig.name and sig.unit and sig.description
+
+
 def test_every_kind_conforms(plugins, omni_model, rng):
     """Every registered kind: build -> one step -> finite outputs of the right shapes -> TOML round trip."""
     n, m = 4, 3
     ctx = BuildContext(omni_model, n, 1e-3)
+    paper = load_config(CONFIGS / "paper.toml")
+    check_ctx = check_context(paper, omni_model, n, build_graph(paper))
     A = 1.0 - np.eye(n)
     q = np.column_stack([rng.uniform(-0.5, 0.5, n), rng.uniform(0.5, 1.5, n), rng.uniform(-2.0, -1.0, n)])
     seen = []
@@ -126,7 +145,6 @@ def test_every_kind_conforms(plugins, omni_model, rng):
             assert s.qdd_hat.shape == (n, m) and s.qdd_var.shape == (n, m)
             w = rt.noise_level(s)
             assert w.shape == (n, m) and np.all(np.isfinite(w)) and np.all(w > 0)
-            s.copy()
         elif section == "selection":
             W = rt.weights(rng.uniform(0, 0.5, (n, m)), A, ctx.receivers)
             assert np.shape(W) == (n, n, m) and np.all(np.isfinite(W)) and np.all(np.asarray(W) >= 0)
@@ -144,6 +162,48 @@ def test_every_kind_conforms(plugins, omni_model, rng):
             Q0, _, _ = rt(np.linspace(0, 1, 5)[:, None])
             assert np.shape(Q0) == (5, m) and np.allclose(Q0[0], rt(0.0)[0])
         _round_trip(comp)
+        _contract(comp, check_ctx, n, m)
         seen.append((section, kind))
     assert ("selection", "k-least-noisy") in seen and ("controller", "computed-torque-pd") in seen
     assert {s for s, _ in seen} == set(registry.GROUPS)
+
+
+# ---------------------------------------------------------------- the contract, through the plugin example
+def test_a_plugin_check_fails_validation_with_its_toml_path(plugins):
+    """k-least-noisy checks k against the graph; the CLI reports it like any built-in problem."""
+    from typer.testing import CliRunner
+
+    from noisesel.cli import app
+
+    res = CliRunner().invoke(app, ["validate", str(CONFIGS / "omni_line.toml"), "--set",
+                                   'selection={kind = "k-least-noisy", k = 2}'])
+    assert res.exit_code == 2, res.output
+    text = " ".join(res.output.split())
+    assert "selection.k: k = 2 exceeds the 1 neighbour(s)" in text and "Traceback" not in res.output
+    # and once only, although the config has variants
+    assert text.count("selection.k") == 1, text
+
+
+def test_a_plugin_fmu_exposes_its_parameters_and_runs(plugins, tmp_path):
+    """The FMU of a config with both plugins has their declared parameters, and co-simulates like simulate()."""
+    from fmpy import read_model_description
+    from fmpy.validation import validate_fmu
+
+    from noisesel.cosim import cosimulate, export_all
+
+    import noisesel
+
+    cfg = with_overrides(load_config(CONFIGS / "paper.toml").variant("with-selection"), {
+        "simulation.duration": 0.05,
+        "selection": {"kind": "k-least-noisy", "k": 2}, "controller": {"kind": "computed-torque-pd", "kp": 30.0}})
+    paths = export_all(cfg, tmp_path)
+    md = read_model_description(str(paths[2]))
+    by_name = {v.name: v for v in md.modelVariables}
+    k = by_name["selection.k"]
+    assert (k.causality, k.type, int(k.start)) == ("parameter", "Integer", 2)
+    kp = by_name["controller.kp"]
+    assert (kp.causality, kp.unit, float(kp.start)) == ("parameter", "1/s2", 30.0)
+    assert validate_fmu(str(paths[2])) == []
+    ref = noisesel.simulate(cfg)["base"]
+    co = cosimulate(cfg, fmu_dir=tmp_path)["base"]
+    assert np.abs(co.q - ref.q).max() <= 1e-9 and np.abs(co.tau - ref.tau).max() <= 1e-9

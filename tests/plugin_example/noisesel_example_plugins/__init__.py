@@ -2,16 +2,20 @@
 
 Each plugin is a frozen pydantic config (a ``noisesel.base.Component`` with a
 one-value ``kind``) whose ``build(ctx)`` returns the runtime object.  The
-runtime object implements the same small interface as the built-ins.
+runtime object implements the same small interface as the built-ins.  Fields
+declared with ``param`` carry their unit and, with ``fmu=...``, become tunable
+parameters of an exported FMU; ``check`` tests values against the scenario.
+Nothing outside this package names these kinds or their fields.
 """
 
 from typing import Literal
 
 import numpy as np
-from pydantic import Field, PositiveFloat, PositiveInt
+from pydantic import PositiveFloat, PositiveInt
 
-from noisesel.base import BuildContext, Component
+from noisesel.base import BuildContext, CheckContext, Component, param
 from noisesel.control import ControlInputs
+from noisesel.errors import Problem
 
 
 # ---------------------------------------------------------------- selection
@@ -39,8 +43,17 @@ class KLeastNoisyConfig(Component):
     """Selection plugin: the k least noisy neighbours, per joint."""
 
     kind: Literal["k-least-noisy"] = "k-least-noisy"
-    k: PositiveInt = Field(1, description="neighbours kept per joint")
-    period: PositiveFloat = Field(0.1, description="seconds between selection updates")
+    k: PositiveInt = param(1, description="neighbours kept per joint", unit="1", fmu="scalar")
+    period: PositiveFloat = param(0.1, description="time between selection updates", unit="s")
+
+    def check(self, ctx: CheckContext) -> list[Problem]:
+        # k may not exceed the smallest neighbourhood of the graph (over every phase)
+        if ctx.graph is None:
+            return []
+        fewest = int((ctx.graph.adjacency > 0).sum(axis=2).min())
+        if self.k > fewest:
+            return [Problem("k", f"k = {self.k} exceeds the {fewest} neighbour(s) of the least connected follower")]
+        return []
 
     def build(self, ctx: BuildContext) -> KLeastNoisy:
         return KLeastNoisy(self.k, self.period)
@@ -67,8 +80,8 @@ class ComputedTorquePDConfig(Component):
     """Controller plugin: a computed-torque PD baseline on the consensus errors."""
 
     kind: Literal["computed-torque-pd"] = "computed-torque-pd"
-    kp: PositiveFloat = Field(25.0, description="proportional gain (1/s²)")
-    kd: PositiveFloat = Field(10.0, description="derivative gain (1/s)")
+    kp: PositiveFloat = param(25.0, description="proportional gain", unit="1/s2", fmu="scalar")
+    kd: PositiveFloat = param(10.0, description="derivative gain", unit="1/s", fmu="scalar")
 
     def build(self, ctx: BuildContext) -> ComputedTorquePD:
         return ComputedTorquePD(ctx.robot, self.kp, self.kd)

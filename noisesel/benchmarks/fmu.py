@@ -8,19 +8,19 @@ from pathlib import Path
 
 import numpy as np
 
-from .bench import _paper, median_time
+from .harness import median_time, paper
 
 __all__ = ["bench_fmu"]
 
 
 def bench_fmu(repeats: int = 5, steps: int = 500, cosim_duration: float = 1.0) -> list[dict]:
     """µs per FMU exchange (set y, read message, set inputs, read tau, doStep) and the co-simulation RTF."""
-    from .cosim import FMUGroup, cosimulate
-    from .fmu_export import export_fmu
-    from .follower import Message
-    from .sim import Scenario
+    from ..cosim import FMUGroup, cosimulate
+    from ..fmu_export import export_fmu
+    from ..follower import Message
+    from ..sim import Scenario
 
-    cfg = _paper({"simulation.duration": cosim_duration})
+    cfg = paper({"simulation.duration": cosim_duration})
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         path = export_fmu(cfg, 2, Path(tmp))
@@ -42,14 +42,10 @@ def bench_fmu(repeats: int = 5, steps: int = 500, cosim_duration: float = 1.0) -
                 if k:
                     g.observe(ys[k : k + 1], k * 1e-3)
                 g.message()
-                vals = list(np.concatenate(lead))
-                for j in g.neighbors:
-                    for f in ("q", "qd", "qdd_hat", "noise_level"):
-                        vals += list(getattr(inbox, f)[j - 1])
-                g.fmu.setReal(g._lead + g._nbr, vals)
-                g.fmu.getReal(g._tau)
+                g.set_inputs(inbox, lead)
+                g.torque()
                 t0 = time.perf_counter()
-                g.fmu.doStep(currentCommunicationPoint=k * 1e-3, communicationStepSize=1e-3)
+                g.step(k * 1e-3)
                 t_step += time.perf_counter() - t0
             t_do.append(t_step)
 

@@ -1,78 +1,27 @@
-"""Benchmarks (not tests): numbers, never assertions.
+"""Benchmarks of the in-process engine: ABA, the paper scenario, components, scaling, robots, memory.
 
-``noisesel bench`` runs them all and prints tables; ``--json`` writes the
-same numbers machine-readably.  Every figure is the median of ``repeats``
-timed runs after one warm-up run.  The machine may be shared and noisy, so
-the figures of merit are ratios taken within one run, for example against
-the straightforward baseline that runs the very same code once per agent
-(``n`` controller groups of one agent each, as ``n`` FMUs would).
+Numbers, never assertions.  Every figure is the median of ``repeats`` timed
+runs after one warm-up run; compare ratios taken within one run.
 """
 
 from __future__ import annotations
 
-import json
-import os
-import statistics
 import subprocess
 import sys
 import time
-from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
-__all__ = ["median_time", "bench_aba", "bench_paper", "bench_scaling", "bench_components", "bench_robots",
-           "bench_memory", "run_all"]
+from .harness import median_time, network, omni, paper, run_time
 
-_ROOT = Path(__file__).resolve().parents[1]
-PAPER = _ROOT / "configs" / "paper.toml"
-
-
-def median_time(fn: Callable[[], object], *, repeats: int = 5, inner: int = 1) -> float:
-    """Median wall time (s) of ``inner`` calls of ``fn``, over ``repeats`` runs, after a warm-up."""
-    fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _ in range(inner):
-            fn()
-        times.append((time.perf_counter() - t0) / inner)
-    return statistics.median(times)
-
-
-def _omni():
-    from .robot import RobotModel
-
-    return RobotModel.from_urdf(_ROOT / "urdf" / "phantom_omni.urdf", gravity=9.8)
-
-
-def _paper(overrides: dict | None = None, variant: str = "with-selection"):
-    from .config import load_config, with_overrides
-
-    cfg = load_config(PAPER).variant(variant)
-    return with_overrides(cfg, overrides) if overrides else cfg
-
-
-def _run_time(cfg, per_agent: bool = False, repeats: int = 5) -> float:
-    """Median wall time of one simulation of ``cfg`` (the Scenario is built once)."""
-    from .sim import LocalGroup, Scenario, build_follower
-
-    sc = Scenario(cfg)
-
-    def run():
-        groups = None
-        if per_agent:
-            groups = [LocalGroup(build_follower(cfg, sc.robot, receivers=[i])) for i in range(sc.n)]
-        return sc.run(groups=groups)
-
-    return median_time(lambda: run().wall_time, repeats=repeats)
+__all__ = ["bench_aba", "bench_paper", "bench_scaling", "bench_components", "bench_robots", "bench_memory"]
 
 
 def bench_aba(robot=None, batches=(1, 4, 52, 208, 832), repeats: int = 5) -> list[dict]:
     """µs per item of the batched ABA against a Python loop of ``pinocchio.aba``."""
     import pinocchio as pin
 
-    robot = robot or _omni()
+    robot = robot or omni()
     rng = np.random.default_rng(0)
     data = robot.model.createData()
     rows = []
@@ -97,26 +46,13 @@ def bench_paper(duration: float = 3.0, repeats: int = 5) -> list[dict]:
     """
     rows = []
     for integ in ("rk4", "heun", "euler"):
-        cfg = _paper({"simulation.duration": duration, "estimator.ukf.integrator": integ})
-        t_b = _run_time(cfg, repeats=repeats)
-        t_l = _run_time(cfg, per_agent=True, repeats=repeats)
+        cfg = paper({"simulation.duration": duration, "estimator.ukf.integrator": integ})
+        t_b = run_time(cfg, repeats=repeats)
+        t_l = run_time(cfg, per_agent=True, repeats=repeats)
         rows.append({"integrator": integ, "simulated_s": duration, "wall_s": t_b, "rtf": duration / t_b,
                      "rtf_per_agent_loop": duration / t_l, "loop_over_batched": t_l / t_b,
                      "us_per_step": 1e6 * t_b / (duration / 1e-3)})
     return rows
-
-
-def _network(n: int, topology: str, robot_name: str | None = None) -> object:
-    leader = [1.0 if i in (0, n // 2) else 0.0 for i in range(n)]
-    # Sparse graphs chatter with the paper's one-step-old neighbour accelerations (docs/theory.md),
-    # so the timing network drops that feed-forward term; the work per step is the same.
-    ov = {"graph": {"topology": topology, "n": n, "leader": leader}, "noise.schedule": [{"t": 0.0, "R": 0.01}],
-          "simulation.duration": 0.2, "output.decimation": 10, "controller.neighbor_acceleration": "none"}
-    if robot_name is not None:
-        ov.update({"robot": {"name": robot_name, "urdf": None, "gravity": 9.81}, "leader": {"kind": "sinusoid", "offset": 0.0, "amplitude": 0.3,
-                                                             "frequency": 1.0},
-                   "selection.xi": 0.2, "simulation.initial_position": None})
-    return _paper(ov)
 
 
 def bench_scaling(ns=(4, 16, 64), topologies=("ring", "complete"), repeats: int = 5) -> list[dict]:
@@ -124,10 +60,10 @@ def bench_scaling(ns=(4, 16, 64), topologies=("ring", "complete"), repeats: int 
     rows = []
     for topo in topologies:
         for n in ns:
-            cfg = _network(n, topo)
+            cfg = network(n, topo)
             steps = int(round(cfg.simulation.duration / cfg.noise.sensor_period)) + 1
-            t_b = _run_time(cfg, repeats=repeats)
-            t_l = _run_time(cfg, per_agent=True, repeats=max(1, repeats // 2) if n <= 16 else 1)
+            t_b = run_time(cfg, repeats=repeats)
+            t_l = run_time(cfg, per_agent=True, repeats=max(1, repeats // 2) if n <= 16 else 1)
             rows.append({"topology": topo, "agents": n, "us_per_agent_step": 1e6 * t_b / (steps * n),
                          "us_per_agent_step_loop": 1e6 * t_l / (steps * n), "loop_over_batched": t_l / t_b})
     base = {r["topology"]: r["us_per_agent_step"] for r in rows if r["agents"] == ns[0]}
@@ -139,16 +75,15 @@ def bench_scaling(ns=(4, 16, 64), topologies=("ring", "complete"), repeats: int 
 def bench_components(repeats: int = 5, steps: int = 200, agents=(4, 64)) -> list[dict]:
     """µs per filter step (predict + update + noise estimate) for n agents, and, for 4 agents,
     per controller step (selection + NTSM) and per plant step."""
-    from .follower import Message
-    from .plant import Plant
-    from .sim import Scenario
+    from ..config import with_overrides
+    from ..follower import Message
+    from ..plant import Plant
+    from ..sim import Scenario
 
     rows = []
     for n_agents in agents:
         for integ in ("rk4", "heun", "euler"):
-            cfg = _network(n_agents, "ring") if n_agents != 4 else _paper({"simulation.duration": 0.2})
-            from .config import with_overrides
-
+            cfg = network(n_agents, "ring") if n_agents != 4 else paper({"simulation.duration": 0.2})
             cfg = with_overrides(cfg, {"estimator.ukf.integrator": integ})
             sc = Scenario(cfg)
             fol, n, m = sc.follower, sc.n, sc.m
@@ -160,7 +95,7 @@ def bench_components(repeats: int = 5, steps: int = 200, agents=(4, 64)) -> list
             s0 = est.init(ys[0])
 
             def filt():
-                s = s0.copy()
+                s = s0
                 for k in range(1, steps):
                     s = est.update(est.predict(s, tau), ys[k], k * 1e-3)
 
@@ -193,7 +128,7 @@ def bench_components(repeats: int = 5, steps: int = 200, agents=(4, 64)) -> list
 
 
 def _inputs(state, inbox, A, b, lead, fol):
-    from .control import ControlInputs
+    from ..control import ControlInputs
 
     m = fol.ctx.m
     return ControlInputs(q=state.est.mean[:, :m].copy(), qd=state.est.mean[:, m:].copy(), qdd_var=state.est.qdd_var,
@@ -205,9 +140,9 @@ def bench_robots(repeats: int = 5) -> list[dict]:
     """The Omni (m = 3) against the UR5 (m = 6): µs per agent-step, 4 agents on a ring."""
     rows = []
     for name, robot in (("phantom_omni", None), ("ur5", "ur5")):
-        cfg = _network(4, "ring", robot)
+        cfg = network(4, "ring", robot)
         steps = int(round(cfg.simulation.duration / cfg.noise.sensor_period)) + 1
-        t = _run_time(cfg, repeats=repeats)
+        t = run_time(cfg, repeats=repeats)
         rows.append({"robot": name, "dof": 3 if robot is None else 6, "sigma_points": 13 if robot is None else 25,
                      "us_per_agent_step": 1e6 * t / (steps * 4)})
     rows[1]["relative_to_omni"] = rows[1]["us_per_agent_step"] / rows[0]["us_per_agent_step"]
@@ -217,10 +152,10 @@ def bench_robots(repeats: int = 5) -> list[dict]:
 
 _MEMORY_SCRIPT = """
 import resource, sys, noisesel
-from noisesel.bench import _network
+from noisesel.benchmarks.harness import network
 from noisesel.config import with_overrides
 from noisesel.sim import Scenario
-cfg = with_overrides(_network(64, "ring"), {"simulation.duration": float(sys.argv[1]),
+cfg = with_overrides(network(64, "ring"), {"simulation.duration": float(sys.argv[1]),
                                             "output.decimation": int(sys.argv[2])})
 r = Scenario(cfg).run()
 print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, len(r.t))
@@ -234,28 +169,3 @@ def bench_memory(duration: float = 15.0, decimation: int = 10) -> dict:
                          capture_output=True, text=True, check=True).stdout.split()
     return {"agents": 64, "simulated_s": duration, "decimation": decimation, "peak_rss_mib": int(out[0]) / 1024,
             "samples": int(out[1]), "wall_s": time.perf_counter() - t0}
-
-
-def run_all(repeats: int = 5, quick: bool = False, memory: bool = True, fmu: bool = True) -> dict:
-    """Every benchmark; ``quick`` shortens the runs (for a smoke test, not for numbers)."""
-    reps = 1 if quick else repeats
-    res = {"machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}, "repeats": reps}
-    res["aba"] = bench_aba(repeats=reps, batches=(1, 52) if quick else (1, 4, 52, 208, 832))
-    res["paper"] = bench_paper(duration=0.3 if quick else 3.0, repeats=reps)
-    res["components"] = bench_components(repeats=reps, steps=20 if quick else 200, agents=(4,) if quick else (4, 64))
-    res["scaling"] = bench_scaling(ns=(4, 16) if quick else (4, 16, 64), repeats=reps)
-    res["robots"] = bench_robots(repeats=reps)
-    if memory:
-        res["memory"] = bench_memory(duration=0.5 if quick else 15.0)
-    if fmu:
-        try:
-            from .fmu_bench import bench_fmu
-        except ImportError:
-            pass
-        else:
-            res["fmu"] = bench_fmu(repeats=reps, steps=20 if quick else 500)
-    return res
-
-
-def dumps(res: dict) -> str:
-    return json.dumps(res, indent=2)

@@ -1,0 +1,78 @@
+"""From a validated config to the runtime objects: robot, graph, noise schedule, controllers.
+
+Every function here takes a config that passed :mod:`noisesel.loading`; the
+runtime objects never re-validate.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterable, Optional
+
+import numpy as np
+
+from .base import BuildContext, CheckContext
+from .errors import ConfigError, Problem
+from .schema import Config
+
+__all__ = ["load_robot", "build_graph", "build_follower", "noise_variances", "check_context"]
+
+
+def load_robot(cfg: Config):
+    """The RobotModel a config names (relative URDF paths from the config's folder)."""
+    from .robot import RobotModel
+
+    r = cfg.robot
+    kw = dict(locked_joints=r.locked_joints, gravity=r.gravity, threads=r.threads)
+    if r.urdf is not None:
+        p = Path(r.urdf)
+        if not p.is_absolute():
+            p = (cfg.base_dir / p).resolve()
+        try:
+            return RobotModel.from_urdf(p, **kw)
+        except ConfigError as exc:
+            raise ConfigError([Problem(pr.where if pr.where.startswith("robot.") else
+                                       (f"robot.urdf ({pr.where})" if pr.where else "robot.urdf"), pr.message)
+                               for pr in exc.problems]) from None
+    return RobotModel.from_example(r.name, **kw)
+
+
+def build_graph(cfg: Config):
+    """The :class:`~noisesel.graph.Graph` of a valid config."""
+    from .graph import graph_from_section
+
+    graph, problems = graph_from_section(cfg.graph, len(cfg.graph.leader))
+    if problems:
+        raise ConfigError(problems, source=cfg._src())
+    return graph
+
+
+def noise_variances(cfg: Config, n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """The measurement-noise schedule: phase start times ``(P,)`` and position variances ``(P, n, m)``."""
+    times = np.array([ph.t for ph in cfg.noise.schedule], dtype=float)
+    R = np.empty((len(times), n, m))
+    for i, ph in enumerate(cfg.noise.schedule):
+        a = np.asarray(ph.R, dtype=float)
+        R[i] = a if a.ndim == 2 else (a[:, None] if a.ndim == 1 else a) * np.ones((n, m))
+    return times, R
+
+
+def check_context(cfg: Config, robot, n: int, graph, noise_ok: bool = True) -> CheckContext:
+    """The :class:`~noisesel.base.CheckContext` the components' checks see (``n`` followers)."""
+    m = robot.nv
+    times, R = noise_variances(cfg, n, m) if noise_ok else (None, None)
+    return CheckContext(robot=robot, m=m, n=n, sensor_period=cfg.noise.sensor_period, graph=graph,
+                        noise_times=times, noise_R=R, simulation=cfg.simulation)
+
+
+def build_follower(cfg: Config, robot, receivers: Optional[Iterable[int]] = None):
+    """The :class:`~noisesel.follower.FollowerController` of a config for the given receivers (default: all)."""
+    from .follower import FollowerController
+    from .signals import MESSAGE, message_signals
+
+    n = len(cfg.graph.leader)
+    ctx = BuildContext(robot, n, cfg.noise.sensor_period, receivers)
+    extra = tuple(s.name for s in message_signals(cfg)[len(MESSAGE):])
+    return FollowerController(cfg.estimator.build(ctx), cfg.selection.build(ctx), cfg.controller.build(ctx), ctx,
+                              transmit=cfg.simulation.transmit, self_signal=cfg.simulation.self_signal,
+                              extra_signals=extra)

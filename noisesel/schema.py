@@ -1,0 +1,261 @@
+"""The scenario schema: the pydantic models of a config file.
+
+A scenario has the sections ``robot``, ``graph``, ``leader``, ``noise``,
+``estimator``, ``selection``, ``controller``, ``simulation`` and ``output``.
+The pluggable sections (``leader``, ``estimator``, ``selection``,
+``controller``) pick their implementation with ``kind``; plugins add kinds
+through entry points (:mod:`noisesel.registry`).  This module only declares
+the shapes; :mod:`noisesel.loading` reads and overrides configs,
+:mod:`noisesel.checks` checks them against the built scenario and
+:mod:`noisesel.build` builds the runtime objects.
+"""
+
+from __future__ import annotations
+
+import difflib
+import functools
+from pathlib import Path
+from typing import Annotated, Any, Literal, Optional, Union
+
+from pydantic import (
+    BaseModel,
+    Field,
+    NonNegativeFloat,
+    PositiveFloat,
+    PositiveInt,
+    PrivateAttr,
+    create_model,
+    field_validator,
+    model_validator,
+)
+
+from .base import Section, finite_nonnegative, param
+from .errors import ConfigError, Problem
+from .expr import Number
+from .registry import kinds
+
+__all__ = [
+    "RobotSection", "GraphSection", "GraphEvent", "NoisePhase", "NoiseSection", "SimulationSection",
+    "OutputSection", "config_model", "DEFAULT_KINDS", "Config", "toml_safe",
+]
+
+#: kind used when a pluggable section omits ``kind``
+DEFAULT_KINDS = {"estimator": "inverse-wishart-window", "selection": "noise-threshold", "controller": "ntsm",
+                 "leader": "sinusoid"}
+
+MatrixLike = Union[float, list[float], list[list[float]]]
+
+
+# ---------------------------------------------------------------- sections
+class RobotSection(Section):
+    """The followers' robot: a URDF file or an example-robot-data name."""
+
+    urdf: Optional[str] = param(None, description="URDF path, relative to the config file")
+    name: Optional[str] = param(None, description="example-robot-data robot name (`noisesel robots`)")
+    locked_joints: dict[str, Number] = param(default_factory=dict, description="joint name -> locked position "
+                                             "(rad, or m for a prismatic joint)")
+    gravity: Union[Number, list[Number]] = param(9.81, description="magnitude along −z, or a 3-vector in the "
+                                                 "base frame", unit="m/s2")
+    threads: Optional[PositiveInt] = param(None, description="threads for the batched ABA (default 1; more "
+                                           "only helps on an idle machine, see docs/performance.md)")
+
+    @model_validator(mode="after")
+    def _one_source(self):
+        if (self.urdf is None) == (self.name is None):
+            raise ValueError("give exactly one of 'urdf' and 'name'")
+        return self
+
+
+class GraphEvent(Section):
+    """A change of topology at time ``t``: links removed or (re)added."""
+
+    t: Number = param(..., gt=0, description="time of the change", unit="s")
+    remove: list[tuple[int, int]] = param(default_factory=list, description="links [i, j] (1-based) to drop")
+    add: list[tuple[int, int]] = param(default_factory=list, description="links [i, j] (1-based) to add")
+    directed: bool = param(False, description="change only a_ij, not a_ji")
+
+
+class GraphSection(Section):
+    """Section 2.1: adjacency A among followers and leader links b."""
+
+    topology: Optional[Literal["complete", "ring", "line", "star"]] = param(
+        None, description="a named topology on n followers (or give 'adjacency')")
+    n: Optional[PositiveInt] = param(None, description="number of followers, with 'topology'")
+    adjacency: Optional[list[list[float]]] = param(None, description="A: a_ij > 0 if i receives j", unit="1")
+    leader: list[float] = param(..., description="b: b_i > 0 if follower i receives the leader", unit="1")
+    events: list[GraphEvent] = param(default_factory=list, description="time-varying topology")
+
+    @model_validator(mode="after")
+    def _one_topology(self):
+        if (self.topology is None) == (self.adjacency is None):
+            raise ValueError("give exactly one of 'topology' (with 'n') and 'adjacency'")
+        if self.topology is not None and self.n is None:
+            raise ValueError("'topology' needs 'n', the number of followers")
+        return self
+
+    @field_validator("leader")
+    @classmethod
+    def _b(cls, v):
+        return finite_nonnegative(v, "b")
+
+
+class NoisePhase(Section):
+    """Measurement-noise variances from time ``t`` on (section 4's piecewise R)."""
+
+    t: Number = param(..., ge=0, description="start of the phase", unit="s")
+    R: MatrixLike = param(..., description="position-noise variance: one value, one per agent, or an n×m "
+                          "matrix (rows = agents; the paper prints its transpose)", unit="rad2")
+
+    @field_validator("R")
+    @classmethod
+    def _R(cls, v):
+        return finite_nonnegative(v, "R")
+
+
+class NoiseSection(Section):
+    """Sensors: sampling and the true noise levels."""
+
+    sensor_period: PositiveFloat = param(1e-3, description="h, the sensor sampling period", unit="s")
+    velocity_factor: NonNegativeFloat = param(
+        1.0, description="velocity-noise variance = factor × position-noise variance", unit="1/s2")
+    schedule: list[NoisePhase] = param(default_factory=lambda: [NoisePhase(t=0.0, R=0.0)], min_length=1,
+                                       description="the noise phases, in time order")
+    process: Union[NonNegativeFloat, list[NonNegativeFloat]] = param(
+        0.0, description="true process-noise density on the plants, per state channel [q..., qd...]: 0 = none",
+        unit="state2/s")
+
+
+class SimulationSection(Section):
+    """Run length, seed, initial states, plant integration and signal routing."""
+
+    duration: PositiveFloat = param(..., description="simulated time", unit="s")
+    seed: int = param(0, ge=0, description="seed of the initial states and of every noise stream")
+    initial_position: Optional[list[tuple[Number, Number]]] = param(
+        None, description="per joint [low, high] of the uniform initial positions (default: URDF limits)",
+        unit="rad")
+    plant_integrator: Literal["euler", "heun", "rk4"] = param("rk4", description="explicit Runge-Kutta scheme "
+                                                              "of the true plants")
+    plant_substeps: PositiveInt = param(1, description="integrator steps per sensor period for the plants")
+    transmit: Literal["estimate", "measurement"] = param(
+        "estimate", description="q, q̇ in each message: the filter estimate or the raw measurement")
+    self_signal: Literal["estimate", "measurement"] = param(
+        "estimate", description="q, q̇ an agent uses for itself in the control law")
+    variants: dict[str, dict[str, Any]] = param(
+        default_factory=dict, description="named variants: overrides applied to this scenario, sharing its noise")
+
+
+class OutputSection(Section):
+    """What a run writes."""
+
+    dir: Optional[str] = param(None, description="results folder, relative to the config's folder and inside it "
+                               "(default: results/<config name> in the working directory)")
+    decimation: PositiveInt = param(1, description="store every k-th sensor sample")
+    figures: bool = param(True, description="write the PNG figures")
+
+
+# ---------------------------------------------------------------- the model
+class _ConfigBase(BaseModel):
+    model_config = Section.model_config
+    _source: Optional[Path] = PrivateAttr(default=None)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _default_kinds(cls, data):
+        if isinstance(data, dict):
+            data = dict(data)
+            for sec, k in DEFAULT_KINDS.items():
+                if isinstance(data.get(sec), dict) and "kind" not in data[sec]:
+                    data[sec] = {"kind": k, **data[sec]}
+                elif sec not in data and sec != "leader":
+                    data[sec] = {"kind": k}
+        return data
+
+    # ------------------------------------------------------------ helpers
+    @property
+    def source(self) -> Optional[Path]:
+        """The TOML file this config was loaded from (None if built in Python)."""
+        return self._source
+
+    @property
+    def base_dir(self) -> Path:
+        """Folder against which relative paths (the URDF) are resolved."""
+        return self._source.parent if self._source is not None else Path.cwd()
+
+    @property
+    def name(self) -> str:
+        return self._source.stem if self._source is not None else "scenario"
+
+    def variant_names(self) -> list[str]:
+        return list(self.simulation.variants)
+
+    def variant(self, name: str) -> "_ConfigBase":
+        """This scenario with variant ``name``'s overrides applied (and no variants)."""
+        if name not in self.simulation.variants:
+            close = difflib.get_close_matches(name, self.variant_names(), n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise ConfigError(Problem("simulation.variants", f"no variant {name!r}{hint}"), source=self._src())
+        from .loading import apply_overrides, validate
+
+        data = self.model_dump(mode="python")
+        data["simulation"]["variants"] = {}
+        apply_overrides(data, self.simulation.variants[name], f"simulation.variants.{name}")
+        return validate(data, source=self._source, prefix=f"simulation.variants.{name}")
+
+    def _src(self) -> Optional[str]:
+        return str(self._source) if self._source else None
+
+    def to_toml(self, relative_to: Optional[Path] = None) -> str:
+        """The config as TOML text (defaults filled in), readable by :func:`load_config`.
+
+        With ``relative_to`` (the folder the text will be saved in), a relative
+        URDF path is rewritten so that it still points at the same file.
+        """
+        import os
+
+        import tomli_w
+
+        data = self.model_dump(mode="json", exclude_none=True)
+        urdf = data["robot"].get("urdf")
+        if relative_to is not None and urdf is not None and not Path(urdf).is_absolute():
+            target = (self.base_dir / urdf).resolve()
+            data["robot"]["urdf"] = Path(os.path.relpath(target, Path(relative_to).resolve())).as_posix()
+        return tomli_w.dumps(toml_safe(data))
+
+
+def _union(section: str):
+    classes = tuple(kinds(section).values())
+    if len(classes) == 1:
+        return Annotated[classes[0], Field(discriminator="kind")]
+    return Annotated[Union[classes], Field(discriminator="kind")]
+
+
+@functools.lru_cache(maxsize=1)
+def config_model() -> type[_ConfigBase]:
+    """The Config model, with a discriminated union of every known kind per pluggable section."""
+    est, sel, ctl, lead = (_union(s) for s in ("estimator", "selection", "controller", "leader"))
+    return create_model(
+        "Config",
+        __base__=_ConfigBase,
+        robot=(RobotSection, ...),
+        graph=(GraphSection, ...),
+        leader=(lead, ...),
+        noise=(NoiseSection, Field(default_factory=NoiseSection)),
+        estimator=(est, ...),
+        selection=(sel, ...),
+        controller=(ctl, ...),
+        simulation=(SimulationSection, ...),
+        output=(OutputSection, Field(default_factory=OutputSection)),
+    )
+
+
+#: for type hints; the runtime class is ``config_model()``
+Config = _ConfigBase
+
+
+def toml_safe(obj):
+    """tomli-w cannot write None or tuples; drop the former, list the latter."""
+    if isinstance(obj, dict):
+        return {k: toml_safe(v) for k, v in obj.items() if v is not None}
+    if isinstance(obj, (list, tuple)):
+        return [toml_safe(v) for v in obj]
+    return obj
