@@ -14,19 +14,65 @@ from typing import Any, Optional
 
 import numpy as np
 
-__all__ = ["parse_seeds", "run_seed", "sweep", "aggregate"]
+__all__ = ["MAX_SEEDS", "parse_seeds", "run_seed", "sweep", "aggregate"]
+
+
+#: most seeds one sweep may run (a typo such as 1-10000000 is refused, not started)
+MAX_SEEDS = 10_000
 
 
 def parse_seeds(text: str) -> list[int]:
-    """``"1-5"``, ``"1,3,7"`` or ``"2-4,9"`` -> a list of seeds."""
+    """``"1-5"``, ``"1,3,7"`` or ``"2-4,9"`` -> a list of seeds (non-negative, no repeats).
+
+    Raises
+    ------
+    ConfigError
+        naming ``--seeds``, for anything else: an empty list or item, a word,
+        a negative seed, a descending range, a seed listed twice or more than
+        :data:`MAX_SEEDS` seeds.
+    """
+    from .errors import ConfigError, Problem
+
+    def bad(msg: str) -> ConfigError:
+        return ConfigError(Problem("--seeds", f"{msg}; give seeds as '1-5', '1,3,7' or '2-4,9' "
+                                   "(non-negative integers)"))
+
+    def number(s: str, item: str) -> int:
+        s = s.strip()
+        if not s:
+            raise bad(f"{item!r} is missing a number")
+        if s.startswith("-"):
+            raise bad(f"{item!r}: seeds are non-negative integers")
+        if not (s.isascii() and s.isdigit()):  # refuses '1.5', '1e3', '+3', '0x10', words
+            raise bad(f"{item!r} is not a seed")
+        return int(s)
+
+    if not text.strip():
+        raise bad("no seeds given")
     out: list[int] = []
-    for part in text.split(","):
-        part = part.strip()
-        if "-" in part[1:]:
-            a, b = part.split("-", 1) if not part.startswith("-") else part[1:].split("-", 1)
-            out += list(range(int(a), int(b) + 1))
-        elif part:
-            out.append(int(part))
+    seen: set[int] = set()
+    for item in text.split(","):
+        item = item.strip()
+        if not item:
+            raise bad(f"empty item in {text!r}")
+        if item.startswith("-"):
+            raise bad(f"{item!r}: seeds are non-negative integers")
+        if "-" in item:
+            a_text, b_text = item.split("-", 1)
+            a, b = number(a_text, item), number(b_text, item)
+            if b < a:
+                raise bad(f"range {item!r} runs backwards; write {b}-{a}")
+            block = range(a, b + 1)
+        else:
+            a = number(item, item)
+            block = range(a, a + 1)
+        if len(out) + len(block) > MAX_SEEDS:
+            raise bad(f"more than {MAX_SEEDS} seeds")
+        twice = next((s for s in block if s in seen), None)
+        if twice is not None:
+            raise bad(f"seed {twice} is listed twice")
+        out += block
+        seen.update(block)
     return out
 
 
