@@ -42,6 +42,7 @@ from pydantic import (
 from .base import Section, finite_nonnegative
 from .errors import ConfigError, Problem
 from .expr import Number
+from .limits import FootprintProblem
 from .registry import GROUPS, kinds
 
 __all__ = [
@@ -136,7 +137,8 @@ class SimulationSection(Section):
     """Run length, seed, initial states, plant integration and signal routing."""
 
     duration: PositiveFloat = Field(..., description="simulated time (s)")
-    seed: int = Field(0, description="seed of the initial states and of every noise stream")
+    seed: int = Field(0, ge=0, description="seed of the initial states and of every noise stream (a "
+                      "non-negative integer, as numpy's SeedSequence needs)")
     initial_position: Optional[list[tuple[Number, Number]]] = Field(
         None, description="per joint [low, high] (rad) of the uniform initial positions (default: URDF limits)")
     plant_integrator: Literal["euler", "heun", "rk4"] = "rk4"
@@ -577,6 +579,11 @@ def check_config(cfg: _ConfigBase) -> list[Problem]:
                                     f"sensor period {h} s"))
     if cfg.simulation.duration < h:
         problems.append(Problem("simulation.duration", f"must be at least one sensor period ({h} s)"))
+    # size: too many steps, or a recording that would not fit in memory (noisesel.limits)
+    if n is not None and m is not None:
+        from .limits import footprint_problems
+
+        problems += footprint_problems(cfg, n, m)
     # per-joint and per-agent vectors
     if m is not None:
         xi = getattr(cfg.selection, "xi", None)
@@ -637,7 +644,7 @@ def check_config(cfg: _ConfigBase) -> list[Problem]:
         try:
             v = cfg.variant(name)
             problems += [Problem(f"simulation.variants.{name} -> {p.where}", p.message) for p in check_config(v)
-                         if not p.where.startswith("robot")]
+                         if not p.where.startswith("robot") and not isinstance(p, FootprintProblem)]
         except ConfigError as exc:
             problems += exc.problems
     return problems
