@@ -15,7 +15,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from .errors import ConfigError
+from .errors import ConfigError, Problem
 
 app = typer.Typer(
     name="noisesel",
@@ -26,6 +26,23 @@ app = typer.Typer(
 )
 console = Console()
 err_console = Console(stderr=True)
+
+SET_HELP = ("Override a config value: key=value, the value read as TOML (a bare word as text); repeatable. "
+            "E.g. --set controller.kappa=6, --set 'selection.xi=[0.1, 0.1, 0.1]'. Applies to every variant, "
+            "except where a variant sets that key itself (the variant's value wins).")
+
+
+def _examples(cmd: str, extra: str = "", variant: bool = True) -> str:
+    """The epilog of a command that takes --set: examples, and how overrides meet variants."""
+    head = f"noisesel {cmd} configs/paper.toml{extra}"
+    return (f"Examples: {head} --set controller.kappa=6 ; {head} --set 'selection.xi=[0.1,0.1,0.1]'"
+            + (" --variant with-selection" if variant else "") + f" ; {head} --set simulation.duration=2 --set "
+            "output.decimation=10. --set values are TOML and apply to every variant (a variant's own setting of the "
+            "same key wins).")
+
+
+VARIANT_HELP = ("Run only this variant of simulation.variants, e.g. --variant with-selection (repeatable; "
+                "default: every variant).")
 
 
 def _user_errors(fn: Callable) -> Callable:
@@ -95,6 +112,7 @@ def figures(
     """Regenerate the estimation figures (paper Figs. 1 and 2) as PNGs."""
     from .estimation_figures import make_estimation_figures
 
+    _check_folder_out(out, "--out")
     with console.status("running the Fig. 2 noise step (8 s simulated)..."):
         res = make_estimation_figures(out)
     table = Table(title="Fig. 2: delay until the estimate passes the midpoint 0.055 rad² after the step at 4 s")
@@ -111,13 +129,14 @@ def _parse_sets(items: list[str]) -> dict:
     """``key=value`` pairs; values are read as TOML (so 4, 0.1, true, [1, 2], "x"), else as text."""
     import tomllib
 
-    from .errors import Problem
-
     out = {}
     for item in items:
         if "=" not in item:
             raise ConfigError(Problem("--set", f"expected key=value, got {item!r}"))
         key, raw = item.split("=", 1)
+        if not key.strip() or any(not part.strip() for part in key.split(".")):
+            raise ConfigError(Problem("--set", f"{item!r}: the key must be a dotted config path such as "
+                                      "controller.kappa"))
         try:
             out[key.strip()] = tomllib.loads(f"v = {raw}")["v"]
         except tomllib.TOMLDecodeError:
@@ -133,6 +152,93 @@ def _load_with_overrides(config: Path, sets: list[str], seed: Optional[int]):
     if seed is not None:
         overrides["simulation.seed"] = seed
     return with_overrides(cfg, overrides) if overrides else cfg
+
+
+def _out_dir(cfg, out: Optional[Path], suffix: str = "") -> tuple[Path, str]:
+    """The results folder of a run and how to name it in a message: --out, else output.dir, else results/<name>."""
+    if out is not None:
+        return out, "--out"
+    if cfg.output.dir:
+        d = cfg.base_dir / cfg.output.dir
+        return d.with_name(d.name + suffix), "output.dir"
+    d = Path("results") / f"{cfg.name}{suffix}"
+    return d, f"--out (default {d})"
+
+
+def _check_results_out(out_dir: Path, where: str) -> None:
+    """Refuse an output folder that is not noisesel's to replace, before any work; announce a replacement."""
+    from .report import check_out_dir
+
+    if check_out_dir(out_dir, where):
+        console.print(f"replacing the earlier results in [bold]{out_dir}[/]", highlight=False)
+
+
+def _check_parents(path: Path, where: str) -> None:
+    for parent in path.absolute().parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ConfigError(Problem(where, f"{parent} is a file, so {path} cannot be created"))
+            return
+
+
+def _check_folder_out(path: Path, where: str) -> None:
+    """``path`` is an existing folder or can be created as one."""
+    if path.exists() and not path.is_dir():
+        raise ConfigError(Problem(where, f"{path} is an existing file, not a folder; it was left untouched"))
+    _check_parents(path, where)
+
+
+def _check_json_out(path: Optional[Path], where: str = "--json") -> None:
+    """``path`` can be written: new, or an earlier JSON file (never a folder or another kind of file)."""
+    if path is None:
+        return
+    if path.is_dir():
+        raise ConfigError(Problem(where, f"{path} is a folder; give a file name such as results.json"))
+    if path.exists():
+        import json
+
+        try:
+            json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            raise ConfigError(Problem(where, f"{path} exists and is not a JSON file; it was left untouched "
+                                      "(--json replaces only an earlier JSON file)")) from None
+    _check_parents(path, where)
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    import os
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _check_fmu_out(path: Path, where: str = "--out") -> bool:
+    """An FMU may be written at ``path``: new, or replacing an earlier FMU (a zip with modelDescription.xml).
+
+    Returns True if it replaces one.
+    """
+    import zipfile
+
+    if path.is_dir():
+        raise ConfigError(Problem(where, f"{path} is a folder; name a .fmu file or a folder without that "
+                                  "suffix"))
+    if path.exists():
+        try:
+            with zipfile.ZipFile(path) as z:
+                ok = "modelDescription.xml" in z.namelist()
+        except (OSError, zipfile.BadZipFile):
+            ok = False
+        if not ok:
+            raise ConfigError(Problem(where, f"{path} exists and is not an FMU; it was left untouched"))
+        return True
+    _check_parents(path, where)
+    return False
 
 
 def _headline(summary) -> Table:
@@ -198,14 +304,17 @@ def _simulate_write_report(cfg, config: Path, out_dir: Path, figures: bool, simu
     console.print(f"results: [bold]{out_dir}[/]")
 
 
-@app.command()
+@app.command(epilog=_examples("run"))
 @_user_errors
 def run(
     config: Path = typer.Argument(..., help="Scenario TOML, e.g. configs/paper.toml."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Results folder (default results/<config name>)."),
-    seed: Optional[int] = typer.Option(None, "--seed", help="Override simulation.seed."),
-    sets: list[str] = typer.Option([], "--set", help="Override a config value: key=value (repeatable)."),
-    variant: list[str] = typer.Option([], "--variant", help="Run only this variant (repeatable)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Results folder (default: output.dir of the config, "
+                                       "else results/<config name>). It may replace only an earlier results "
+                                       "folder, never other files."),
+    seed: Optional[int] = typer.Option(None, "--seed", min=0, help="Override simulation.seed (a non-negative "
+                                       "integer)."),
+    sets: list[str] = typer.Option([], "--set", help=SET_HELP),
+    variant: list[str] = typer.Option([], "--variant", help=VARIANT_HELP),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Write the PNG figures."),
 ) -> None:
     """Run a scenario and write results, figures and a summary."""
@@ -214,8 +323,9 @@ def run(
     cfg = _load_with_overrides(config, sets, seed)
     for v in variant:
         cfg.variant(v)  # unknown names fail now, before any work
-    out_dir = out or (cfg.base_dir / cfg.output.dir if cfg.output.dir else Path("results") / cfg.name)
-    names = list(variant) or cfg.variant_names() or ["base"]
+    out_dir, where = _out_dir(cfg, out)
+    _check_results_out(out_dir, where)
+    names = list(dict.fromkeys(variant)) or cfg.variant_names() or ["base"]
     _simulate_write_report(cfg, config, out_dir, figures,
                            lambda report: simulate(cfg, variants=names, progress=report))
 
@@ -241,15 +351,15 @@ def _sweep_table(agg: dict, seeds: str) -> Table:
     return table
 
 
-@app.command()
+@app.command(epilog=_examples("sweep", " --seeds 1-5", variant=False))
 @_user_errors
 def sweep(
     config: Path = typer.Argument(..., help="Scenario TOML."),
-    seeds: str = typer.Option("1-5", help="Seeds: '1-5', '1,3,7' or '2-4,9'."),
-    sets: list[str] = typer.Option([], "--set", help="Override a config value: key=value (repeatable)."),
+    seeds: str = typer.Option("1-5", help="Seeds: '1-5', '1,3,7' or '2-4,9' (non-negative integers, each once)."),
+    sets: list[str] = typer.Option([], "--set", help=SET_HELP),
     jobs: int = typer.Option(2, min=1, help="Parallel processes."),
     json_out: Optional[Path] = typer.Option(None, "--json", help="Write the per-seed summaries and the "
-                                            "aggregate here."),
+                                            "aggregate here (a new file, or an earlier JSON file it replaces)."),
 ) -> None:
     """Run a scenario over several seeds and aggregate errors and detection delays (no files unless --json)."""
     import json
@@ -258,6 +368,7 @@ def sweep(
     from .study import sweep as run_sweep
 
     seed_list = parse_seeds(seeds)
+    _check_json_out(json_out)
     cfg = _load_with_overrides(config, sets, None)  # validate before forking
     overrides = _parse_sets(sets)
     with console.status(f"{len(seed_list)} seeds x {len(cfg.variant_names() or ['base'])} variants...") as st:
@@ -280,15 +391,16 @@ def sweep(
     if first["detection_delay_s"]:
         console.print(det)
     if json_out is not None:
-        json_out.write_text(json.dumps({"overrides": overrides, "aggregate": agg, "summaries": summaries}, indent=1))
+        _write_atomic(json_out, json.dumps({"overrides": overrides, "aggregate": agg, "summaries": summaries},
+                                           indent=1))
         console.print(f"wrote {json_out}")
 
 
-@app.command()
+@app.command(epilog=_examples("validate", variant=False))
 @_user_errors
 def validate(
     config: Path = typer.Argument(..., help="Scenario TOML."),
-    sets: list[str] = typer.Option([], "--set", help="Check with this override too: key=value (repeatable)."),
+    sets: list[str] = typer.Option([], "--set", help="Check with this override too. " + SET_HELP),
 ) -> None:
     """Check a config without running it: every problem with its TOML path; exit 0 or 2."""
     cfg = _load_with_overrides(config, sets, None)
@@ -335,15 +447,16 @@ def robots(
                       "trees; lock joints you do not want (robot.locked_joints).")
 
 
-@app.command("export-fmu")
+@app.command("export-fmu", epilog=_examples("export-fmu", " --agent 2", variant=False))
 @_user_errors
 def export_fmu(
     config: Path = typer.Argument(..., help="Scenario TOML."),
     agent: int = typer.Option(..., "--agent", help="Follower (1-based) whose controller the FMU holds."),
     out: Optional[Path] = typer.Option(None, "--out", help="FMU file or folder (default: noisesel_follower<I>.fmu "
                                        "in the working directory)."),
-    variant: Optional[str] = typer.Option(None, "--variant", help="Export this variant of the scenario."),
-    sets: list[str] = typer.Option([], "--set", help="Override a config value: key=value (repeatable)."),
+    variant: Optional[str] = typer.Option(None, "--variant", help="Export this variant of the scenario "
+                                          "(default: the first one)."),
+    sets: list[str] = typer.Option([], "--set", help=SET_HELP),
 ) -> None:
     """Export one follower's controller as an FMI 2.0 co-simulation FMU."""
     from fmpy.validation import validate_fmu
@@ -355,43 +468,66 @@ def export_fmu(
         cfg = cfg.variant(variant)
     elif cfg.variant_names():
         cfg = cfg.variant(cfg.variant_names()[0])
+    dest = out or Path.cwd()
+    if dest.suffix != ".fmu":
+        _check_folder_out(dest, "--out")
+        dest = dest / f"noisesel_follower{agent}.fmu"
+    replacing = _check_fmu_out(dest, "--out")
     with console.status(f"building the FMU of follower {agent}..."):
         path = build(cfg, agent, out or Path.cwd())
         problems = validate_fmu(str(path))
     if problems:
         err_console.print("[bold red]the FMU does not validate:[/]\n" + "\n".join(problems))
         raise typer.Exit(code=1)
-    console.print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB), validated with fmpy")
+    note = ", replacing the earlier FMU" if replacing else ""
+    console.print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB{note}), validated with fmpy")
 
 
-@app.command()
+@app.command(epilog=_examples("cosim"))
 @_user_errors
 def cosim(
     config: Path = typer.Argument(..., help="Scenario TOML."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Results folder (default results/<config name>-cosim)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Results folder (default: output.dir of the config "
+                                       "with -cosim appended, else results/<config name>-cosim). It may replace "
+                                       "only an earlier results folder, never other files."),
     fmu_dir: Optional[Path] = typer.Option(None, "--fmu-dir", help="Use the FMUs in this folder "
                                            "(noisesel_follower<I>.fmu) instead of exporting them."),
-    seed: Optional[int] = typer.Option(None, "--seed", help="Override simulation.seed."),
-    sets: list[str] = typer.Option([], "--set", help="Override a config value: key=value (repeatable)."),
-    variant: list[str] = typer.Option([], "--variant", help="Run only this variant (repeatable)."),
+    seed: Optional[int] = typer.Option(None, "--seed", min=0, help="Override simulation.seed (a non-negative "
+                                       "integer)."),
+    sets: list[str] = typer.Option([], "--set", help=SET_HELP),
+    variant: list[str] = typer.Option([], "--variant", help=VARIANT_HELP),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Write the PNG figures."),
 ) -> None:
     """Co-simulate the follower-controller FMUs with fmpy; writes the same artefacts as `run`."""
     from .cosim import cosimulate
 
     cfg = _load_with_overrides(config, sets, seed)
-    for v in variant:
+    names = list(dict.fromkeys(variant))
+    for v in names:
         cfg.variant(v)
-    out_dir = out or Path("results") / f"{cfg.name}-cosim"
+    if fmu_dir is not None:
+        if not fmu_dir.is_dir():
+            raise ConfigError(Problem("--fmu-dir", f"{fmu_dir} is not a folder; export the FMUs there first "
+                                      "(noisesel export-fmu CONFIG --agent I --out DIR)"))
+        for name in names or cfg.variant_names() or [None]:
+            n = len((cfg.variant(name) if name is not None else cfg).graph.leader)
+            missing = [f"noisesel_follower{a}.fmu" for a in range(1, n + 1)
+                       if not (fmu_dir / f"noisesel_follower{a}.fmu").is_file()]
+            if missing:
+                raise ConfigError(Problem("--fmu-dir", f"{fmu_dir} lacks {', '.join(missing)}; export them with "
+                                          "noisesel export-fmu CONFIG --agent I --out DIR"))
+    out_dir, where = _out_dir(cfg, out, "-cosim")
+    _check_results_out(out_dir, where)
     _simulate_write_report(cfg, config, out_dir, figures,
-                           lambda report: cosimulate(cfg, variants=list(variant) or None, fmu_dir=fmu_dir,
+                           lambda report: cosimulate(cfg, variants=names or None, fmu_dir=fmu_dir,
                                                      progress=report), label=" (co-simulation)")
 
 
 @app.command()
 @_user_errors
 def bench(
-    json_out: Optional[Path] = typer.Option(None, "--json", help="Also write the results as JSON here."),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="Also write the results as JSON here (a new "
+                                            "file, or an earlier JSON file it replaces)."),
     repeats: int = typer.Option(5, min=1, help="Timed runs per figure (the median is reported)."),
     quick: bool = typer.Option(False, help="Tiny runs: checks that the harness works, numbers are meaningless."),
     memory: bool = typer.Option(True, "--memory/--no-memory", help="Measure peak memory of 64 agents over 15 s."),
@@ -399,6 +535,7 @@ def bench(
     """Run the performance benchmarks and print their numbers (medians after a warm-up)."""
     from . import bench as b
 
+    _check_json_out(json_out)
     with console.status("benchmarking (a few minutes)..."):
         res = b.run_all(repeats=repeats, quick=quick, memory=memory)
     titles = {
@@ -417,7 +554,7 @@ def bench(
         console.print(f"peak memory, {mem['agents']} agents, {mem['simulated_s']:g} s, decimation "
                       f"{mem['decimation']}: {mem['peak_rss_mib']:.0f} MiB")
     if json_out is not None:
-        json_out.write_text(b.dumps(res))
+        _write_atomic(json_out, b.dumps(res))
         console.print(f"wrote {json_out}")
 
 

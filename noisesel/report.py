@@ -16,11 +16,17 @@ A results folder holds
 The folder is assembled under a hidden temporary name and renamed into place
 only when complete, so an interrupted or failed run never leaves a folder
 that looks finished.
+
+The folder replaces only an earlier results folder (:func:`is_results_folder`),
+an empty folder or nothing: a file, or a folder holding anything noisesel did
+not write, is refused with a :class:`~noisesel.errors.ConfigError`
+(:func:`check_out_dir`) and left untouched.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
+import fnmatch
 import json
 import os
 import shutil
@@ -32,7 +38,8 @@ from pydantic import BaseModel, ConfigDict
 
 from .sim import Results, SimulationResult
 
-__all__ = ["Summary", "summarize", "write_results", "phase_windows", "threshold_crossings"]
+__all__ = ["Summary", "summarize", "write_results", "check_out_dir", "is_results_folder", "phase_windows",
+           "threshold_crossings"]
 
 
 # ---------------------------------------------------------------- schema
@@ -228,10 +235,87 @@ fig5_tracking.png        joint tracking of all followers against the leader (Fig
 """
 
 
+#: names a results folder may hold (what :func:`write_results` writes)
+_ARTEFACTS = ("config.toml", "summary.json", "README.txt", "timeseries_*.npz", "fig*.png")
+
+
+def is_results_folder(path: Path) -> bool:
+    """Whether ``path`` is a folder written by :func:`write_results`.
+
+    It must hold a ``README.txt`` that starts "noisesel results" and a
+    ``summary.json`` that parses and names the ``noisesel_version``.
+    """
+    path = Path(path)
+    if path.is_symlink() or not path.is_dir():
+        return False
+    try:
+        data = json.loads((path / "summary.json").read_text(encoding="utf-8"))
+        readme = (path / "README.txt").read_text(encoding="utf-8")
+    except (OSError, ValueError):
+        return False
+    return isinstance(data, dict) and "noisesel_version" in data and readme.startswith("noisesel results")
+
+
+def check_out_dir(out_dir: Path, where: str = "out_dir") -> bool:
+    """Check that a results folder may be written at ``out_dir``; True if it replaces earlier results.
+
+    Allowed: nothing there yet (below folders, not files), an empty folder,
+    or an earlier results folder holding only what noisesel writes.
+
+    Raises
+    ------
+    ConfigError
+        naming ``where`` (``--out`` on the command line) for anything else;
+        nothing is touched.
+    """
+    from .errors import ConfigError, Problem
+
+    out_dir = Path(out_dir)
+
+    def refuse(msg: str) -> ConfigError:
+        return ConfigError(Problem(where, f"{msg}; it was left untouched. Give a new folder, an empty one or an "
+                                   "earlier noisesel results folder"))
+
+    if out_dir.is_symlink():
+        raise refuse(f"{out_dir} is a symbolic link")
+    if out_dir.exists() and not out_dir.is_dir():
+        raise refuse(f"{out_dir} is an existing file, not a results folder")
+    if not out_dir.exists():
+        for parent in out_dir.absolute().parents:
+            if parent.exists():
+                if not parent.is_dir():
+                    raise refuse(f"{parent} is a file, so {out_dir} cannot be created")
+                break
+        return False
+    try:
+        entries = sorted(p.name for p in out_dir.iterdir())
+    except OSError as exc:
+        raise refuse(f"{out_dir} cannot be read ({exc.strerror})") from None
+    if not entries:
+        return False
+    if not is_results_folder(out_dir):
+        listed = ", ".join(entries[:5]) + (", ..." if len(entries) > 5 else "")
+        raise refuse(f"{out_dir} is a folder that is not empty and holds no noisesel results ({listed})")
+    foreign = [e for e in entries if not any(fnmatch.fnmatchcase(e, pat) for pat in _ARTEFACTS)
+               or not (out_dir / e).is_file()]
+    if foreign:
+        listed = ", ".join(foreign[:5]) + (", ..." if len(foreign) > 5 else "")
+        raise refuse(f"{out_dir} holds earlier results but also files noisesel did not write ({listed})")
+    return True
+
+
 def write_results(results: Results, out_dir: Path, *, config_text: str, config_path: Optional[str] = None,
                   figures: bool = True) -> Summary:
-    """Write every artefact into ``out_dir``, atomically (see module docstring)."""
+    """Write every artefact into ``out_dir``, atomically (see module docstring).
+
+    Raises
+    ------
+    ConfigError
+        if ``out_dir`` is a file, or a folder other than an empty one or an
+        earlier results folder (see :func:`check_out_dir`); nothing is written.
+    """
     out_dir = Path(out_dir)
+    check_out_dir(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
     if tmp.exists():
@@ -256,7 +340,8 @@ def write_results(results: Results, out_dir: Path, *, config_text: str, config_p
         # summary last: its presence marks a complete folder
         (tmp / "summary.json").write_text(json.dumps(summary.model_dump(), indent=2))
         old = None
-        if out_dir.exists():
+        if out_dir.exists() or out_dir.is_symlink():
+            check_out_dir(out_dir)  # again: it may have changed while the figures were drawn
             old = out_dir.parent / f".{out_dir.name}.old-{os.getpid()}"
             os.replace(out_dir, old)
         os.replace(tmp, out_dir)
