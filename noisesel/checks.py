@@ -13,6 +13,7 @@ from pathlib import Path
 
 from .base import shape_problem
 from .errors import ConfigError, Problem
+from .limits import FootprintProblem, footprint_problems
 from .registry import GROUPS
 from .schema import Config
 
@@ -35,7 +36,7 @@ def check_config(cfg: Config) -> list[Problem]:
             problems += exc.problems
             continue
         for p in _check(v):
-            if p.where.startswith("robot") or (p.where, p.message) in seen:
+            if p.where.startswith("robot") or isinstance(p, FootprintProblem) or (p.where, p.message) in seen:
                 continue
             problems.append(Problem(f"{prefix} -> {p.where}", p.message))
     return problems
@@ -95,6 +96,9 @@ def _check(cfg: Config) -> list[Problem]:
     h = cfg.noise.sensor_period
     if cfg.simulation.duration < h:
         problems.append(Problem("simulation.duration", f"must be at least one sensor period ({h} s)"))
+    # size: too many steps, or a recording that would not fit in memory (noisesel.limits)
+    if n is not None and m is not None:
+        problems += footprint_problems(cfg, n, m)
     init = cfg.simulation.initial_position
     if m is not None and init is not None:
         if len(init) != m:
