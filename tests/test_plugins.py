@@ -207,3 +207,19 @@ def test_a_plugin_fmu_exposes_its_parameters_and_runs(plugins, tmp_path):
     ref = noisesel.simulate(cfg)["base"]
     co = cosimulate(cfg, fmu_dir=tmp_path)["base"]
     assert np.abs(co.q - ref.q).max() <= 1e-9 and np.abs(co.tau - ref.tau).max() <= 1e-9
+
+
+def test_the_plugin_example_needs_no_file_outside_its_own():
+    """docs/architecture.md's promise: a plugin is its module and its pyproject.toml; the core never names it."""
+    tracked = subprocess.run(["git", "ls-files", "tests/plugin_example"], cwd=ROOT, capture_output=True, text=True)
+    files = sorted(tracked.stdout.split()) if tracked.returncode == 0 and tracked.stdout else sorted(
+        str(p.relative_to(ROOT)) for p in PLUGIN_SRC.rglob("*")
+        if p.is_file() and not {"build", "__pycache__"} & set(p.parts) and ".egg-info" not in str(p))
+    assert files == ["tests/plugin_example/noisesel_example_plugins/__init__.py",
+                     "tests/plugin_example/pyproject.toml"], files
+    names = ("k-least-noisy", "computed-torque-pd", "KLeastNoisy", "ComputedTorquePD", "noisesel_example_plugins")
+    core = [*sorted((ROOT / "noisesel").rglob("*.py")), *sorted((ROOT / "fmu").glob("*.py"))]
+    mentions = [(p.relative_to(ROOT), n) for p in core for n in names if n in p.read_text()]
+    assert mentions == [], mentions
+    table = (ROOT / "docs" / "architecture.md").read_text()
+    assert "| a selection policy |" in table and "your module and your `pyproject.toml`" in table

@@ -1,0 +1,73 @@
+"""The tooling works from a built wheel, installed (not editable) into a fresh venv, run from another folder."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from .conftest import CONFIGS, ROOT
+
+
+def _run(cmd, cwd, **kw):
+    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, **kw)
+    assert proc.returncode == 0, f"{' '.join(map(str, cmd))}\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    return proc
+
+
+@pytest.fixture(scope="module")
+def wheel_venv(tmp_path_factory):
+    """``pip wheel .``, then ``pip install`` of that wheel into a new venv; yields (venv bin, a work folder)."""
+    tmp = tmp_path_factory.mktemp("wheel")
+    _run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w", str(tmp / "dist"), str(ROOT)], tmp)
+    wheel = next((tmp / "dist").glob("noisesel-*.whl"))
+    _run([sys.executable, "-m", "venv", str(tmp / "venv")], tmp)
+    bin_ = tmp / "venv" / "bin"
+    _run([str(bin_ / "pip"), "install", "--quiet", str(wheel)], tmp)
+    work = tmp / "elsewhere"
+    work.mkdir()
+    return bin_, work
+
+
+def _env():
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    env["NUMBA_CACHE_DIR"] = str(Path(env.get("TMPDIR", "/tmp")) / "noisesel-wheel-numba")
+    return env
+
+
+@pytest.mark.slow
+def test_the_installed_package_is_the_wheel_not_the_checkout(wheel_venv):
+    bin_, work = wheel_venv
+    out = _run([str(bin_ / "python"), "-c", "import noisesel, noisesel.resources as r; "
+                "print(noisesel.__file__); print(r.shipped_config('paper')); print(r.omni_urdf())"], work, env=_env())
+    for line in out.stdout.split():
+        assert str(ROOT) not in line and "site-packages" in line, out.stdout
+
+
+@pytest.mark.slow
+def test_bench_quick_from_the_wheel(wheel_venv):
+    bin_, work = wheel_venv
+    _run([str(bin_ / "noisesel"), "bench", "--quick", "--json", "bench.json"], work, env=_env())
+    data = json.loads((work / "bench.json").read_text())
+    assert data["paper"] and data["fmu"] and data["memory"]
+
+
+@pytest.mark.slow
+def test_figures_from_the_wheel(wheel_venv):
+    bin_, work = wheel_venv
+    _run([str(bin_ / "noisesel"), "figures", "--out", "figs"], work, env=_env())
+    assert (work / "figs" / "fig1_iw_density.png").is_file() and (work / "figs" / "fig2_variance_step.png").is_file()
+
+
+@pytest.mark.slow
+def test_run_a_config_by_path_from_the_wheel(wheel_venv):
+    bin_, work = wheel_venv
+    _run([str(bin_ / "noisesel"), "run", str(CONFIGS / "paper.toml"), "--set", "simulation.duration=1.0",
+          "--out", "paper"], work, env=_env())
+    summary = json.loads((work / "paper" / "summary.json").read_text())
+    assert set(summary["variants"]) == {"with-selection", "without-selection"}
+    assert (work / "paper" / "fig4_tracking_error.png").is_file()
