@@ -16,6 +16,8 @@ through this contract (``docs/plugins.md``):
   (:class:`CheckContext`: robot DOF, graph, sensor period, noise schedule),
   returning :class:`~noisesel.errors.Problem` objects whose paths are relative
   to the component (the core prefixes the section, e.g. ``selection.``);
+* :meth:`Component.advice`: the settings that matter when a run diverges,
+  with their values, flagged when they look risky;
 * :meth:`Component.message_signals`: signals an estimator adds to each
   agent's message (its runtime object then provides ``signal(state, name)``);
 * :meth:`Component.noise_threshold`: the level a selection policy compares
@@ -114,6 +116,15 @@ class Component(BaseModel):
     # ------------------------------------------------------------ checks
     def check(self, ctx: "CheckContext") -> list[Problem]:
         """Problems of this component in the built scenario; paths relative to the component."""
+        return []
+
+    def advice(self, ctx: "CheckContext") -> list:
+        """Settings of this component that matter for numerical robustness, with their values.
+
+        A list of :class:`noisesel.diagnostics.Advice` (paths relative to the
+        component); ``risky=True`` ones are warned about by ``noisesel
+        validate``, and all are listed when a run diverges.
+        """
         return []
 
     # ------------------------------------------------------------ signals
@@ -229,14 +240,18 @@ class BuildContext:
     sensor_period : h (s)
     receivers : 0-based indices of the agents this runtime object serves
         (all agents in the simulator; one agent in an FMU)
+    nominal_noise : (n, 2m) every agent's measurement-noise variances of ``[q, q̇]``
+        in the first noise phase (rad², (rad/s)²), or ``None`` when no scenario is
+        known; components derive defaults the config leaves unset from it
     """
 
-    def __init__(self, robot, n: int, sensor_period: float, receivers=None) -> None:
+    def __init__(self, robot, n: int, sensor_period: float, receivers=None, nominal_noise=None) -> None:
         self.robot = robot
         self.n = int(n)
         self.m = int(robot.nv)
         self.sensor_period = float(sensor_period)
         self.receivers = tuple(range(self.n)) if receivers is None else tuple(int(r) for r in receivers)
+        self.nominal_noise = None if nominal_noise is None else np.asarray(nominal_noise, dtype=float)
 
     @property
     def agents(self) -> tuple[int, ...]:

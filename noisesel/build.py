@@ -71,7 +71,9 @@ def build_follower(cfg: Config, robot, receivers: Optional[Iterable[int]] = None
     from .signals import MESSAGE, message_signals
 
     n = len(cfg.graph.leader)
-    ctx = BuildContext(robot, n, cfg.noise.sensor_period, receivers)
+    R0 = noise_variances(cfg, n, robot.nv)[1][0]
+    nominal = np.concatenate([R0, cfg.noise.velocity_factor * R0], axis=1)  # first phase, [q, q̇]
+    ctx = BuildContext(robot, n, cfg.noise.sensor_period, receivers, nominal_noise=nominal)
     extra = tuple(s.name for s in message_signals(cfg)[len(MESSAGE):])
     return FollowerController(cfg.estimator.build(ctx), cfg.selection.build(ctx), cfg.controller.build(ctx), ctx,
                               transmit=cfg.simulation.transmit, self_signal=cfg.simulation.self_signal,

@@ -117,6 +117,17 @@ def _check(cfg: Config) -> list[Problem]:
             except Exception as exc:  # a plugin's check must not hide the other problems
                 found = [Problem("", f"the check of kind {component.kind!r} failed: {exc}")]
             problems += [Problem(f"{section}.{p.where}" if p.where else section, p.message) for p in found]
+    # output.focus: agents and joints that exist
+    focus = cfg.output.focus
+    for key, count, what in (("agents", n, "followers"), ("joints", m, "joints")):
+        values = getattr(focus, key)
+        if values is not None and count is not None:
+            bad = [v for v in values if v > count]
+            if bad:
+                problems.append(Problem(f"output.focus.{key}", f"{bad} do not exist; the scenario has {what} "
+                                        f"1..{count}"))
+            if not values:
+                problems.append(Problem(f"output.focus.{key}", "give at least one, or leave it out for the default"))
     # output.dir: a shared config must not write outside its own folder
     if cfg.output.dir is not None:
         d = Path(cfg.output.dir)

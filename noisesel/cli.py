@@ -242,22 +242,27 @@ def _check_fmu_out(path: Path, where: str = "--out") -> bool:
 
 
 def _headline(summary) -> Table:
-    focus = summary.focus_agent - 1
-    joints = list(range(len(summary.joints)))
-    table = Table(title=f"agent {summary.focus_agent}: |q - q0| (rad), max / RMS per window and joint")
+    """Max / RMS tracking error per window for the focus agents and joints (``output.focus``)."""
+    joints = [j - 1 for j in summary.focus_joints]
+    agents = summary.focus_agents
+    who = f"agent {agents[0]}" if len(agents) == 1 else "agents " + ", ".join(map(str, agents))
     wide = len(joints) > 3  # on 80 columns, show only the max; summary.json has the RMS too
-    if wide:
-        table.title = f"agent {summary.focus_agent}: max |q - q0| (rad) per window and joint"
+    table = Table(title=f"{who}: max |q - q0| (rad) per window and joint" if wide else
+                  f"{who}: |q - q0| (rad), max / RMS per window and joint")
     table.add_column("variant", no_wrap=True, min_width=max(len(n) for n in summary.variants))
+    if len(agents) > 1:
+        table.add_column("agent", justify="right")
     table.add_column("window", no_wrap=True)
     for j in joints:
         table.add_column(f"j{j + 1}" if wide else f"joint {j + 1}", justify="right", no_wrap=True)
     fmt = (lambda a, b: f"{a:.3f}") if wide else (lambda a, b: f"{a:.3f} / {b:.3f}")
     for name, v in summary.variants.items():
-        for k, w in enumerate(summary.windows):
+        rows = [(a, w) for a in agents for w in summary.windows]
+        for k, (a, w) in enumerate(rows):
             st = v.tracking_error[w.name]
-            cells = [fmt(st.max[focus][j], st.rms[focus][j]) for j in joints]
-            table.add_row(name if k == 0 else "", w.name, *cells, end_section=k == len(summary.windows) - 1)
+            cells = [fmt(st.max[a - 1][j], st.rms[a - 1][j]) for j in joints]
+            lead = [name if k == 0 else ""] + ([str(a)] if len(agents) > 1 else [])
+            table.add_row(*lead, w.name, *cells, end_section=k == len(rows) - 1)
     return table
 
 
@@ -271,18 +276,26 @@ def _simulate_write_report(cfg, config: Path, out_dir: Path, figures: bool, simu
     from .errors import DivergenceError
     from .report import write_results
 
+    import warnings
+
+    from .errors import NumericalWarning
+
     T = cfg.simulation.duration
     try:
-        with Progress(TextColumn("[bold]{task.description:>20}"), BarColumn(), TextColumn("{task.fields[info]}"),
-                      TimeElapsedColumn(), console=console) as bar:
-            tasks: dict = {}
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", NumericalWarning)
+            with Progress(TextColumn("[bold]{task.description:>20}"), BarColumn(),
+                          TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console) as bar:
+                tasks: dict = {}
 
-            def report(name, ts, tw):
-                if name not in tasks:
-                    tasks[name] = bar.add_task(name, total=T, info="")
-                bar.update(tasks[name], completed=ts, info=f"t = {ts:6.2f} / {T:g} s   RTF {ts / max(tw, 1e-9):5.2f}")
+                def report(name, ts, tw):
+                    if name not in tasks:
+                        tasks[name] = bar.add_task(name, total=T, info="")
+                    bar.update(tasks[name], completed=ts,
+                               info=f"t = {ts:6.2f} / {T:g} s   RTF {ts / max(tw, 1e-9):5.2f}")
 
-            results = simulate_fn(report)
+                results = simulate_fn(report)
+        _print_warnings(caught)
         with console.status("writing results and figures..."):
             summary = write_results(results, out_dir, config_text=cfg.to_toml(relative_to=out_dir),
                                     config_path=str(config), figures=figures and cfg.output.figures)
@@ -290,7 +303,8 @@ def _simulate_write_report(cfg, config: Path, out_dir: Path, figures: bool, simu
         err_console.print("[bold red]interrupted:[/] no results were written")
         raise typer.Exit(code=130) from None
     except DivergenceError as exc:
-        err_console.print(f"[bold red]diverged:[/] {exc}; no results were written")
+        err_console.print(f"[bold red]diverged:[/] {exc}; no results were written", highlight=False, soft_wrap=True)
+        err_console.print(_divergence_advice(cfg, exc), highlight=False, markup=False, soft_wrap=True)
         raise typer.Exit(code=1) from None
     console.print(_headline(summary))
     for name, v in summary.variants.items():
@@ -302,6 +316,44 @@ def _simulate_write_report(cfg, config: Path, out_dir: Path, figures: bool, simu
             console.print(f"[yellow]warning:[/] {name}: torque beyond the URDF effort limit: {listed}"
                           + (" ..." if len(over) > 6 else ""))
     console.print(f"results: [bold]{out_dir}[/]")
+
+
+def _print_warnings(caught) -> None:
+    """One line per warning (the simulator already grouped its numerical ones), then a count; no source lines."""
+    from .errors import NumericalWarning
+
+    numerical = [w for w in caught if issubclass(w.category, NumericalWarning)]
+    for w in caught:
+        label = "[yellow]warning:[/]"
+        err_console.print(f"{label} {w.message}", highlight=False, markup=True, soft_wrap=True)
+    if numerical:
+        total = sum(int(str(w.message).split(", ")[-2].split()[0]) if " times" in str(w.message) else 1
+                    for w in numerical)
+        err_console.print(f"[yellow]{total} numerical warning(s)[/] in {len(numerical)} group(s) "
+                          "(one line per agent and kind of event above)", highlight=False)
+
+
+def _divergence_advice(cfg, exc) -> str:
+    """What happened first, and the settings that usually cause a divergence, with this config's values."""
+    from .diagnostics import advice
+
+    lines = []
+    events = getattr(exc, "events", ())
+    if events:
+        first = events[0]
+        more = sum(e.count for e in events) - 1
+        lines.append(f"  first symptom: {first.first()}" + (f" (then {more} more numerical warning(s))" if more else ""))
+    else:
+        lines.append("  first symptom: the divergence itself (no numerical warning before it)")
+    try:
+        items = advice(cfg)
+    except Exception:  # the advice must never hide the divergence being reported
+        items = []
+    if items:
+        lines.append("  settings that usually cause it, in this config:")
+        lines += [f"    - {a}" + ("  <- risky" if a.risky else "") for a in items]
+    lines.append("  see docs/robots.md, 'Bring your own arm', for what each setting does")
+    return "\n".join(lines)
 
 
 @app.command(epilog=_examples("run"))
@@ -402,11 +454,29 @@ def validate(
     config: Path = typer.Argument(..., help="Scenario TOML."),
     sets: list[str] = typer.Option([], "--set", help="Check with this override too. " + SET_HELP),
 ) -> None:
-    """Check a config without running it: every problem with its TOML path; exit 0 or 2."""
+    """Check a config without running it: every problem with its TOML path; exit 0 or 2.
+
+    Risky settings (a prior far from the scheduled noise, initial positions over most of the joint range)
+    are warned about without failing.
+    """
     cfg = _load_with_overrides(config, sets, None)
     names = cfg.variant_names()
     extra = f" with variants {', '.join(names)}" if names else ""
     console.print(f"[green]ok[/]: {config} ({len(cfg.graph.leader)} followers{extra})")
+    _warn_risks(cfg)
+
+
+def _warn_risks(cfg) -> None:
+    """One warning line per risky setting of the scenario, and of a variant where it differs."""
+    from .diagnostics import risks
+
+    base = {(a.where, a.message) for a in risks(cfg)}
+    lines = [f"{w}: {m}" for w, m in base]
+    for name in cfg.variant_names():
+        lines += [f"simulation.variants.{name} -> {a}" for a in risks(cfg.variant(name))
+                  if (a.where, a.message) not in base]
+    for line in dict.fromkeys(lines):
+        err_console.print(f"[yellow]warning:[/] {line}", highlight=False, soft_wrap=True)
 
 
 @app.command()

@@ -161,6 +161,16 @@ class NTSMConfig(Component):
             problems.append(Problem("alpha", f"needs 1 or {n} values; got {count}"))
         return problems
 
+    def advice(self, ctx: CheckContext) -> list:
+        """κ and B^ae: the switching gain is κ + B^ae, and B^ae grows with the filter's covariance."""
+        from .diagnostics import Advice
+
+        bae = ("B^ae = 0" if self.bae == "zero" else
+               f"B^ae = {self.bae_scale:g} × Σ_k D_k σ_k{'²' if self.bae == 'variance' else ''} from the filter's "
+               "own acceleration spread is added to it")
+        return [Advice("kappa", f"κ = {self.kappa} rad/s²; {bae}: large gains saturate light joints, and a filter "
+                       "that starts far too uncertain makes B^ae dominate")]
+
     def parameter_array(self, path: str, n: int, m: int) -> np.ndarray:
         return self.alphas(n) if path == "alpha" else super().parameter_array(path, n, m)
 

@@ -57,9 +57,23 @@ class ConfigError(ValueError):
 class DivergenceError(RuntimeError):
     """A simulated state became NaN or infinite.
 
-    The message names the agent, the joint and the simulated time.
+    The message names the agent, the joint and the simulated time.  The
+    simulator attaches ``events``: the numerical warnings of the run before
+    it diverged (:class:`noisesel.diagnostics.NumericalEvent`), earliest first.
     """
+
+    events: tuple = ()
 
 
 class NumericalWarning(UserWarning):
-    """A numerical fallback was taken (e.g. a covariance was repaired)."""
+    """A numerical fallback was taken (e.g. a covariance was repaired).
+
+    ``agent`` (1-based), ``event`` (what happened, in a few words) and ``t``
+    (s) let the simulator group many warnings into one line per agent and
+    kind of event (:mod:`noisesel.diagnostics`).
+    """
+
+    def __init__(self, message: str, *, agent: int | None = None, event: str | None = None,
+                 t: float | None = None) -> None:
+        super().__init__(message)
+        self.agent, self.event, self.t = agent, event or message, t

@@ -19,7 +19,7 @@ quantity, so its variance estimates ``V h``; ``V̂`` is that estimate over ``h``
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal, Sequence, Union
+from typing import Literal, Optional, Sequence, Union
 
 import numpy as np
 from pydantic import NonNegativeFloat, PositiveFloat, PositiveInt, field_validator
@@ -41,6 +41,10 @@ __all__ = [
 ]
 
 ScalarOrList = Union[float, list[float]]
+
+#: Diag(Φ₀) when ``prior_scale`` is unset and no scenario is known (``build_for`` without
+#: ``nominal_noise``): an initial estimate of 0.01 per channel, the paper's Omni noise level
+FALLBACK_PRIOR_SCALE = 0.03
 
 
 # ---------------------------------------------------------------- config
@@ -81,10 +85,11 @@ class _InverseWishartBase(Component):
     p: PositiveFloat = param(1.0, description="the constant p of the mode, eq. (15)", unit="1", fmu="scalar")
     prior_shape: NonNegativeFloat = param(1.0, description="ε₀, the prior shape of eq. (11)", unit="1",
                                           fmu="scalar")
-    prior_scale: ScalarOrList = param(
-        0.03, description="Diag(Φ₀), the prior scale of eq. (12), for the measured channels: a scalar or "
+    prior_scale: Optional[ScalarOrList] = param(
+        None, description="Diag(Φ₀), the prior scale of eq. (12), for the measured channels: a scalar or "
         "one value per channel (rad² for positions, (rad/s)² for velocities); the initial estimate is "
-        "Φ₀/(ε₀ + 1 + p)", unit="rad2")
+        "Φ₀/(ε₀ + 1 + p).  Default: placed so that the initial estimate is each agent's variance in the "
+        "first noise phase (velocities × noise.velocity_factor)", unit="rad2")
     bias_correction: bool = param(
         False, description="subtract diag(H P⁻ Hᵀ) from the innovation samples (Sage–Husa style)")
     floor: PositiveFloat = param(1e-12, description="smallest variance an estimate may take", unit="rad2")
@@ -94,6 +99,8 @@ class _InverseWishartBase(Component):
     @field_validator("prior_scale")
     @classmethod
     def _check_prior_scale(cls, v):
+        if v is None:
+            return v
         finite_nonnegative(v, "prior_scale")
         if np.any(np.atleast_1d(v) <= 0):
             raise ValueError("prior_scale must be positive")
@@ -103,7 +110,8 @@ class _InverseWishartBase(Component):
         """Vector lengths against the robot's DOF, and measured channels against the transmitted signals."""
         m = ctx.m
         pdim = 2 * m if self.ukf.measure == "full" else m
-        problems = [p for p in (shape_problem("prior_scale", self.prior_scale, [(), (pdim,)], "the prior scale"),
+        scale = self.prior_scale if self.prior_scale is not None else 1.0
+        problems = [p for p in (shape_problem("prior_scale", scale, [(), (pdim,)], "the prior scale"),
                                 shape_problem("process_noise.density", self.process_noise.density, [(), (2 * m,)],
                                               "the process-noise density")) if p]
         sim = ctx.simulation
@@ -113,21 +121,71 @@ class _InverseWishartBase(Component):
                                     "'estimate'"))
         return problems
 
+    def advice(self, ctx: CheckContext) -> list:
+        """The initial estimate R̂₀ (and so P₀) against the first noise phase's R."""
+        from .diagnostics import PRIOR_RISK_RATIO, Advice, value_range
+
+        m = ctx.m
+        if ctx.noise_R is None:
+            return []
+        R0 = ctx.noise_R[0]                                   # (n, m) first phase, positions
+        pdim = 2 * m if self.ukf.measure == "full" else m
+        if self.prior_scale is None:
+            return [Advice("prior_scale", f"unset: R̂₀ and P₀ start at the first noise phase's R "
+                           f"({value_range(R0, 'rad²')})")]
+        est0 = self.prior_scale_for(pdim)[:m] / (self.prior_shape + 1.0 + self.p)   # (m,) R̂₀ of the positions
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = est0[None, :] / R0
+        ratio = ratio[np.isfinite(ratio) & (ratio > 0)]
+        if ratio.size == 0:
+            return []
+        worst = float(ratio.max() if ratio.max() >= 1 / ratio.min() else ratio.min())
+        risky = max(worst, 1 / worst) >= PRIOR_RISK_RATIO * (1 - 1e-9)
+        factor = f"{worst:.3g}×" if worst >= 1 else f"1/{1 / worst:.3g} of"
+        return [Advice("prior_scale", f"{self.prior_scale} gives R̂₀ = P₀ = {value_range(est0, 'rad²')}, {factor} "
+                       f"the first noise phase's R ({value_range(R0, 'rad²')})"
+                       + ("; leave prior_scale unset to start at R: a prior far above the sensors' noise inflates "
+                          "the filter's acceleration spread, which B^ae adds to κ" if risky else ""), risky=risky)]
+
     # memory of the kind: overridden by subclasses
     def _memory(self) -> dict:
         return {"memory": "cumulative"}
 
     def build(self, ctx: BuildContext) -> "FollowerEstimator":
         """The runtime estimator for the receivers of ``ctx``."""
-        return self.build_for(ctx.robot.forward_dynamics, ctx.m, ctx.sensor_period, agents=ctx.agents)
+        nominal = None if ctx.nominal_noise is None else ctx.nominal_noise[list(ctx.receivers)]
+        return self.build_for(ctx.robot.forward_dynamics, ctx.m, ctx.sensor_period, agents=ctx.agents,
+                              nominal_noise=nominal)
 
-    def build_for(self, dynamics, m: int, sensor_period: float,
-                  agents: Sequence[int] | None = None) -> "FollowerEstimator":
-        """The runtime estimator for any batched acceleration model with ``m`` joints."""
+    def prior_scale_for(self, p: int, nominal_noise: np.ndarray | None = None) -> np.ndarray:
+        """Diag(Φ₀) for ``p`` measured channels: ``(p,)``, or ``(r, p)`` when derived per agent.
+
+        With ``prior_scale`` unset, Φ₀ = (ε₀ + 1 + p) R₀, so that the mode (15), R̂,
+        and with it the initial covariance P₀ = R̂, start at each agent's noise
+        ``nominal_noise (r, 2m)`` (floored at ``floor``).  A prior far above the
+        real noise inflates the filter's predicted acceleration spread, which the
+        controller's B^ae adds to κ; on arms with light wrists that runs away
+        (docs/robots.md).
+        """
+        if self.prior_scale is not None:
+            return _channels(self.prior_scale, p, "prior_scale")
+        if nominal_noise is None:
+            return np.full(p, FALLBACK_PRIOR_SCALE)
+        nominal = np.asarray(nominal_noise, dtype=float)[:, :p]
+        return np.maximum(nominal, self.floor) * (self.prior_shape + 1.0 + self.p)
+
+    def build_for(self, dynamics, m: int, sensor_period: float, agents: Sequence[int] | None = None,
+                  nominal_noise: np.ndarray | None = None) -> "FollowerEstimator":
+        """The runtime estimator for any batched acceleration model with ``m`` joints.
+
+        ``nominal_noise (r, 2m)``: the receivers' noise variances of ``[q, q̇]`` in the
+        first noise phase, from which an unset ``prior_scale`` is derived
+        (:meth:`prior_scale_for`).
+        """
         ukf = CDUKF(dynamics, m, kappa=self.ukf.kappa, mu=self.ukf.mu, varsigma=self.ukf.varsigma,
                     measure=self.ukf.measure, integrator=self.ukf.integrator, substeps=self.ukf.substeps)
         common = dict(p=self.p, prior_shape=self.prior_shape, floor=self.floor, **self._memory())
-        noise_R = InverseWishart(prior_scale=_channels(self.prior_scale, ukf.p, "prior_scale"),
+        noise_R = InverseWishart(prior_scale=self.prior_scale_for(ukf.p, nominal_noise),
                                  bias_correction=self.bias_correction, **common)
         V0 = _channels(self.process_noise.density, ukf.L, "process_noise.density")
         noise_V = None

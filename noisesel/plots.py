@@ -72,15 +72,24 @@ def _neighbours(r: SimulationResult, focus: int) -> list[int]:
     return [j for j in range(g.n) if np.any(g.adjacency[:, focus - 1, j] > 0)]
 
 
-def fig3(results: Results, path: Path, focus: int, xi) -> None:
+def _grid(plt, panels: int, width: float = 5.0, height: float = 3.4):
+    """Small multiples: up to three panels a row."""
+    cols = min(panels, 3)
+    rows = -(-panels // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(width * cols, height * rows), squeeze=False)
+    for ax in axes.flat[panels:]:
+        ax.set_visible(False)
+    return fig, list(axes.flat[:panels])
+
+
+def fig3(results: Results, path: Path, focus: int, xi, joints: list[int]) -> None:
+    """Fig. 3: the noise levels of the focus agent's neighbours against ξ, one panel per focus joint."""
     plt = _plt()
     name, r = _selection_run(results)
     nbrs = _neighbours(r, focus)
-    m = r.q.shape[2]
-    joints = list(range(min(2, m)))
-    fig, axes = plt.subplots(1, len(joints), figsize=(6 * len(joints), 4.0), squeeze=False)
-    for col, j in enumerate(joints):
-        ax = axes[0, col]
+    fig, axes = _grid(plt, len(joints), 6.0, 4.0)
+    for col, (ax, jj) in enumerate(zip(axes, joints)):
+        j = jj - 1
         for j_agent in nbrs:
             (line,) = ax.plot(r.t, r.noise_level[:, j_agent, j], lw=1, label=f"ω of agent {j_agent + 1}")
             off = r.selection[:, j_agent, j] == 0
@@ -92,38 +101,61 @@ def fig3(results: Results, path: Path, focus: int, xi) -> None:
         ax.set_yscale("log")
         ax.set_xlabel("time (s)")
         ax.set_ylabel("selection index ω (rad²)")
-        ax.set_title(f"({'ab'[col]}) joint {j + 1}: neighbours of agent {focus} ({name})")
+        ax.set_title(f"({chr(97 + col)}) joint {jj}: neighbours of agent {focus} ({name})")
         ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
 
-def fig4(results: Results, path: Path, focus: int) -> None:
+def fig4(results: Results, path: Path, agents: list[int], joints: list[int]) -> None:
+    """Fig. 4: tracking errors of every variant, one panel per focus agent and joint.
+
+    With one agent and up to three joints (the paper's case) a second row
+    zooms on the time from a second before the first noise step.
+    """
     plt = _plt()
     first = next(iter(results.values()))
-    m = first.q.shape[2]
-    joints = list(range(min(2, m)))
     steps = _step_times(first)
     t_zoom = max(0.0, steps[0] - 1.0) if steps else float(first.t[-1]) / 2
-    fig, axes = plt.subplots(2, len(joints), figsize=(6 * len(joints), 6.5), squeeze=False)
-    for col, j in enumerate(joints):
-        for name, r in results.items():
-            e = r.tracking_error[:, focus - 1, j]
-            for row in (0, 1):
-                axes[row, col].plot(r.t, e, lw=0.9, label=name)
-        late = first.t >= t_zoom
-        lim = max(np.abs(r.tracking_error[late, focus - 1, j]).max() for r in results.values()) * 1.15 or 1e-3
-        axes[1, col].set_xlim(t_zoom, first.t[-1])
-        axes[1, col].set_ylim(-lim, lim)
-        axes[0, col].set_title(f"({'ab'[col]}) agent {focus}, joint {j + 1}: q − q₀")
-        axes[1, col].set_title(f"zoom from t = {t_zoom:g} s")
-        for k, s in enumerate(steps):
-            axes[1, col].axvline(s, color="0.6", lw=0.8, ls=":", label="noise step" if k == 0 else None)
-        for row in (0, 1):
-            axes[row, col].set_xlabel("time (s)")
-            axes[row, col].set_ylabel("tracking error (rad)")
-            axes[row, col].legend(fontsize=8)
+    zoom = len(agents) == 1 and len(joints) <= 3
+    panels = [(a, j) for a in agents for j in joints]
+    if zoom:
+        fig, grid = plt.subplots(2, len(joints), figsize=(6 * len(joints), 6.5), squeeze=False)
+        rows = [list(grid[0]), list(grid[1])]
+    else:
+        cols = len(joints) if len(agents) > 1 and len(joints) <= 4 else min(len(panels), 3)
+        nrows = -(-len(panels) // cols)
+        fig, grid = plt.subplots(nrows, cols, figsize=(4.8 * cols, 3.0 * nrows), squeeze=False)
+        for ax in grid.flat[len(panels):]:
+            ax.set_visible(False)
+        rows = [list(grid.flat[: len(panels)])]
+    late = first.t >= t_zoom
+    for k, (a, jj) in enumerate(panels):
+        j = jj - 1
+        for row, axes in enumerate(rows):
+            ax = axes[k]
+            for name, r in results.items():
+                ax.plot(r.t, r.tracking_error[:, a - 1, j], lw=0.9, label=name)
+            lim = max(np.abs(r.tracking_error[late, a - 1, j]).max() for r in results.values()) * 1.15 or 1e-3
+            if row == 1 or not zoom:
+                for s_i, s in enumerate(steps):
+                    ax.axvline(s, color="0.6", lw=0.8, ls=":", label="noise step" if s_i == 0 else None)
+            if row == 1:
+                ax.set_xlim(t_zoom, first.t[-1])
+                ax.set_ylim(-lim, lim)
+                ax.set_title(f"zoom from t = {t_zoom:g} s")
+            elif not zoom:
+                ax.set_ylim(-lim, lim)   # the transient before the first step would hide the action
+                ax.set_title(f"agent {a}, joint {jj}: q − q₀", fontsize=9)
+            else:
+                ax.set_title(f"({chr(97 + k)}) agent {a}, joint {jj}: q − q₀")
+            ax.set_xlabel("time (s)")
+            ax.set_ylabel("tracking error (rad)")
+            if row == len(rows) - 1 and (zoom or k == 0):
+                ax.legend(fontsize=7)
+            elif zoom:
+                ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -157,7 +189,7 @@ def make_run_figures(results: Results, out_dir: Path, summary) -> list[Path]:
     paths = [out_dir / f for f in ("fig2_noise_estimate.png", "fig3_selection.png", "fig4_tracking_error.png",
                                    "fig5_tracking.png")]
     fig2(results, paths[0], summary.focus_agent)
-    fig3(results, paths[1], summary.focus_agent, summary.xi)
-    fig4(results, paths[2], summary.focus_agent)
+    fig3(results, paths[1], summary.focus_agent, summary.xi, summary.focus_joints)
+    fig4(results, paths[2], summary.focus_agents, summary.focus_joints)
     fig5(results, paths[3])
     return paths

@@ -106,6 +106,8 @@ class Summary(_Model):
     xi: Optional[list[float]]
     windows: list[Window]
     focus_agent: int
+    focus_agents: list[int]
+    focus_joints: list[int]
     variants: dict[str, VariantSummary]
 
 
@@ -180,6 +182,7 @@ def summarize(results: Results, *, config_path: Optional[str] = None) -> Summary
     cfg = first.config
     n, m = first.q.shape[1:]
     windows = phase_windows(first)
+    agents, joints = focus(cfg, n, m)
     # the level noise levels are compared with, if the selection policy has one (the first variant that does)
     levels = [r.config.selection.noise_threshold(m) for r in results.values()]
     xi = next((x for x in levels if x is not None), None)
@@ -203,13 +206,32 @@ def summarize(results: Results, *, config_path: Optional[str] = None) -> Summary
         name=cfg.name, config=config_path, created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         noisesel_version=__version__, agents=list(range(1, n + 1)), joints=list(first.joint_names),
         duration=float(first.t[-1]), sensor_period=first.sensor_period, seed=cfg.simulation.seed, xi=xi_vec,
-        windows=[Window(name=w, start=a, end=b) for w, a, b in windows], focus_agent=_focus_agent(cfg),
-        variants=variants)
+        windows=[Window(name=w, start=a, end=b) for w, a, b in windows], focus_agent=agents[0],
+        focus_agents=agents, focus_joints=joints, variants=variants)
 
 
-def _focus_agent(cfg) -> int:
-    """The agent the figures look at: 2 as in the paper, or 1 for a single follower."""
-    return 2 if len(cfg.graph.leader) >= 2 else 1
+def focus(cfg, n: int, m: int) -> tuple[list[int], list[int]]:
+    """The 1-based agents and joints that figures and headline show (``output.focus``, else the defaults).
+
+    The default agent is the one most exposed to its neighbours' noise steps:
+    the largest sum, over its neighbours (over every topology phase) and
+    joints, of the rises of their true variance at each step of the schedule.
+    Ties go to the lowest number; without steps it is agent 2 (the paper's)
+    when there are two or more agents.  The default joints are all of them.
+    """
+    from .build import build_graph, noise_variances
+
+    f = cfg.output.focus
+    joints = list(f.joints) if f.joints else list(range(1, m + 1))
+    if f.agents:
+        return list(f.agents), joints
+    _, R = noise_variances(cfg, n, m)
+    rise = np.clip(np.diff(R, axis=0), 0.0, None).sum(axis=(0, 2)) if len(R) > 1 else np.zeros(n)   # (n,)
+    heard = (build_graph(cfg).adjacency > 0).any(axis=0)                                              # (n, n)
+    score = heard.astype(float) @ rise
+    if not np.any(score > 0):
+        return [2 if n >= 2 else 1], joints
+    return [int(np.argmax(score)) + 1], joints
 
 
 # ---------------------------------------------------------------- writing
@@ -231,7 +253,7 @@ timeseries_<variant>.npz NumPy .npz (zip of .npy arrays), read with numpy.load(p
 
 README_FIGURES = """fig2_noise_estimate.png  estimated vs true measurement-noise variance (paper Fig. 2)
 fig3_selection.png       noise levels of agent {focus}'s neighbours vs the threshold (Fig. 3)
-fig4_tracking_error.png  agent {focus}'s tracking error in every variant (Fig. 4)
+fig4_tracking_error.png  the tracking error of agent(s) {agents} in every variant (Fig. 4)
 fig5_tracking.png        joint tracking of all followers against the leader (Fig. 5)
 """
 
@@ -332,7 +354,8 @@ def write_results(results: Results, out_dir: Path, *, config_text: str, config_p
         readme = README.format(name=summary.name, dec=first.config.output.decimation, h=first.sensor_period, n=n,
                                m=m, joints=", ".join(first.joint_names))
         if figures:
-            readme += README_FIGURES.format(focus=summary.focus_agent)
+            readme += README_FIGURES.format(focus=summary.focus_agent,
+                                            agents=", ".join(map(str, summary.focus_agents)))
         (tmp / "README.txt").write_text(readme)
         if figures:
             from .plots import make_run_figures

@@ -36,7 +36,7 @@ from .registry import kinds
 
 __all__ = [
     "RobotSection", "GraphSection", "GraphEvent", "NoisePhase", "NoiseSection", "SimulationSection",
-    "OutputSection", "config_model", "DEFAULT_KINDS", "Config", "toml_safe",
+    "OutputSection", "Focus", "config_model", "DEFAULT_KINDS", "Config", "toml_safe",
 ]
 
 #: kind used when a pluggable section omits ``kind``
@@ -144,9 +144,19 @@ class SimulationSection(Section):
         default_factory=dict, description="named variants: overrides applied to this scenario, sharing its noise")
 
 
+class Focus(Section):
+    """Which agents and joints the figures and the headline table show (1-based)."""
+
+    agents: Optional[list[PositiveInt]] = param(
+        None, description="agents to show (default: the one most exposed to its neighbours' noise steps)")
+    joints: Optional[list[PositiveInt]] = param(None, description="joints to show (default: every joint)")
+
+
 class OutputSection(Section):
     """What a run writes."""
 
+    focus: Focus = param(default_factory=Focus, description="the agents and joints the figures and the "
+                         "headline show")
     dir: Optional[str] = param(None, description="results folder, relative to the config's folder and inside it "
                                "(default: results/<config name> in the working directory)")
     decimation: PositiveInt = param(1, description="store every k-th sensor sample")

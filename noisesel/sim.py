@@ -15,6 +15,7 @@ and the variants of a scenario share their noise realisations.
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Callable, Iterable, Optional
 
@@ -22,7 +23,7 @@ import numpy as np
 
 from .base import BuildContext
 from .build import build_follower, build_graph, load_robot, noise_variances
-from .errors import DivergenceError
+from .errors import DivergenceError, NumericalWarning
 from .follower import Message
 from .plant import Plant
 from .schema import Config
@@ -32,6 +33,8 @@ __all__ = ["SimulationResult", "Results", "Scenario", "LocalGroup", "build_follo
 #: purposes of the random streams (the first spawn key)
 STREAM_INITIAL, STREAM_MEASUREMENT, STREAM_PROCESS = 0, 1, 2
 _CHUNK = 1024
+#: default half-width (rad) of the initial positions around the leader's start
+DEFAULT_SPREAD = 0.2
 
 
 class _Stream:
@@ -78,6 +81,8 @@ class SimulationResult:
     sensor_period: float
     joint_names: tuple[str, ...] = ()
     effort_limit: np.ndarray = field(default_factory=lambda: np.array([]))
+    #: the run's numerical warnings, one :class:`noisesel.diagnostics.NumericalEvent` per agent and kind
+    numerical_events: tuple = ()
 
     @property
     def duration(self) -> float:
@@ -159,11 +164,19 @@ class Scenario:
         self.steps = int(round(cfg.simulation.duration / self.h))
 
     def initial_positions(self) -> np.ndarray:
-        """Uniform initial positions in the configured ranges, one stream per agent, ``(n, m)``."""
+        """Uniform initial positions in the configured ranges, one stream per agent, ``(n, m)``.
+
+        Unset ranges default to the leader's initial position ± :data:`DEFAULT_SPREAD`
+        rad per joint, within the URDF limits: the followers start near the task,
+        whatever the robot.
+        """
         rng_ranges = self.cfg.simulation.initial_position
         if rng_ranges is None:
-            lo = np.nan_to_num(self.robot.limits.lower, neginf=-np.pi).clip(-np.pi, np.pi)
-            hi = np.nan_to_num(self.robot.limits.upper, posinf=np.pi).clip(-np.pi, np.pi)
+            q0 = np.asarray(self.leader(0.0)[0], dtype=float)
+            lower = np.nan_to_num(self.robot.limits.lower, neginf=-np.inf)
+            upper = np.nan_to_num(self.robot.limits.upper, posinf=np.inf)
+            lo = np.clip(q0 - DEFAULT_SPREAD, lower, upper)
+            hi = np.clip(q0 + DEFAULT_SPREAD, lower, upper)
         else:
             lo, hi = np.array(rng_ranges, dtype=float).T
         seed = self.cfg.simulation.seed
@@ -177,6 +190,30 @@ class Scenario:
 
     def run(self, variant: str = "base", progress: Optional[Callable[[float, float], None]] = None,
             decimation: Optional[int] = None, groups: Optional[list] = None) -> SimulationResult:
+        """Simulate the scenario (see :meth:`_run`), grouping its numerical warnings.
+
+        Every :class:`~noisesel.errors.NumericalWarning` of the run is recorded and
+        re-issued at its end as one warning per agent and kind of event; the groups
+        are also the result's ``numerical_events``.  A :class:`DivergenceError`
+        carries the groups recorded until it (``events``), earliest first.
+        """
+        from .diagnostics import capture_numerical
+
+        cap = capture_numerical()
+        try:
+            with cap:
+                res = self._run(variant, progress, decimation, groups)
+        except DivergenceError as exc:
+            exc.events = cap.events
+            raise
+        res.numerical_events = cap.events
+        for ev in cap.events:
+            warnings.warn(NumericalWarning(f"{variant}: {ev.line()}", agent=ev.agent, event=ev.event,
+                                           t=ev.first_t), stacklevel=2)
+        return res
+
+    def _run(self, variant: str = "base", progress: Optional[Callable[[float, float], None]] = None,
+             decimation: Optional[int] = None, groups: Optional[list] = None) -> SimulationResult:
         """Simulate the scenario.
 
         Parameters
@@ -319,7 +356,7 @@ def _worker(toml_text: str, source: Optional[str], name: str, queue) -> dict:
     res = Scenario(vcfg).run(variant=name, progress=cb)
     return {f: getattr(res, f) for f in SimulationResult.ARRAYS} | {
         "wall_time": res.wall_time, "sensor_period": res.sensor_period, "joint_names": res.joint_names,
-        "effort_limit": res.effort_limit}
+        "effort_limit": res.effort_limit, "numerical_events": res.numerical_events}
 
 
 def simulate(config: Config, *, variants: Optional[Iterable[str]] = None, jobs: int = 1,

@@ -111,8 +111,7 @@ def aggregate(summaries: list[dict]) -> dict:
     """Mean, min and max over seeds of the focus agent's errors and the detection delays."""
     first = summaries[0]
     focus = first["focus_agent"] - 1
-    m = len(first["joints"])
-    joints = list(range(min(2, m)))
+    joints = [j - 1 for j in first.get("focus_joints", range(1, len(first["joints"]) + 1))]
     out: dict = {"seeds": [s["seed"] for s in summaries], "focus_agent": first["focus_agent"], "variants": {}}
     for vname in first["variants"]:
         rows = {}

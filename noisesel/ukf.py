@@ -148,12 +148,11 @@ def safe_cholesky(P: np.ndarray, *, t: float | None = None, agents: Sequence[int
         floor = max(1e-12 * max(abs(w).max(), 1e-300), 1e-300)
         fixed = (U * np.maximum(w, floor)) @ U.T
         fixed = 0.5 * (fixed + fixed.T)
-        warnings.warn(
-            f"agent {_agent_label(agents, a)}: filter {what} lost positive-definiteness{when} "
+        agent = _agent_label(agents, a)
+        warnings.warn(NumericalWarning(
+            f"agent {agent}: filter {what} lost positive-definiteness{when} "
             f"(smallest eigenvalue {w[0]:.3g}); repaired by eigenvalue flooring",
-            NumericalWarning,
-            stacklevel=2,
-        )
+            agent=agent, event=f"filter {what} lost positive definiteness (repaired)", t=t), stacklevel=2)
         P[a] = fixed
         try:
             S[a] = np.linalg.cholesky(fixed)

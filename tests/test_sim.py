@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
 import noisesel
-from noisesel.config import load_config, with_overrides
-from noisesel.errors import DivergenceError
+from noisesel.config import load_config, parse_config, with_overrides
+from noisesel.errors import DivergenceError, NumericalWarning
 from noisesel.sim import Scenario, _Stream
 
 from .conftest import CONFIGS
@@ -104,3 +106,41 @@ def test_plant_divergence_names_agent_joint_and_time():
     q[1, 2] = np.nan
     with pytest.raises(DivergenceError, match=r"agent 2, joint 3 \(c\) position is not finite at t = 1\.5 s"):
         _divergence(q, np.zeros((2, 3)), np.zeros((2, 3)), 1.5, ("a", "b", "c"))
+
+
+def _ring_config(robot: dict, offset: list, **estimator):
+    return parse_config({
+        "robot": robot, "graph": {"topology": "ring", "n": 5, "leader": [1, 0, 0, 0, 0]},
+        "leader": {"kind": "sinusoid", "offset": offset, "amplitude": 0.2, "frequency": 0.8},
+        "noise": {"velocity_factor": 2.0, "schedule": [{"t": 0.0, "R": [1e-4, 1e-4, 4e-4, 1e-4, 1e-4]},
+                                                       {"t": 1.5, "R": [1e-4, 1e-4, 0.05, 1e-4, 1e-4]}]},
+        "estimator": {"kind": "inverse-wishart", **estimator},
+        "selection": {"kind": "noise-threshold", "xi": 0.01},
+        "controller": {"kind": "ntsm", "kappa": 3.0},
+        "simulation": {"duration": 0.05, "seed": 1,
+                       "initial_position": [[o - 0.2, o + 0.2] for o in offset]},
+        "output": {"figures": False}})
+
+
+PANDA = {"name": "panda", "locked_joints": {"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0}}
+PANDA_READY = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
+
+
+def test_default_prior_starts_at_the_first_noise_phase():
+    """Issue #18: with prior_scale unset, R-hat (and so P0) starts at each agent's declared noise."""
+    sc = Scenario(_ring_config(PANDA, PANDA_READY))
+    est = sc.follower.estimator.init(np.zeros((5, 14)))
+    expected = np.array([1e-4, 1e-4, 4e-4, 1e-4, 1e-4])[:, None] * np.r_[np.ones(7), 2.0 * np.ones(7)]
+    assert np.allclose(est.R, expected, rtol=1e-12)
+    assert np.allclose(np.diagonal(est.cov, axis1=1, axis2=2), expected, rtol=1e-12)
+    explicit = Scenario(_ring_config(PANDA, PANDA_READY, prior_scale=0.03))
+    assert np.allclose(explicit.follower.estimator.init(np.zeros((5, 14))).R, 0.01)
+
+
+def test_panda_ring_on_estimator_defaults_needs_no_repair():
+    """Issue #18: the old default (R-hat_0 = P0 = 0.01 rad² against a true 1e-4) inflated B^ae to
+    ~35 rad/s² at the first step, and the Panda's torques ran away: PD repairs from 6 ms, NaN at 24 ms."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", NumericalWarning)
+        r = Scenario(_ring_config(PANDA, PANDA_READY)).run()
+    assert np.abs(r.tau).max() < 87.0
