@@ -480,22 +480,37 @@ def _warn_risks(cfg) -> None:
 
 
 @app.command()
-def schema() -> None:
+def schema(
+    markdown: bool = typer.Option(False, "--markdown", help="Print the field reference (key, default, unit, "
+                                  "FMU parameter, description) as the Markdown table of docs/config.md."),
+) -> None:
     """Print the JSON Schema of the config (for editor completion; see docs/config.md)."""
     import json
 
     from .config import config_model
 
+    if markdown:
+        from .schema import field_reference
+
+        sys.stdout.write(field_reference())
+        return
     sys.stdout.write(json.dumps(config_model().model_json_schema(), indent=2) + "\n")
 
 
 @app.command()
+@_user_errors
 def robots(
+    name: Optional[str] = typer.Argument(None, help="One robot (a name, or a URDF path): list every joint, "
+                                         "with its limits, for robot.locked_joints and initial positions."),
     all_: bool = typer.Option(False, "--all", help="Also list robots noisesel cannot use (free-floating, "
                               "continuous joints) and aliases."),
 ) -> None:
-    """List the example-robot-data robots that can be named in a config, with their DOF."""
+    """List the example-robot-data robots that can be named in a config, with their DOF; or one robot's joints."""
     from .robot import example_robot_table
+
+    if name is not None:
+        _robot_joints(name)
+        return
 
     with console.status("reading example-robot-data..."):
         rows = example_robot_table()
@@ -514,7 +529,34 @@ def robots(
     console.print(table)
     if not all_:
         console.print(f"{len(shown)} of {len(rows)} files shown. Legged robots and humanoids load as fixed-base "
-                      "trees; lock joints you do not want (robot.locked_joints).")
+                      "trees; lock joints you do not want (robot.locked_joints). `noisesel robots NAME` lists "
+                      "every joint of one robot.")
+
+
+def _robot_joints(name: str) -> None:
+    """Every joint of one robot, as noisesel would load it, with limits."""
+    import pinocchio as pin
+
+    from .robot import RobotModel, _quiet_stderr
+
+    robot = RobotModel.load(name)
+    with _quiet_stderr():
+        full = pin.buildModelFromUrdf(str(robot.source))
+    table = Table(title=f"{name}: {robot.nv} joints ({robot.source})")
+    table.add_column("joint", no_wrap=True, min_width=max(len(j) for j in robot.joint_names))
+    table.add_column("type", no_wrap=True)
+    for col in ("lower", "upper", "effort", "velocity"):
+        table.add_column(col, justify="right")
+    lim = robot.limits
+    for k, jn in enumerate(robot.joint_names):
+        jid = full.getJointId(jn)
+        table.add_row(jn, full.joints[jid].shortname().replace("JointModel", ""), f"{lim.lower[k]:.4g}", f"{lim.upper[k]:.4g}",
+                      f"{lim.effort[k]:.4g}", f"{lim.velocity[k]:.4g}")
+    console.print(table)
+    bad = [full.names[j] for j in range(1, full.njoints) if full.joints[j].nq != 1 or full.joints[j].nv != 1]
+    if bad:
+        console.print(f"not usable without locking: {', '.join(bad)}")
+    console.print("lock a joint with robot.locked_joints = { name = position }; limits are in rad (m), N m, rad/s")
 
 
 @app.command("export-fmu", epilog=_examples("export-fmu", " --agent 2", variant=False))

@@ -24,7 +24,7 @@ import warnings
 
 from .base import Component
 
-__all__ = ["GROUPS", "kinds", "kind_of", "clear_cache"]
+__all__ = ["GROUPS", "kinds", "builtin_kinds", "kind_of", "clear_cache"]
 
 #: config section -> entry-point group
 GROUPS = {
@@ -58,6 +58,11 @@ def _builtins(section: str) -> tuple[type[Component], ...]:
     else:
         raise KeyError(section)
     return b
+
+
+def builtin_kinds(section: str) -> dict[str, type[Component]]:
+    """The kinds noisesel itself provides for ``section`` (no plugins)."""
+    return {kind_of(c): c for c in _builtins(section)}
 
 
 @functools.lru_cache(maxsize=None)

@@ -131,7 +131,8 @@ class SimulationSection(Section):
     duration: PositiveFloat = param(..., description="simulated time", unit="s")
     seed: int = param(0, ge=0, description="seed of the initial states and of every noise stream")
     initial_position: Optional[list[tuple[Number, Number]]] = param(
-        None, description="per joint [low, high] of the uniform initial positions (default: URDF limits)",
+        None, description="per joint [low, high] of the uniform initial positions (default: the leader's "
+        "initial position ± 0.2 rad, within the URDF limits)",
         unit="rad")
     plant_integrator: Literal["euler", "heun", "rk4"] = param("rk4", description="explicit Runge-Kutta scheme "
                                                               "of the true plants")
@@ -269,3 +270,66 @@ def toml_safe(obj):
     if isinstance(obj, (list, tuple)):
         return [toml_safe(v) for v in obj]
     return obj
+
+
+# ---------------------------------------------------------------- the field reference
+def _type_name(annotation) -> str:
+    text = getattr(annotation, "__name__", None) or str(annotation)
+    for old, new in (("typing.", ""), ("Annotated[float, BeforeValidator(func=<function parse_number at ", ""),
+                     ("NoneType", "none")):
+        text = text.replace(old, new)
+    return text
+
+
+def field_reference(include_plugins: bool = True) -> str:
+    """A Markdown table of every field of every section and kind: TOML path, default, unit, description.
+
+    ``docs/config.md`` embeds it; ``noisesel schema --markdown`` prints it, and a
+    test keeps the two equal.  Units are those declared with
+    :func:`noisesel.base.param` (FMI notation; ``rad2`` is rad²).
+    """
+    rows = ["| key | default | unit | FMU | description |", "| --- | --- | --- | --- | --- |"]
+
+    def walk(model: type[BaseModel], prefix: str) -> None:
+        for name, f in model.model_fields.items():
+            if name == "kind":
+                continue
+            extra = f.json_schema_extra if isinstance(f.json_schema_extra, dict) else {}
+            ann = f.annotation
+            nested = [a for a in (ann, *getattr(ann, "__args__", ())) if isinstance(a, type)
+                      and issubclass(a, BaseModel)]
+            if nested and not name == "schedule" and not name == "events":
+                walk(nested[0], f"{prefix}{name}.")
+                continue
+            if (prefix + name, f.description) in listed:
+                continue
+            listed.add((prefix + name, f.description))
+            if f.is_required():
+                default = "required"
+            elif f.default_factory is not None:
+                value = f.default_factory()
+                default = "one phase, R = 0" if name == "schedule" else f"`{value}`"
+            else:
+                default = "unset" if f.default is None else f"`{f.default}`"
+            unit = extra.get("unit", "")
+            fmu = extra.get("fmu", "")
+            desc = (f.description or "").replace("|", "\\|")
+            rows.append(f"| `{prefix}{name}` | {default} | {unit} | {fmu} | {desc} |")
+            if name in ("schedule", "events"):
+                walk(nested[0], f"{prefix}{name}[].")
+
+    listed: set = set()
+    sections = {"robot": RobotSection, "graph": GraphSection, "noise": NoiseSection,
+                "simulation": SimulationSection, "output": OutputSection}
+    for sec, model in sections.items():
+        walk(model, f"{sec}.")
+    for sec in ("leader", "estimator", "selection", "controller"):
+        from .registry import builtin_kinds
+
+        found = kinds(sec) if include_plugins else builtin_kinds(sec)
+        for i, (kind, cls) in enumerate(found.items()):
+            doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+            more = "; plus the fields of the kinds above that it shares" if i else ""
+            rows.append(f"| **`{sec}.kind = \"{kind}\"`** | | | | {doc.rstrip('.')}{more} |")
+            walk(cls, f"{sec}.")
+    return "\n".join(rows) + "\n"

@@ -59,3 +59,28 @@ def test_good_configs_validate():
     for cfg in sorted((ROOT / "configs").glob("*.toml")):
         res = runner.invoke(app, ["validate", str(cfg)])
         assert res.exit_code == 0, (cfg, res.output)
+
+
+def test_each_file_gives_exactly_its_problems():
+    """The whole problem list of every corpus file: only real problems, each once (no repeats per variant).
+
+    ``problems.json`` holds the reviewed lists (``<root>`` stands for the checkout).
+    """
+    import json
+
+    from noisesel.config import load_config
+    from noisesel.errors import ConfigError
+
+    expected = json.loads((ROOT / "tests" / "data" / "bad_configs" / "problems.json").read_text())
+    assert sorted(expected) == [p.name for p in CORPUS]
+    root = str(ROOT.resolve())
+    for path in CORPUS:
+        with pytest.raises(ConfigError) as exc:
+            load_config(path)
+        got = [[p.where.replace(root, "<root>"), p.message.replace(root, "<root>")] for p in exc.value.problems]
+        if path.name.startswith("01_"):   # the TOML parser's message names the file by its relative path
+            got = [[w.split("/")[-1], m] for w, m in got]
+            expected[path.name] = [[w.split("/")[-1], m] for w, m in expected[path.name]]
+        assert got == expected[path.name], path.name
+        wheres = [w for w, _ in got]
+        assert len(wheres) == len(set(wheres)), f"{path.name}: a problem is repeated: {wheres}"

@@ -10,7 +10,7 @@ import pytest
 from noisesel.config import config_model, load_config, parse_config, with_overrides
 from noisesel.errors import ConfigError
 
-from .conftest import CONFIGS, OMNI_URDF
+from .conftest import CONFIGS, OMNI_URDF, ROOT
 
 
 @pytest.fixture(scope="module")
@@ -152,3 +152,13 @@ def test_expressions_in_numbers():
 def test_config_model_has_every_section():
     assert set(config_model().model_fields) == {"robot", "graph", "leader", "noise", "estimator", "selection",
                                                 "controller", "simulation", "output"}
+
+
+def test_docs_config_lists_every_field_with_its_unit():
+    """docs/config.md embeds `noisesel schema --markdown`; a new or changed field must update it."""
+    from noisesel.schema import field_reference
+
+    text = (ROOT / "docs" / "config.md").read_text()
+    block = text.split("<!-- field-reference:start -->\n", 1)[1].split("<!-- field-reference:end -->", 1)[0]
+    assert block == field_reference(include_plugins=False), "regenerate the table with `noisesel schema --markdown`"
+    assert "`leader.frequency` | `1.0` | rad/s" in block and "`selection.xi` | `0.2` | rad2 | joint" in block
