@@ -127,6 +127,14 @@ class Component(BaseModel):
         """
         return []
 
+    def native_spec(self, ctx: "BuildContext") -> Optional[dict]:
+        """The numbers the compiled core needs to run this kind, or ``None`` if it has no native twin.
+
+        Built-in kinds return a dict (``noisesel/native/engine.py`` reads it); a
+        config with a kind that returns ``None`` runs on the Python engine.
+        """
+        return None
+
     # ------------------------------------------------------------ signals
     def message_signals(self) -> tuple:
         """Extra :class:`~noisesel.signals.Signal` s this component adds to every message (estimators only)."""

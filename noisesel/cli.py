@@ -308,7 +308,8 @@ def _simulate_write_report(cfg, config: Path, out_dir: Path, figures: bool, simu
         raise typer.Exit(code=1) from None
     console.print(_headline(summary))
     for name, v in summary.variants.items():
-        console.print(f"{name}: wall {v.wall_time_s:.1f} s, real-time factor {v.real_time_factor:.2f}{label}")
+        console.print(f"{name}: wall {v.wall_time_s:.1f} s, real-time factor {v.real_time_factor:.2f} "
+                      f"({v.engine} engine){label}")
         over = [(a + 1, summary.joints[j], v.torque_max[a][j]) for a, row in enumerate(v.effort_exceeded)
                 for j, x in enumerate(row) if x]
         if over:
@@ -651,6 +652,7 @@ def bench(
     with console.status("benchmarking (a few minutes)..."):
         res = b.run_all(repeats=repeats, quick=quick, memory=memory)
     titles = {
+        "native": "engines: real-time factor of the Python engine and of the compiled core, and the core's bound",
         "aba": "ABA: µs per item, batched (abaInParallel) vs a loop of pinocchio.aba",
         "paper": "paper scenario, one variant, 1 ms sensor: real-time factor per filter integrator",
         "components": "per step, 4 agents: filter, controller and plant separately",

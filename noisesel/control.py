@@ -171,6 +171,12 @@ class NTSMConfig(Component):
         return [Advice("kappa", f"κ = {self.kappa} rad/s²; {bae}: large gains saturate light joints, and a filter "
                        "that starts far too uncertain makes B^ae dominate")]
 
+    def native_spec(self, ctx: BuildContext) -> dict:
+        rt = self.build(ctx)
+        return {"alpha": rt.alpha, "beta": rt.beta, "kappa": rt.kappa, "bae_mode": NTSM._BAE[rt.bae],
+                "bae_scale": rt.bae_scale, "phi": rt.phi, "fallback_all": rt.no_reference == "all-neighbors",
+                "ff_gain": rt.ff_gain}
+
     def parameter_array(self, path: str, n: int, m: int) -> np.ndarray:
         return self.alphas(n) if path == "alpha" else super().parameter_array(path, n, m)
 

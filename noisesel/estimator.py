@@ -147,6 +147,23 @@ class _InverseWishartBase(Component):
                        + ("; leave prior_scale unset to start at R: a prior far above the sensors' noise inflates "
                           "the filter's acceleration spread, which B^ae adds to κ" if risky else ""), risky=risky)]
 
+    def native_spec(self, ctx: BuildContext) -> dict:
+        """The filter and the two inverse-Wishart estimators, as the compiled core runs them."""
+        rt = self.build(ctx)
+        n = len(ctx.receivers)
+
+        def iw(est: InverseWishart, d: int) -> dict:
+            return {"memory": {"cumulative": 0, "window": 1, "forgetting": 2}[est.memory],
+                    "lam": est.forgetting or 0.0, "p": est.p, "floor": est.floor, "bias_correction":
+                    est.bias_correction, "window": est.window or 1, "prior_shape": est.prior_shape,
+                    "prior": np.ascontiguousarray(np.broadcast_to(est.prior_scale, (n, d)), dtype=float)}
+
+        w = rt.ukf.weights
+        return {"p": rt.p, "c": w.c, "w": float(w.wm[1]), "wc0": float(w.wc[0]), "tableau": rt.ukf.tableau,
+                "substeps": rt.ukf.substeps, "h": rt.h, "ivv": rt.initial_velocity_variance,
+                "V0": np.ascontiguousarray(rt.V0, dtype=float), "R": iw(rt.noise_R, rt.p),
+                "V": None if rt.noise_V is None else iw(rt.noise_V, rt.ukf.L)}
+
     # memory of the kind: overridden by subclasses
     def _memory(self) -> dict:
         return {"memory": "cumulative"}

@@ -54,12 +54,12 @@ def base_units(unit: str) -> dict[str, int]:
 
 
 def fmu_source() -> Path:
-    """The slave script ``noisesel_follower.py`` (``fmu/``, installed as the package ``noisesel_fmu``)."""
-    spec = importlib.util.find_spec("noisesel_fmu")
-    if spec is not None and spec.origin:
-        cand = Path(spec.origin).parent / "noisesel_follower.py"
-        if cand.is_file():
-            return cand
+    """The slave script ``noisesel_follower.py`` (``fmu/``, shipped in the package as ``noisesel/fmu_slave``)."""
+    import importlib.resources
+
+    cand = Path(str(importlib.resources.files("noisesel").joinpath("fmu_slave", "noisesel_follower.py")))
+    if cand.is_file():
+        return cand
     raise ConfigError(Problem("noisesel_fmu", "the FMU slave noisesel_follower.py is not installed; "
                               "reinstall noisesel"))
 

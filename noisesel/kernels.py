@@ -29,9 +29,59 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["sigma_inputs", "accel_moments", "linear_update", "ntsm_law"]
+__all__ = ["cholesky", "spd_solve", "sigma_inputs", "accel_moments", "linear_update", "ntsm_law"]
 
 _OPTS = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
+
+
+@njit(**_OPTS)
+def cholesky(P, S):
+    """Lower Cholesky factor ``S`` of the symmetric ``P`` (L, L), row by row (Cholesky–Banachiewicz).
+
+    Written out, rather than LAPACK's, so that the compiled core
+    (``noisesel/native/core.cpp``) can run the very same operations in the
+    same order.  Returns False when ``P`` is not positive definite (a pivot
+    ``<= 0`` or not finite); ``S`` is then incomplete.
+    """
+    L = P.shape[0]
+    for i in range(L):
+        for j in range(i + 1):
+            s = P[i, j]
+            for k in range(j):
+                s -= S[i, k] * S[j, k]
+            if i == j:
+                if not s > 0.0:
+                    return False
+                S[i, i] = np.sqrt(s)
+            else:
+                S[i, j] = s / S[j, j]
+        for j in range(i + 1, L):
+            S[i, j] = 0.0
+    return True
+
+
+@njit(**_OPTS)
+def spd_solve(A, B, G, X):
+    """``X = A⁻¹ B`` for a symmetric positive-definite ``A`` (p, p) and ``B`` (p, L), via :func:`cholesky`.
+
+    ``G`` (p, p) is scratch for the factor.  Returns False when ``A`` is not
+    positive definite.
+    """
+    if not cholesky(A, G):
+        return False
+    p, L = B.shape
+    for col in range(L):
+        for i in range(p):                      # G y = b
+            s = B[i, col]
+            for k in range(i):
+                s -= G[i, k] * X[k, col]
+            X[i, col] = s / G[i, i]
+        for i in range(p - 1, -1, -1):          # Gᵀ x = y
+            s = X[i, col]
+            for k in range(i + 1, p):
+                s -= G[k, i] * X[k, col]
+            X[i, col] = s / G[i, i]
+    return True
 
 
 @njit(**_OPTS)
@@ -63,11 +113,9 @@ def sigma_inputs(mean, cov, c, S, Q, V):
                     ok = False
         if not ok:
             return a
-        try:
-            Sa = np.linalg.cholesky(P)
-        except Exception:  # numba raises LinAlgError for a matrix that is not positive definite
+        if not cholesky(P, S[a]):
             return a
-        S[a] = Sa
+        Sa = S[a]
         for k in range(m):
             Q[a, 0, k] = mean[a, k]
             V[a, 0, k] = mean[a, m + k]
@@ -152,15 +200,15 @@ def linear_update(mean, cov, y, R, post_mean, post_cov, innovation, correction, 
     """
     n, L = mean.shape
     p = y.shape[1]
+    G = np.empty((p, p))
+    Kt = np.empty((p, L))
     for a in range(n):
         Py = cov[a, :p, :p].copy()
         for i in range(p):
             Py[i, i] += R[a, i]
             hph[a, i] = cov[a, i, i]
         Pxy = cov[a, :, :p]
-        try:
-            Kt = np.linalg.solve(Py, np.ascontiguousarray(Pxy.T))  # Py Kᵀ = Pxyᵀ
-        except Exception:
+        if not spd_solve(Py, np.ascontiguousarray(Pxy.T), G, Kt):  # Py Kᵀ = Pxyᵀ
             return a
         for i in range(p):
             innovation[a, i] = y[a, i] - mean[a, i]

@@ -143,6 +143,9 @@ class SimulationSection(Section):
         "estimate", description="q, q̇ an agent uses for itself in the control law")
     variants: dict[str, dict[str, Any]] = param(
         default_factory=dict, description="named variants: overrides applied to this scenario, sharing its noise")
+    engine: Literal["auto", "native", "python"] = param(
+        "auto", description="'native': the compiled core; 'python': the reference engine; 'auto': native "
+        "whenever every component has a native implementation (equal results within rounding)")
 
 
 class Focus(Section):

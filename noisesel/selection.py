@@ -107,6 +107,10 @@ class NoiseThresholdConfig(Component):
     def noise_threshold(self, m: int) -> np.ndarray:
         return np.array(np.broadcast_to(np.asarray(self.xi, dtype=float), (m,)))
 
+    def native_spec(self, ctx: BuildContext) -> dict:
+        return {"kind": 1, "every": max(1, int(round(self.period / ctx.sensor_period))),
+                "xi": self.noise_threshold(ctx.m)}
+
     def build(self, ctx: BuildContext) -> _ThresholdPolicy:
         return _ThresholdPolicy(self.noise_threshold(ctx.m), self.period)
 
@@ -118,6 +122,9 @@ class AllNeighborsConfig(Component):
 
     def build(self, ctx: BuildContext) -> _AllPolicy:
         return _AllPolicy()
+
+    def native_spec(self, ctx: BuildContext) -> dict:
+        return {"kind": 0, "every": 1, "xi": np.zeros(ctx.m)}
 
 
 BUILTIN_SELECTION = (NoiseThresholdConfig, AllNeighborsConfig)

@@ -83,6 +83,9 @@ class SimulationResult:
     effort_limit: np.ndarray = field(default_factory=lambda: np.array([]))
     #: the run's numerical warnings, one :class:`noisesel.diagnostics.NumericalEvent` per agent and kind
     numerical_events: tuple = ()
+    #: the engine that ran it ("native" or "python"), and why it is not native
+    engine: str = "python"
+    engine_note: str = ""
 
     @property
     def duration(self) -> float:
@@ -163,6 +166,21 @@ class Scenario:
         self.p = self.follower.estimator.p
         self.steps = int(round(cfg.simulation.duration / self.h))
 
+    def engine(self) -> tuple[str, str]:
+        """``(engine, why)``: the engine this scenario runs on (``simulation.engine``), and why, if not native."""
+        from .errors import ConfigError, Problem
+        from .native.engine import unsupported
+
+        choice = self.cfg.simulation.engine
+        if choice == "python":
+            return "python", "simulation.engine = 'python'"
+        reason = unsupported(self)
+        if reason is None:
+            return "native", ""
+        if choice == "native":
+            raise ConfigError(Problem("simulation.engine", f"'native' is not possible: {reason}"))
+        return "python", reason
+
     def initial_positions(self) -> np.ndarray:
         """Uniform initial positions in the configured ranges, one stream per agent, ``(n, m)``.
 
@@ -200,13 +218,20 @@ class Scenario:
         from .diagnostics import capture_numerical
 
         cap = capture_numerical()
+        engine, reason = self.engine() if groups is None else ("python", "external controller groups")
         try:
             with cap:
-                res = self._run(variant, progress, decimation, groups)
+                if engine == "native":
+                    from .native.engine import run_native
+
+                    res = run_native(self, variant, progress, decimation, threads=self.robot.threads)
+                else:
+                    res = self._run(variant, progress, decimation, groups)
         except DivergenceError as exc:
             exc.events = cap.events
             raise
         res.numerical_events = cap.events
+        res.engine, res.engine_note = engine, reason
         for ev in cap.events:
             warnings.warn(NumericalWarning(f"{variant}: {ev.line()}", agent=ev.agent, event=ev.event,
                                            t=ev.first_t), stacklevel=2)

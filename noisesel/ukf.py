@@ -126,23 +126,17 @@ def safe_cholesky(P: np.ndarray, *, t: float | None = None, agents: Sequence[int
     (S, P): the factors, and the covariances actually factorised (``P``
     itself when nothing was repaired).
     """
-    try:
-        S = np.linalg.cholesky(P)
-        if np.isfinite(S.sum()):  # LAPACK passes NaN through silently
-            return S, P
-    except np.linalg.LinAlgError:
-        pass
+    P = np.ascontiguousarray(P, dtype=float)
+    S = np.zeros_like(P)
+    if all(np.isfinite(P[a]).all() and kernels.cholesky(P[a], S[a]) for a in range(P.shape[0])):
+        return S, P
     P = P.copy()
-    S = np.empty_like(P)
     when = f" at t={t:.6g} s" if t is not None else ""
     for a in range(P.shape[0]):
         if not np.all(np.isfinite(P[a])):
             raise DivergenceError(f"agent {_agent_label(agents, a)}: filter {what} is not finite{when}")
-        try:
-            S[a] = np.linalg.cholesky(P[a])
+        if kernels.cholesky(P[a], S[a]):   # the same factorisation as the hot path's
             continue
-        except np.linalg.LinAlgError:
-            pass
         Pa = 0.5 * (P[a] + P[a].T)
         w, U = np.linalg.eigh(Pa)
         floor = max(1e-12 * max(abs(w).max(), 1e-300), 1e-300)
@@ -154,10 +148,9 @@ def safe_cholesky(P: np.ndarray, *, t: float | None = None, agents: Sequence[int
             f"(smallest eigenvalue {w[0]:.3g}); repaired by eigenvalue flooring",
             agent=agent, event=f"filter {what} lost positive definiteness (repaired)", t=t), stacklevel=2)
         P[a] = fixed
-        try:
-            S[a] = np.linalg.cholesky(fixed)
-        except np.linalg.LinAlgError:  # pragma: no cover - floor makes this unreachable
-            S[a] = np.linalg.cholesky(fixed + floor * np.eye(fixed.shape[0]))
+        if not kernels.cholesky(P[a], S[a]):  # pragma: no cover - the floor makes this unreachable
+            P[a] += floor * np.eye(fixed.shape[0])
+            kernels.cholesky(P[a], S[a])
     return S, P
 
 

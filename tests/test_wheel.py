@@ -1,4 +1,9 @@
-"""The tooling works from a built wheel, installed (not editable) into a fresh venv, run from another folder."""
+"""The tooling works from a built wheel, installed (not editable) into a fresh venv, run from another folder.
+
+``pip wheel .`` compiles the native core; the wheel is then installed and run
+with no compiler on PATH (only the venv's own ``bin``), as on a machine
+without one.
+"""
 
 from __future__ import annotations
 
@@ -25,25 +30,44 @@ def wheel_venv(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("wheel")
     _run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w", str(tmp / "dist"), str(ROOT)], tmp)
     wheel = next((tmp / "dist").glob("noisesel-*.whl"))
+    assert "py3-none-any" not in wheel.name, "the wheel must carry the compiled core"
     _run([sys.executable, "-m", "venv", str(tmp / "venv")], tmp)
     bin_ = tmp / "venv" / "bin"
-    _run([str(bin_ / "pip"), "install", "--quiet", str(wheel)], tmp)
+    _run([str(bin_ / "pip"), "install", "--quiet", str(wheel)], tmp, env=_env(bin_))
     work = tmp / "elsewhere"
     work.mkdir()
     return bin_, work
 
 
-def _env():
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+def _env(bin_: Path | None = None):
+    """The environment of a machine without a compiler: PATH is only the venv's bin."""
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV", "CC", "CXX")}
     env["NUMBA_CACHE_DIR"] = str(Path(env.get("TMPDIR", "/tmp")) / "noisesel-wheel-numba")
+    if bin_ is not None:
+        env["PATH"] = str(bin_)
     return env
+
+
+@pytest.mark.slow
+def test_no_compiler_is_visible_and_the_native_core_runs(wheel_venv):
+    import shutil
+
+    bin_, work = wheel_venv
+    for cc in ("gcc", "g++", "cc", "c++", "cmake"):
+        assert shutil.which(cc, path=str(bin_)) is None, cc
+    code = ("import noisesel; from noisesel.sim import Scenario; import noisesel.resources as r; "
+            "cfg = noisesel.with_overrides(noisesel.load_config(r.shipped_config('paper')).variant('with-selection'), "
+            "{'simulation.duration': 0.2}); res = Scenario(cfg).run(); print(res.engine, res.q.shape)")
+    out = _run([str(bin_ / "python"), "-c", code], work, env=_env(bin_))
+    assert out.stdout.split()[0] == "native", out.stdout
 
 
 @pytest.mark.slow
 def test_the_installed_package_is_the_wheel_not_the_checkout(wheel_venv):
     bin_, work = wheel_venv
     out = _run([str(bin_ / "python"), "-c", "import noisesel, noisesel.resources as r; "
-                "print(noisesel.__file__); print(r.shipped_config('paper')); print(r.omni_urdf())"], work, env=_env())
+                "print(noisesel.__file__); print(r.shipped_config('paper')); print(r.omni_urdf())"], work,
+               env=_env(bin_))
     for line in out.stdout.split():
         assert str(ROOT) not in line and "site-packages" in line, out.stdout
 
@@ -51,7 +75,7 @@ def test_the_installed_package_is_the_wheel_not_the_checkout(wheel_venv):
 @pytest.mark.slow
 def test_bench_quick_from_the_wheel(wheel_venv):
     bin_, work = wheel_venv
-    _run([str(bin_ / "noisesel"), "bench", "--quick", "--json", "bench.json"], work, env=_env())
+    _run([str(bin_ / "noisesel"), "bench", "--quick", "--json", "bench.json"], work, env=_env(bin_))
     data = json.loads((work / "bench.json").read_text())
     assert data["paper"] and data["fmu"] and data["memory"]
 
@@ -59,7 +83,7 @@ def test_bench_quick_from_the_wheel(wheel_venv):
 @pytest.mark.slow
 def test_figures_from_the_wheel(wheel_venv):
     bin_, work = wheel_venv
-    _run([str(bin_ / "noisesel"), "figures", "--out", "figs"], work, env=_env())
+    _run([str(bin_ / "noisesel"), "figures", "--out", "figs"], work, env=_env(bin_))
     assert (work / "figs" / "fig1_iw_density.png").is_file() and (work / "figs" / "fig2_variance_step.png").is_file()
 
 
@@ -67,7 +91,7 @@ def test_figures_from_the_wheel(wheel_venv):
 def test_run_a_config_by_path_from_the_wheel(wheel_venv):
     bin_, work = wheel_venv
     _run([str(bin_ / "noisesel"), "run", str(CONFIGS / "paper.toml"), "--set", "simulation.duration=1.0",
-          "--out", "paper"], work, env=_env())
+          "--out", "paper"], work, env=_env(bin_))
     summary = json.loads((work / "paper" / "summary.json").read_text())
     assert set(summary["variants"]) == {"with-selection", "without-selection"}
     assert (work / "paper" / "fig4_tracking_error.png").is_file()

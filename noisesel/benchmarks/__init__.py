@@ -11,7 +11,7 @@ import json
 import os
 import sys
 
-from .core import bench_aba, bench_components, bench_memory, bench_paper, bench_robots, bench_scaling
+from .core import bench_aba, bench_components, bench_memory, bench_native, bench_paper, bench_robots, bench_scaling
 from .harness import median_time
 
 __all__ = ["median_time", "bench_aba", "bench_paper", "bench_scaling", "bench_components", "bench_robots",
@@ -22,6 +22,10 @@ def run_all(repeats: int = 5, quick: bool = False, memory: bool = True, fmu: boo
     """Every benchmark; ``quick`` shortens the runs (for a smoke test, not for numbers)."""
     reps = 1 if quick else repeats
     res = {"machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}, "repeats": reps}
+    from ..native.engine import available
+
+    if available():
+        res["native"] = bench_native(duration=0.3 if quick else 3.0, repeats=1 if quick else 3)
     res["aba"] = bench_aba(repeats=reps, batches=(1, 52) if quick else (1, 4, 52, 208, 832))
     res["paper"] = bench_paper(duration=0.3 if quick else 3.0, repeats=reps)
     res["components"] = bench_components(repeats=reps, steps=20 if quick else 200, agents=(4,) if quick else (4, 64))

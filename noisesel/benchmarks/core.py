@@ -14,7 +14,8 @@ import numpy as np
 
 from .harness import median_time, network, omni, paper, run_time
 
-__all__ = ["bench_aba", "bench_paper", "bench_scaling", "bench_components", "bench_robots", "bench_memory"]
+__all__ = ["bench_aba", "bench_paper", "bench_scaling", "bench_components", "bench_robots", "bench_memory",
+           "bench_native"]
 
 
 def bench_aba(robot=None, batches=(1, 4, 52, 208, 832), repeats: int = 5) -> list[dict]:
@@ -169,3 +170,59 @@ def bench_memory(duration: float = 15.0, decimation: int = 10) -> dict:
                          capture_output=True, text=True, check=True).stdout.split()
     return {"agents": 64, "simulated_s": duration, "decimation": decimation, "peak_rss_mib": int(out[0]) / 1024,
             "samples": int(out[1]), "wall_s": time.perf_counter() - t0}
+
+
+def _native_rtf(cfg, threads: int = 1, shared_q: bool = False, repeats: int = 3) -> tuple[float, float]:
+    """(RTF, wall s) of the compiled core on ``cfg``: the best of ``repeats`` runs after a warm-up."""
+    from ..native.engine import run_native
+    from ..sim import Scenario
+
+    sc = Scenario(cfg)
+    run_native(sc, "bench", None, None, threads=threads, shared_q=shared_q)
+    walls = [run_native(sc, "bench", None, None, threads=threads, shared_q=shared_q).wall_time
+             for _ in range(repeats)]
+    return cfg.simulation.duration / min(walls), min(walls)
+
+
+def bench_native(duration: float = 3.0, repeats: int = 3) -> list[dict]:
+    """Both engines in one run, and the compiled core against its bound.
+
+    The bound: the dynamics calls a step makes, timed in C++ on this machine
+    (``_native.bench_dynamics``): per agent, ``stages × (4m + 1)`` ABAs for the
+    filter and ``plant stages`` ABAs for the plant.  ``share_of_bound`` is the
+    bound's time per step over the measured time per step.
+    """
+    from ..config import with_overrides
+    from ..integrators import tableau
+    from ..native import _native
+    from ..sim import Scenario
+
+    rows = []
+    cases = [("paper, with selection", paper({"simulation.duration": duration})),
+             ("6 UR5 ring", network(6, "ring", "ur5")),
+             ("64 Omnis, ring", network(64, "ring")),
+             ("4 Omnis, ring", network(4, "ring"))]
+    for name, cfg in cases:
+        if name != "paper, with selection":
+            cfg = with_overrides(cfg, {"simulation.duration": min(duration, 1.0)})
+        sc = Scenario(cfg)
+        n, m, steps = sc.n, sc.m, sc.steps
+        us_aba, us_rnea, us_minv = _native.bench_dynamics(sc.robot.model.saveToString(), 200_000)
+        f_stages = tableau(cfg.estimator.ukf.integrator).stages * cfg.estimator.ukf.substeps
+        p_stages = tableau(cfg.simulation.plant_integrator).stages * cfg.simulation.plant_substeps
+        abas = n * (f_stages * (4 * m + 1) + p_stages)
+        bound_us = abas * us_aba
+        py = with_overrides(cfg, {"simulation.engine": "python"})
+        t_py = median_time(lambda: Scenario(py).run().wall_time, repeats=1)
+        rtf_py = cfg.simulation.duration / t_py
+        rtf1, wall1 = _native_rtf(cfg, 1, repeats=repeats)
+        rtf2, _ = _native_rtf(cfg, 2, repeats=repeats)
+        rtfq, _ = _native_rtf(cfg, 1, shared_q=True, repeats=repeats)
+        step_us = 1e6 * wall1 / (steps + 1)
+        rows.append({"scenario": name, "agents": n, "dof": m, "rtf_python": rtf_py, "rtf_native": rtf1,
+                     "native_over_python": rtf1 / rtf_py, "us_per_step": step_us,
+                     "us_per_agent_step": step_us / n, "us_aba": us_aba, "us_rnea": us_rnea,
+                     "abas_per_step": abas, "rtf_bound": 1e6 * cfg.noise.sensor_period / bound_us,
+                     "share_of_bound": bound_us / step_us, "rtf_native_2_threads": rtf2,
+                     "two_threads_over_one": rtf2 / rtf1, "rtf_native_shared_q": rtfq})
+    return rows

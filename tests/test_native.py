@@ -1,0 +1,132 @@
+"""The compiled core against the Python engine, its reference: the same scenario gives the same numbers.
+
+The core (noisesel/native/core.cpp) mirrors the Python engine operation by
+operation: the same Cholesky and SPD solve (kernels.cholesky, spd_solve), the
+same stage sums, Pinocchio's ABA in the convention abaInParallel uses, the
+same sums in the same order.  The two agree bit for bit on these scenarios;
+the tests allow 1e-12 rad over 2 s (and 1e-9 over the full 15 s) so that a
+harmless reordering by a compiler does not fail them.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import noisesel
+from noisesel.errors import ConfigError, DivergenceError, NumericalWarning
+from noisesel.native.engine import available
+from noisesel.sim import Scenario
+
+from .conftest import CONFIGS
+
+pytestmark = pytest.mark.skipif(not available(), reason="the compiled core is not built")
+
+FIELDS = ("q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection")
+
+
+def _both(cfg):
+    out = {}
+    for engine in ("python", "native"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", NumericalWarning)
+            r = Scenario(noisesel.with_overrides(cfg, {"simulation.engine": engine})).run()
+        assert r.engine == engine
+        out[engine] = r
+    return out["python"], out["native"]
+
+
+def _assert_same(a, b, tol):
+    for f in FIELDS:
+        diff = np.abs(getattr(a, f) - getattr(b, f)).max()
+        assert diff <= tol, f"{f}: {diff:.3g}"
+    assert np.array_equal(a.selection == 0, b.selection == 0), "the selection histories differ"
+    assert len(a.t) == len(b.t) and np.array_equal(a.t, b.t)
+
+
+CONFIG_VARIANTS = [(p.stem, v) for p in sorted(CONFIGS.glob("*.toml"))
+                   for v in (noisesel.load_config(p).variant_names() or [None])]
+
+
+@pytest.mark.parametrize("name,variant", CONFIG_VARIANTS, ids=[f"{c}-{v}" for c, v in CONFIG_VARIANTS])
+def test_every_shipped_config_runs_identically_over_2s(name, variant):
+    cfg = noisesel.load_config(CONFIGS / f"{name}.toml")
+    cfg = cfg.variant(variant) if variant else cfg
+    a, b = _both(noisesel.with_overrides(cfg, {"simulation.duration": 2.0}))
+    _assert_same(a, b, 1e-12)
+
+
+def test_a_64_agent_ring_runs_identically():
+    from noisesel.benchmarks.harness import network
+
+    a, b = _both(noisesel.with_overrides(network(64, "ring"), {"simulation.duration": 0.5}))
+    _assert_same(a, b, 1e-12)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", ["with-selection", "without-selection"])
+def test_the_full_paper_scenario_runs_identically(variant):
+    a, b = _both(noisesel.load_config(CONFIGS / "paper.toml").variant(variant))
+    _assert_same(a, b, 1e-9)
+
+
+@pytest.mark.parametrize("overrides", [
+    {"estimator.ukf.integrator": "rk4", "estimator.ukf.substeps": 2, "simulation.plant_integrator": "euler",
+     "simulation.plant_substeps": 3},
+    {"estimator": {"kind": "inverse-wishart-forgetting", "forgetting": 0.95, "bias_correction": True}},
+    {"estimator": {"kind": "inverse-wishart", "ukf": {"measure": "position"}}, "simulation.transmit": "estimate"},
+    {"controller.bae": "variance", "controller.boundary_layer": 0.01, "controller.neighbor_acceleration": "none",
+     "controller.alpha": ["7/5", "9/7", "7/5", "5/3"], "controller.kappa": [8.0, 6.0, 8.0, 7.0]},
+    {"controller.bae": "zero", "controller.no_reference": "coast", "simulation.self_signal": "measurement"},
+    {"noise.process": 1e-5, "estimator.process_noise.estimate": True},
+], ids=["rk4-substeps-euler-plant", "forgetting-bias", "position-only", "ntsm-options", "coast-self-measured",
+        "process-noise"])
+def test_every_option_runs_identically(overrides):
+    cfg = noisesel.with_overrides(noisesel.load_config(CONFIGS / "paper.toml").variant("with-selection"),
+                                  {"simulation.duration": 0.6, **overrides})
+    a, b = _both(cfg)
+    _assert_same(a, b, 1e-12)
+
+
+def _panda(prior_scale):
+    from .test_arms import ARMS, ring_config
+
+    robot, pose = ARMS["panda"]
+    cfg = ring_config(robot, pose, duration=0.1)
+    return noisesel.with_overrides(cfg, {"estimator.prior_scale": prior_scale, "controller.kappa": 3.0})
+
+
+def test_a_divergence_and_its_repairs_are_reported_alike():
+    """The issue-18 Panda with the old prior diverges in both engines: same error, same warnings before it."""
+    errors, events = {}, {}
+    for engine in ("python", "native"):
+        with pytest.raises(DivergenceError) as exc:
+            Scenario(noisesel.with_overrides(_panda(0.03), {"simulation.engine": engine})).run()
+        errors[engine], events[engine] = str(exc.value), exc.value.events
+    assert errors["python"] == errors["native"]
+    assert [(e.agent, e.event, e.count, e.first_t) for e in events["python"]] == \
+        [(e.agent, e.event, e.count, e.first_t) for e in events["native"]]
+    assert sum(e.count for e in events["native"]) > 10
+
+
+def test_a_config_the_core_cannot_run_falls_back_and_says_why(monkeypatch):
+    from noisesel import control
+
+    monkeypatch.setattr(control.NTSMConfig, "native_spec", lambda self, ctx: None)
+    cfg = noisesel.with_overrides(noisesel.load_config(CONFIGS / "paper.toml").variant("with-selection"),
+                                  {"simulation.duration": 0.05})
+    r = Scenario(cfg).run()
+    assert r.engine == "python" and "controller kind 'ntsm' has no native implementation" in r.engine_note
+    with pytest.raises(ConfigError, match="simulation.engine: 'native' is not possible"):
+        Scenario(noisesel.with_overrides(cfg, {"simulation.engine": "native"})).run()
+
+
+def test_threads_give_the_same_result():
+    cfg = noisesel.with_overrides(noisesel.load_config(CONFIGS / "paper.toml").variant("with-selection"),
+                                  {"simulation.duration": 0.5})
+    one = Scenario(cfg).run()
+    two = Scenario(noisesel.with_overrides(cfg, {"robot.threads": 2})).run()
+    assert one.engine == two.engine == "native"
+    _assert_same(one, two, 0.0)
