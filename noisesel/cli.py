@@ -308,8 +308,9 @@ def _simulate_write_report(cfg, config: Path, out_dir: Path, figures: bool, simu
         raise typer.Exit(code=1) from None
     console.print(_headline(summary))
     for name, v in summary.variants.items():
+        why = f": {v.engine_note}" if v.engine_note else ""
         console.print(f"{name}: wall {v.wall_time_s:.1f} s, real-time factor {v.real_time_factor:.2f} "
-                      f"({v.engine} engine){label}")
+                      f"({v.engine} engine{why}){label}", highlight=False)
         over = [(a + 1, summary.joints[j], v.torque_max[a][j]) for a, row in enumerate(v.effort_exceeded)
                 for j, x in enumerate(row) if x]
         if over:

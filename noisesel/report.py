@@ -82,6 +82,7 @@ class Detection(_Model):
 class VariantSummary(_Model):
     selection_kind: str
     engine: str = "python"
+    engine_note: str = ""
     wall_time_s: float
     real_time_factor: float
     tracking_error: dict[str, ErrorStats]
@@ -198,7 +199,8 @@ def summarize(results: Results, *, config_path: Optional[str] = None) -> Summary
         lim = r.effort_limit if r.effort_limit.size else np.full(m, np.inf)
         tmax = np.abs(r.tau).max(axis=0)
         variants[name] = VariantSummary(
-            selection_kind=r.config.selection.kind, engine=r.engine, wall_time_s=r.wall_time, real_time_factor=r.real_time_factor,
+            selection_kind=r.config.selection.kind, engine=r.engine, engine_note=r.engine_note,
+            wall_time_s=r.wall_time, real_time_factor=r.real_time_factor,
             tracking_error=te, selection_changes=threshold_crossings(r.t, r.selection, 0.0, strict_zero=True),
             noise_level_crossings=[] if xi_vec is None else threshold_crossings(r.t, r.noise_level, xi_vec),
             noise_step_detection=detection_delays(r, xi_vec),

@@ -130,3 +130,19 @@ def test_threads_give_the_same_result():
     two = Scenario(noisesel.with_overrides(cfg, {"robot.threads": 2})).run()
     assert one.engine == two.engine == "native"
     _assert_same(one, two, 0.0)
+
+
+def test_the_cli_says_which_engine_ran_and_why(tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    from noisesel import control
+    from noisesel.cli import app
+
+    args = ["run", str(CONFIGS / "paper.toml"), "--variant", "with-selection", "--set", "simulation.duration=0.05",
+            "--no-figures"]
+    res = CliRunner().invoke(app, args + ["--out", str(tmp_path / "a")])
+    assert res.exit_code == 0 and "(native engine)" in res.output, res.output
+    monkeypatch.setattr(control.NTSMConfig, "native_spec", lambda self, ctx: None)
+    res = CliRunner().invoke(app, args + ["--out", str(tmp_path / "b")])
+    assert res.exit_code == 0, res.output
+    assert "(python engine: controller kind 'ntsm' has no native implementation)" in " ".join(res.output.split())
