@@ -61,6 +61,9 @@ class UKFSettings(Section):
         "full", description="'full': Y = X + r (eq. 4); 'position': only q is measured")
     initial_velocity_variance: PositiveFloat = param(
         1.0, description="P0 of the unmeasured velocities when measure = 'position'", unit="rad2/s2")
+    shared_q: bool = param(
+        True, description="compute the accelerations of the sigma points that share the mean's q with one "
+        "M⁻¹(q) and an RNEA each instead of an ABA each (exact; rounds differently; docs/theory.md)")
 
 
 class ProcessNoise(Section):
@@ -159,7 +162,7 @@ class _InverseWishartBase(Component):
                     "prior": np.ascontiguousarray(np.broadcast_to(est.prior_scale, (n, d)), dtype=float)}
 
         w = rt.ukf.weights
-        return {"p": rt.p, "c": w.c, "w": float(w.wm[1]), "wc0": float(w.wc[0]), "tableau": rt.ukf.tableau,
+        return {"p": rt.p, "shared_q": rt.ukf.robot is not None, "c": w.c, "w": float(w.wm[1]), "wc0": float(w.wc[0]), "tableau": rt.ukf.tableau,
                 "substeps": rt.ukf.substeps, "h": rt.h, "ivv": rt.initial_velocity_variance,
                 "V0": np.ascontiguousarray(rt.V0, dtype=float), "R": iw(rt.noise_R, rt.p),
                 "V": None if rt.noise_V is None else iw(rt.noise_V, rt.ukf.L)}
@@ -172,7 +175,7 @@ class _InverseWishartBase(Component):
         """The runtime estimator for the receivers of ``ctx``."""
         nominal = None if ctx.nominal_noise is None else ctx.nominal_noise[list(ctx.receivers)]
         return self.build_for(ctx.robot.forward_dynamics, ctx.m, ctx.sensor_period, agents=ctx.agents,
-                              nominal_noise=nominal)
+                              nominal_noise=nominal, robot=ctx.robot if self.ukf.shared_q else None)
 
     def prior_scale_for(self, p: int, nominal_noise: np.ndarray | None = None) -> np.ndarray:
         """Diag(Φ₀) for ``p`` measured channels: ``(p,)``, or ``(r, p)`` when derived per agent.
@@ -192,7 +195,7 @@ class _InverseWishartBase(Component):
         return np.maximum(nominal, self.floor) * (self.prior_shape + 1.0 + self.p)
 
     def build_for(self, dynamics, m: int, sensor_period: float, agents: Sequence[int] | None = None,
-                  nominal_noise: np.ndarray | None = None) -> "FollowerEstimator":
+                  nominal_noise: np.ndarray | None = None, robot=None) -> "FollowerEstimator":
         """The runtime estimator for any batched acceleration model with ``m`` joints.
 
         ``nominal_noise (r, 2m)``: the receivers' noise variances of ``[q, q̇]`` in the
@@ -200,7 +203,8 @@ class _InverseWishartBase(Component):
         (:meth:`prior_scale_for`).
         """
         ukf = CDUKF(dynamics, m, kappa=self.ukf.kappa, mu=self.ukf.mu, varsigma=self.ukf.varsigma,
-                    measure=self.ukf.measure, integrator=self.ukf.integrator, substeps=self.ukf.substeps)
+                    measure=self.ukf.measure, integrator=self.ukf.integrator, substeps=self.ukf.substeps,
+                    robot=robot)
         common = dict(p=self.p, prior_shape=self.prior_shape, floor=self.floor, **self._memory())
         noise_R = InverseWishart(prior_scale=self.prior_scale_for(ukf.p, nominal_noise),
                                  bias_correction=self.bias_correction, **common)

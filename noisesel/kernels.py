@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["cholesky", "spd_solve", "sigma_inputs", "accel_moments", "linear_update", "ntsm_law"]
+__all__ = ["cholesky", "spd_solve", "minv_accelerations", "sigma_inputs", "accel_moments", "linear_update", "ntsm_law"]
 
 _OPTS = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
 
@@ -128,6 +128,24 @@ def sigma_inputs(mean, cov, c, S, Q, V):
                 V[a, 1 + j, k] = mean[a, m + k] + dv
                 V[a, 1 + L + j, k] = mean[a, m + k] - dv
     return -1
+
+
+@njit(**_OPTS)
+def minv_accelerations(Minv, tau, nle, out):
+    """``out[a, r] = M⁻¹_a (τ_a − nle[a, r])``: accelerations of sigma points that share agent a's mean q.
+
+    Minv : (n, m, m) the symmetric inverse mass matrix at each agent's mean q
+    tau : (n, m); nle : (n, R, m) C(q, v) v + g(q) at the R points; out : (n, R, m), written.
+    The sums run in index order, as in ``noisesel/native/core.cpp``.
+    """
+    n, R, m = nle.shape
+    for a in range(n):
+        for r in range(R):
+            for k in range(m):
+                s = 0.0
+                for j in range(m):
+                    s += Minv[a, k, j] * (tau[a, j] - nle[a, r, j])
+                out[a, r, k] = s
 
 
 @njit(**_OPTS)

@@ -292,6 +292,7 @@ class RobotModel:
         self._data = model.createData()
         self._pool = pin.ModelPool(model, self.threads)
         self._triu = np.triu_indices(model.nv, 1)
+        self._zeros: dict = {}
         self._check_inertia(ydf, where)
 
     # ----------------------------------------------------------- builders
@@ -388,6 +389,27 @@ class RobotModel:
         for b in range(qf.shape[0]):
             out[b] = pin.nonLinearEffects(self.model, self._data, qf[b], vf[b])
         return out.reshape(lead + (self.nv,))
+
+    def inverse_mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """``M(q)⁻¹`` by Pinocchio's ``computeMinverse``, symmetrised by copying its upper triangle.
+
+        Shapes ``(B, nv)`` in, ``(B, nv, nv)`` out (1 / (kg m²)).
+        """
+        qf, lead = self._flat(q)
+        out = np.empty((qf.shape[0], self.nv, self.nv))
+        lower = np.tril_indices(self.nv, -1)
+        for b in range(qf.shape[0]):
+            Mi = pin.computeMinverse(self.model, self._data, qf[b])
+            out[b] = Mi
+            out[b][lower] = Mi.T[lower]
+        return out.reshape(lead + (self.nv, self.nv))
+
+    def bias_forces(self, q: np.ndarray, v: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """``C(q, v) v + g(q)`` by RNEA with zero acceleration, batched like :meth:`inverse_dynamics`."""
+        zeros = self._zeros.get(np.shape(q))
+        if zeros is None:
+            zeros = self._zeros[np.shape(q)] = np.zeros(np.shape(q))
+        return self._batched(pin.rneaInParallel, q, v, zeros, out)
 
     def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray,
                          out: np.ndarray | None = None) -> np.ndarray:

@@ -210,11 +210,16 @@ class CDUKF:
     measure : ``"full"`` (Y = X + r) or ``"position"`` (Y = q + r)
     integrator : ``"euler"``, ``"heun"`` or ``"rk4"``
     substeps : integrator steps per sensor interval
+    robot : optional :class:`~noisesel.robot.RobotModel` of ``dynamics``; with it, the sigma points that
+        share the mean's q (the central one and those along the velocity columns of the lower-triangular
+        factor) get their accelerations as ``M⁻¹(q) (τ − C v − g)`` with one ``computeMinverse`` per
+        agent and an RNEA each, instead of an ABA each: the same accelerations in exact arithmetic, at
+        about half the cost for those points (``docs/theory.md``)
     """
 
     def __init__(self, dynamics: Dynamics, m: int, *, kappa: float = 0.0, mu: float = 1e-3,
                  varsigma: float = 2.0, measure: Literal["full", "position"] = "full",
-                 integrator: Integrator = "rk4", substeps: int = 1) -> None:
+                 integrator: Integrator = "rk4", substeps: int = 1, robot=None) -> None:
         self.tableau = tableau(integrator)
         if substeps < 1:
             raise ValueError("substeps must be >= 1")
@@ -227,6 +232,11 @@ class CDUKF:
         self.integrator = integrator
         self.substeps = int(substeps)
         self._ws: dict[int, dict] = {}
+        self.robot = robot
+        L = self.L
+        #: sigma-point rows whose q is the mean's: 0, and +-S_j for the velocity columns j >= m
+        self.shared_rows = np.array([0] + [1 + j for j in range(self.m, L)] + [1 + L + j for j in range(self.m, L)])
+        self.other_rows = np.array([1 + j for j in range(self.m)] + [1 + L + j for j in range(self.m)])
         try:
             self._fd_out = "out" in inspect.signature(dynamics).parameters
         except (TypeError, ValueError):
@@ -245,12 +255,31 @@ class CDUKF:
         return ws
 
     def _accelerations(self, ws: dict) -> np.ndarray:
+        if self.robot is not None:
+            return self._shared_q_accelerations(ws)
         Qf, Vf, Tf, Af = ws["flat"]
         if self._fd_out:
             self.dynamics(Qf, Vf, Tf, out=Af)
         else:
             Af[...] = self.dynamics(Qf, Vf, Tf)
         return ws["A"]
+
+    def _shared_q_accelerations(self, ws: dict) -> np.ndarray:
+        """ABA for the points with their own q; ``M⁻¹(q)(τ − nle)`` for those sharing the mean's q."""
+        Q, V, T, A = ws["Q"], ws["V"], ws["T"], ws["A"]
+        n, m = Q.shape[0], self.m
+        sh, ot = self.shared_rows, self.other_rows
+        Minv = self.robot.inverse_mass_matrix(np.ascontiguousarray(Q[:, 0, :]))
+        nle = self.robot.bias_forces(np.ascontiguousarray(Q[:, sh, :]).reshape(-1, m),
+                                     np.ascontiguousarray(V[:, sh, :]).reshape(-1, m)).reshape(n, len(sh), m)
+        out = np.empty((n, len(sh), m))
+        kernels.minv_accelerations(Minv, np.ascontiguousarray(T[:, 0, :]), nle, out)
+        A[:, sh, :] = out
+        fd = self.robot.forward_dynamics(np.ascontiguousarray(Q[:, ot, :]).reshape(-1, m),
+                                         np.ascontiguousarray(V[:, ot, :]).reshape(-1, m),
+                                         np.ascontiguousarray(T[:, ot, :]).reshape(-1, m))
+        A[:, ot, :] = fd.reshape(n, len(ot), m)
+        return A
 
     # ------------------------------------------------------------ eqs (8)-(9)
     def moment_derivatives(self, mean: np.ndarray, cov: np.ndarray, tau: np.ndarray, V: np.ndarray, *,

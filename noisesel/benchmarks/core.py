@@ -188,9 +188,11 @@ def bench_native(duration: float = 3.0, repeats: int = 3) -> list[dict]:
     """Both engines in one run, and the compiled core against its bound.
 
     The bound: the dynamics calls a step makes, timed in C++ on this machine
-    (``_native.bench_dynamics``): per agent, ``stages × (4m + 1)`` ABAs for the
-    filter and ``plant stages`` ABAs for the plant.  ``share_of_bound`` is the
-    bound's time per step over the measured time per step.
+    (``_native.bench_dynamics``).  Per agent and filter stage: with the shared-q
+    saving (``estimator.ukf.shared_q``, the default) one ``computeMinverse``,
+    ``2m + 1`` RNEAs and ``2m`` ABAs, else ``4m + 1`` ABAs; plus one ABA per
+    plant stage and one RNEA for the torque.  ``share_of_bound`` is the bound's
+    time per step over the measured time per step.
     """
     from ..config import with_overrides
     from ..integrators import tableau
@@ -210,19 +212,21 @@ def bench_native(duration: float = 3.0, repeats: int = 3) -> list[dict]:
         us_aba, us_rnea, us_minv = _native.bench_dynamics(sc.robot.model.saveToString(), 200_000)
         f_stages = tableau(cfg.estimator.ukf.integrator).stages * cfg.estimator.ukf.substeps
         p_stages = tableau(cfg.simulation.plant_integrator).stages * cfg.simulation.plant_substeps
-        abas = n * (f_stages * (4 * m + 1) + p_stages)
-        bound_us = abas * us_aba
+        if cfg.estimator.ukf.shared_q:
+            abas, rneas, minvs = n * (f_stages * 2 * m + p_stages), n * (f_stages * (2 * m + 1) + 1), n * f_stages
+        else:
+            abas, rneas, minvs = n * (f_stages * (4 * m + 1) + p_stages), n, 0
+        bound_us = abas * us_aba + rneas * us_rnea + minvs * us_minv
         py = with_overrides(cfg, {"simulation.engine": "python"})
         t_py = median_time(lambda: Scenario(py).run().wall_time, repeats=1)
         rtf_py = cfg.simulation.duration / t_py
         rtf1, wall1 = _native_rtf(cfg, 1, repeats=repeats)
         rtf2, _ = _native_rtf(cfg, 2, repeats=repeats)
-        rtfq, _ = _native_rtf(cfg, 1, shared_q=True, repeats=repeats)
         step_us = 1e6 * wall1 / (steps + 1)
         rows.append({"scenario": name, "agents": n, "dof": m, "rtf_python": rtf_py, "rtf_native": rtf1,
                      "native_over_python": rtf1 / rtf_py, "us_per_step": step_us,
-                     "us_per_agent_step": step_us / n, "us_aba": us_aba, "us_rnea": us_rnea,
-                     "abas_per_step": abas, "rtf_bound": 1e6 * cfg.noise.sensor_period / bound_us,
+                     "us_per_agent_step": step_us / n, "us_aba": us_aba, "us_rnea": us_rnea, "us_minv": us_minv,
+                     "abas_per_step": abas, "rneas_per_step": rneas, "minvs_per_step": minvs, "rtf_bound": 1e6 * cfg.noise.sensor_period / bound_us,
                      "share_of_bound": bound_us / step_us, "rtf_native_2_threads": rtf2,
-                     "two_threads_over_one": rtf2 / rtf1, "rtf_native_shared_q": rtfq})
+                     "two_threads_over_one": rtf2 / rtf1})
     return rows

@@ -317,8 +317,9 @@ class Engine {
     if (shared_q) {
       for (int kk = 0; kk < m; ++kk) qs[kk] = ma[kk];
       pinocchio::computeMinverse(model, d, qs);
-      sc.Minv = d.Minv.triangularView<Eigen::Upper>();
-      sc.Minv.triangularView<Eigen::StrictlyLower>() = sc.Minv.transpose();
+      // the upper triangle as computed, mirrored into the lower one (RobotModel.inverse_mass_matrix)
+      for (int r = 0; r < m; ++r)
+        for (int cc = 0; cc < m; ++cc) sc.Minv(r, cc) = cc >= r ? d.Minv(r, cc) : d.Minv(cc, r);
     }
     for (int i = 0; i < N; ++i) {
       const int j = i == 0 ? -1 : (i <= L ? i - 1 : i - 1 - L);
@@ -330,9 +331,12 @@ class Engine {
       }
       if (same_q) {
         pinocchio::rnea(model, d, qs, vs, sc.zero);
-        sc.rhs = ts - d.tau;
-        sc.acc.noalias() = sc.Minv * sc.rhs;
-        for (int kk = 0; kk < m; ++kk) A[i * m + kk] = sc.acc[kk];
+        // M^-1 (tau - nle), summed in index order as kernels.minv_accelerations
+        for (int kk = 0; kk < m; ++kk) {
+          double sum = 0.0;
+          for (int jj = 0; jj < m; ++jj) sum += sc.Minv(kk, jj) * (ts[jj] - d.tau[jj]);
+          A[i * m + kk] = sum;
+        }
       } else {
         pinocchio::aba(model, d, qs, vs, ts, pinocchio::Convention::WORLD);  // as abaInParallel
         for (int kk = 0; kk < m; ++kk) A[i * m + kk] = d.ddq[kk];
@@ -469,6 +473,42 @@ class Engine {
     return -1;
   }
 
+  // ------------------------------------------------------------ one plant over [t, t + h], tau held (Plant.step)
+  void plant_agent(int a) {
+    const double pdt = h / p_substeps;
+      pinocchio::Data& d = data();
+      Scratch& sc = work();
+      double yq[64], yv[64], nq[64], nv[64];
+      std::vector<std::vector<double>>& KQ = sc.KQ;
+      std::vector<std::vector<double>>& KV = sc.KV;
+      for (int kk = 0; kk < m; ++kk) { yq[kk] = q[a * m + kk]; yv[kk] = v[a * m + kk]; }
+      Vec& qs = sc.qs;
+      Vec& vs = sc.vs;
+      Vec& ta = sc.ts;
+      for (int kk = 0; kk < m; ++kk) ta[kk] = tau[a * m + kk];
+      for (int sub = 0; sub < p_substeps; ++sub) {
+        for (int s = 0; s < p_stages; ++s) {
+          if (s == 0) {
+            for (int kk = 0; kk < m; ++kk) { qs[kk] = yq[kk]; vs[kk] = yv[kk]; }
+          } else {
+            combine(yq, m, pdt, pa_tab[s], KQ, qs.data());
+            combine(yv, m, pdt, pa_tab[s], KV, vs.data());
+          }
+          for (int kk = 0; kk < m; ++kk) KQ[s][kk] = vs[kk];
+          pinocchio::aba(model, d, qs, vs, ta, pinocchio::Convention::WORLD);  // as abaInParallel
+          for (int kk = 0; kk < m; ++kk) KV[s][kk] = d.ddq[kk];
+        }
+        combine(yq, m, pdt, pb_tab, KQ, nq);
+        combine(yv, m, pdt, pb_tab, KV, nv);
+        for (int kk = 0; kk < m; ++kk) { yq[kk] = nq[kk]; yv[kk] = nv[kk]; }
+      }
+      for (int kk = 0; kk < m; ++kk) {
+        q[a * m + kk] = yq[kk];
+        v[a * m + kk] = yv[kk];
+      }
+    
+  }
+
   // ------------------------------------------------------------ the start: EstimatorState at y0 (FollowerEstimator.init)
   void start(Arr q0, Arr y0) {
     std::copy(q0.data(), q0.data() + n * m, q.begin());
@@ -603,28 +643,32 @@ class Engine {
           acc[i * m + kk] = dead[kk] ? 0.0 : u / Dk[kk];
         }
       }
-      // tau = RNEA(q, qd, D^-1 u) (NTSM.torque) and the filter prediction to t + h (eqs. 8-9)
+      // Per agent, in one parallel region: tau = RNEA(q, qd, D^-1 u) (NTSM.torque), the filter prediction
+      // to t + h (eqs. 8-9) and the plant over [t, t + h]; q, qd are recorded before the plants move.
+      const bool record = k % dec == 0;
+      const bool final_step = k == k1 && last;
+      const size_t off = size_t(k / dec) * n * m;
+      if (record)
+        for (int i = 0; i < n * m; ++i) {
+          rq.data()[off + i] = q[i];
+          rqd.data()[off + i] = v[i];
+        }
       int fail = -1;
+      std::fill(ok.begin(), ok.end(), 1);
 #pragma omp parallel for num_threads(threads) schedule(static) if (threads > 1)
       for (int a = 0; a < n; ++a) {
         pinocchio::Data& d = data();
         Eigen::Map<const Vec> qa(&self_q[a * m], m), va(&self_qd[a * m], m), aa(&acc[a * m], m);
         pinocchio::rnea(model, d, qa, va, aa);
         for (int kk = 0; kk < m; ++kk) tau[a * m + kk] = d.tau[kk];
+        ok[a] = predict_agent(a, t) ? 1 : 0;
+        if (!final_step) plant_agent(a);
       }
-      std::fill(ok.begin(), ok.end(), 1);
-#pragma omp parallel for num_threads(threads) schedule(static) if (threads > 1)
-      for (int a = 0; a < n; ++a) ok[a] = predict_agent(a, t) ? 1 : 0;
       for (int a = 0; a < n; ++a)
         if (!ok[a]) { fail = a; break; }
-      // record (Scenario._run), before the plant moves
-      if (k % dec == 0) {
-        const long r = k / dec;
-        const size_t off = size_t(r) * n * m;
+      if (record) {
         for (int a = 0; a < n; ++a)
           for (int kk = 0; kk < m; ++kk) {
-            rq.data()[off + a * m + kk] = q[a * m + kk];
-            rqd.data()[off + a * m + kk] = v[a * m + kk];
             rtau.data()[off + a * m + kk] = tau[a * m + kk];
             rnl.data()[off + a * m + kk] = R[a * p + kk];
             rqh.data()[off + a * m + kk] = posterior[a * L + kk];
@@ -645,42 +689,7 @@ class Engine {
         events.push_back({1, fail, t, 0.0});
         return {1, k - start_k};
       }
-      if (k == k1 && last) { ++k; break; }
-      // the plants over [t, t + h] with tau held (Plant.step)
-      const double pdt = h / p_substeps;
-#pragma omp parallel for num_threads(threads) schedule(static) if (threads > 1)
-      for (int a = 0; a < n; ++a) {
-        pinocchio::Data& d = data();
-        Scratch& sc = work();
-        double yq[64], yv[64], nq[64], nv[64];
-        std::vector<std::vector<double>>& KQ = sc.KQ;
-        std::vector<std::vector<double>>& KV = sc.KV;
-        for (int kk = 0; kk < m; ++kk) { yq[kk] = q[a * m + kk]; yv[kk] = v[a * m + kk]; }
-        Vec& qs = sc.qs;
-        Vec& vs = sc.vs;
-        Vec& ta = sc.ts;
-        for (int kk = 0; kk < m; ++kk) ta[kk] = tau[a * m + kk];
-        for (int sub = 0; sub < p_substeps; ++sub) {
-          for (int s = 0; s < p_stages; ++s) {
-            if (s == 0) {
-              for (int kk = 0; kk < m; ++kk) { qs[kk] = yq[kk]; vs[kk] = yv[kk]; }
-            } else {
-              combine(yq, m, pdt, pa_tab[s], KQ, qs.data());
-              combine(yv, m, pdt, pa_tab[s], KV, vs.data());
-            }
-            for (int kk = 0; kk < m; ++kk) KQ[s][kk] = vs[kk];
-            pinocchio::aba(model, d, qs, vs, ta, pinocchio::Convention::WORLD);  // as abaInParallel
-            for (int kk = 0; kk < m; ++kk) KV[s][kk] = d.ddq[kk];
-          }
-          combine(yq, m, pdt, pb_tab, KQ, nq);
-          combine(yv, m, pdt, pb_tab, KV, nv);
-          for (int kk = 0; kk < m; ++kk) { yq[kk] = nq[kk]; yv[kk] = nv[kk]; }
-        }
-        for (int kk = 0; kk < m; ++kk) {
-          q[a * m + kk] = yq[kk];
-          v[a * m + kk] = yv[kk];
-        }
-      }
+      if (final_step) { ++k; break; }
       if (has_w) {
         const double* wk = w.data() + size_t(k) * n * L;
         for (int a = 0; a < n; ++a)

@@ -78,6 +78,7 @@ def build_engine(sc, threads: int = 1):
     ctx = BuildContext(sc.robot, n, sc.h, nominal_noise=sc.follower.ctx.nominal_noise)
     est, sel, ctl = (getattr(cfg, s).native_spec(ctx) for s in ("estimator", "selection", "controller"))
     eng = _native.Engine(sc.robot.model.saveToString(), n, m, est["p"], threads)
+    eng.shared_q = bool(est["shared_q"])
     a, b = _tableau(est["tableau"])
     eng.set_filter(est["c"], est["w"], est["wc0"], a, b, est["substeps"], est["h"], est["ivv"], _own(est["V0"]))
     for which, spec in ((False, est["R"]), (True, est["V"])):
@@ -148,7 +149,7 @@ def run_native(sc, variant: str, progress: Optional[Callable[[float, float], Non
         w = np.zeros((0,))
     rec = {k: np.zeros((T, n, m)) for k in ("q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection")}
     eng = build_engine(sc, threads)
-    eng.shared_q = bool(shared_q)
+    eng.shared_q = bool(shared_q) or eng.shared_q
     q0 = sc.initial_positions()
     y0 = np.ascontiguousarray(np.concatenate([q0, np.zeros((n, m))], axis=1)[:, :p] + zs[0])
     eng.start(np.ascontiguousarray(q0), y0)
