@@ -103,6 +103,7 @@ inline bool spd_solve(const double* A, const double* B, double* G, double* X, in
 struct Scratch {  // per-thread work arrays: nothing is allocated in the hot loop
   std::vector<double> S, A, cross, ms, Ps, newm, newP, am, av, acc_hat, acc_var;
   std::vector<std::vector<double>> km, kP, KQ, KV;  // filter stages; plant stages
+  std::vector<double> Py, PxyT, G, Kt, post;        // the update
   Vec qs, vs, ts, zero, rhs, acc;
   Mat Minv;
   void resize(int m, int L, int N, int stages, int p_stages) {
@@ -111,6 +112,7 @@ struct Scratch {  // per-thread work arrays: nothing is allocated in the hot loo
     acc_var.assign(m, 0.0);
     km.assign(stages, std::vector<double>(L, 0.0)); kP.assign(stages, std::vector<double>(L * L, 0.0));
     KQ.assign(p_stages, std::vector<double>(m, 0.0)); KV.assign(p_stages, std::vector<double>(m, 0.0));
+    Py.assign(L * L, 0.0); PxyT.assign(L * L, 0.0); G.assign(L * L, 0.0); Kt.assign(L * L, 0.0); post.assign(L * L, 0.0);
     qs.setZero(m); vs.setZero(m); ts.setZero(m); zero.setZero(m); rhs.setZero(m); acc.setZero(m); Minv.setZero(m, m);
   }
 };
@@ -434,42 +436,53 @@ class Engine {
 
   // ------------------------------------------------------------ ukf: the linear update (kernels.linear_update)
   // returns -1, or the agent whose innovation covariance is singular
-  int update(const double* yk, std::vector<double>& innovation, std::vector<double>& correction,
-             std::vector<double>& hph) {
-    for (int a = 0; a < n; ++a) {
-      double* Pa = &cov[a * L * L];
-      double* ma = &mean[a * L];
-      Mat Py(p, p);
-      for (int i = 0; i < p; ++i)
-        for (int j = 0; j < p; ++j) Py(i, j) = Pa[i * L + j];
-      for (int i = 0; i < p; ++i) {
-        Py(i, i) += R[a * p + i];
-        hph[a * p + i] = Pa[i * L + i];
-      }
-      Mat PxyT(p, L);  // Pxy = P[:, :p], so Pxy^T[i, l] = P[l, i]
-      for (int i = 0; i < p; ++i)
-        for (int l = 0; l < L; ++l) PxyT(i, l) = Pa[l * L + i];
-      Mat G(p, p), Kt(p, L);
-      if (!spd_solve(Py.data(), PxyT.data(), G.data(), Kt.data(), p, L)) return a;  // Py K^T = Pxy^T
-      for (int i = 0; i < p; ++i) innovation[a * p + i] = yk[a * p + i] - ma[i];
-      for (int l = 0; l < L; ++l) {
-        double s = 0.0;
-        for (int i = 0; i < p; ++i) s += Kt(i, l) * innovation[a * p + i];
-        correction[a * L + l] = s;
-        ma[l] = ma[l] + s;
-      }
-      std::vector<double> post(L * L);
-      for (int i = 0; i < L; ++i)
-        for (int j = i; j < L; ++j) {
-          double s = 0.0, s2 = 0.0;
-          for (int kk = 0; kk < p; ++kk) s += Kt(kk, i) * Pa[j * L + kk];
-          for (int kk = 0; kk < p; ++kk) s2 += Kt(kk, j) * Pa[i * L + kk];
-          const double val = Pa[i * L + j] - 0.5 * (s + s2);
-          post[i * L + j] = val;
-          post[j * L + i] = val;
-        }
-      std::copy(post.begin(), post.end(), Pa);
+  // one agent's update; false when its innovation covariance is not positive definite
+  bool update_agent(int a, const double* yk, std::vector<double>& innovation, std::vector<double>& correction,
+                    std::vector<double>& hph) {
+    Scratch& sc = work();
+    double* Pa = &cov[a * L * L];
+    double* ma = &mean[a * L];
+    double* Py = sc.Py.data();
+    double* PxyT = sc.PxyT.data();
+    double* Kt = sc.Kt.data();
+    for (int i = 0; i < p; ++i)
+      for (int j = 0; j < p; ++j) Py[i * p + j] = Pa[i * L + j];
+    for (int i = 0; i < p; ++i) {
+      Py[i * p + i] += R[a * p + i];
+      hph[a * p + i] = Pa[i * L + i];
     }
+    for (int i = 0; i < p; ++i)  // Pxy = P[:, :p], so Pxy^T[i, l] = P[l, i]
+      for (int l = 0; l < L; ++l) PxyT[i * L + l] = Pa[l * L + i];
+    if (!spd_solve(Py, PxyT, sc.G.data(), Kt, p, L)) return false;  // Py K^T = Pxy^T
+    for (int i = 0; i < p; ++i) innovation[a * p + i] = yk[a * p + i] - ma[i];
+    for (int l = 0; l < L; ++l) {
+      double s = 0.0;
+      for (int i = 0; i < p; ++i) s += Kt[i * L + l] * innovation[a * p + i];
+      correction[a * L + l] = s;
+      ma[l] = ma[l] + s;
+    }
+    double* post = sc.post.data();
+    for (int i = 0; i < L; ++i)
+      for (int j = i; j < L; ++j) {
+        double s = 0.0, s2 = 0.0;
+        for (int kk = 0; kk < p; ++kk) s += Kt[kk * L + i] * Pa[j * L + kk];
+        for (int kk = 0; kk < p; ++kk) s2 += Kt[kk * L + j] * Pa[i * L + kk];
+        const double val = Pa[i * L + j] - 0.5 * (s + s2);
+        post[i * L + j] = val;
+        post[j * L + i] = val;
+      }
+    std::copy(post, post + L * L, Pa);
+    return true;
+  }
+
+  // the discrete update of every agent (kernels.linear_update); -1, or the first agent whose
+  // innovation covariance is singular
+  int update(const double* yk, std::vector<double>& innovation, std::vector<double>& correction,
+             std::vector<double>& hph, std::vector<char>& ok) {
+#pragma omp parallel for num_threads(threads) schedule(static) if (threads > 1)
+    for (int a = 0; a < n; ++a) ok[a] = update_agent(a, yk, innovation, correction, hph) ? 1 : 0;
+    for (int a = 0; a < n; ++a)
+      if (!ok[a]) return a;
     return -1;
   }
 
@@ -562,7 +575,7 @@ class Engine {
           for (int i = 0; i < L * L; ++i) fin &= std::isfinite(cov[a * L * L + i]);
           if (!fin) { events.push_back({3, a, t, 0.0}); return {3, k - start_k}; }
         }
-        const int bad = update(y.data(), innovation, correction, hph);
+        const int bad = update(y.data(), innovation, correction, hph, ok);
         if (bad >= 0) { events.push_back({2, bad, t, 0.0}); return {2, k - start_k}; }
         iwR.step(innovation.data(), hph.data());           // eq. (14)
         iwR.estimate(R.data());
