@@ -329,8 +329,7 @@ def _print_warnings(caught) -> None:
         label = "[yellow]warning:[/]"
         err_console.print(f"{label} {w.message}", highlight=False, markup=True, soft_wrap=True)
     if numerical:
-        total = sum(int(str(w.message).split(", ")[-2].split()[0]) if " times" in str(w.message) else 1
-                    for w in numerical)
+        total = sum(getattr(w.message, "count", 1) for w in numerical)
         err_console.print(f"[yellow]{total} numerical warning(s)[/] in {len(numerical)} group(s) "
                           "(one line per agent and kind of event above)", highlight=False)
 

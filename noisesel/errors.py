@@ -74,6 +74,8 @@ class NumericalWarning(UserWarning):
     """
 
     def __init__(self, message: str, *, agent: int | None = None, event: str | None = None,
-                 t: float | None = None) -> None:
+                 t: float | None = None, count: int = 1) -> None:
         super().__init__(message)
         self.agent, self.event, self.t = agent, event or message, t
+        #: how many occurrences this warning stands for (the simulator's grouped warnings: more than one)
+        self.count = int(count)

@@ -234,7 +234,7 @@ class Scenario:
         res.engine, res.engine_note = engine, reason
         for ev in cap.events:
             warnings.warn(NumericalWarning(f"{variant}: {ev.line()}", agent=ev.agent, event=ev.event,
-                                           t=ev.first_t), stacklevel=2)
+                                           t=ev.first_t, count=ev.count), stacklevel=2)
         return res
 
     def _run(self, variant: str = "base", progress: Optional[Callable[[float, float], None]] = None,

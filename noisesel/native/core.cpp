@@ -275,7 +275,7 @@ class Engine {
   // Factor cov[a] (LLT); on failure repair it as safe_cholesky does and record the event.
   // Returns false if the covariance is not finite (a divergence).
   bool factor(int a, double* P, double* S, double t) {
-    Eigen::Map<Mat> Pm(P, L, L), Sm(S, L, L);
+    Eigen::Map<Mat> Pm(P, L, L);
     for (int i = 0; i < L * L; ++i)
       if (!std::isfinite(P[i])) return false;
     if (cholesky(P, S, L)) return true;
@@ -295,7 +295,6 @@ class Engine {
       for (int i = 0; i < L; ++i) P[i * L + i] += fl;
       cholesky(P, S, L);
     }
-    (void)Sm;
     return true;
   }
 
@@ -778,7 +777,6 @@ NB_MODULE(_native, mod) {
            })
       .def("start", &Engine::start)
       .def("run", &Engine::run)
-      .def("posterior", [](Engine& e, Arr out) { std::copy(e.mean.begin(), e.mean.end(), out.data()); })
       .def("state", [](Engine& e, Arr q, Arr v, Arr tau) {
              std::copy(e.q.begin(), e.q.end(), q.data()); std::copy(e.v.begin(), e.v.end(), v.data());
              std::copy(e.tau.begin(), e.tau.end(), tau.data());
