@@ -1,0 +1,787 @@
+// noisesel's compiled simulation core: the Python engine's design, in C++17 over Pinocchio.
+//
+// This header is the core itself; two front ends include it: the Python extension module
+// (core.cpp, nanobind) and the native follower-controller FMU (fmu/native/follower_fmu.cpp).
+// Neither adds numerics of its own.
+//
+// The Python engine is the reference (noisesel/sim.py and the modules it calls); this file
+// mirrors it function by function, in the same order of floating-point operations where it
+// can, and tests/test_native.py holds the two together.  Sections and their Python twins:
+//
+//   ukf      sigma_inputs, accel_moments, linear_update, repair   <- noisesel/kernels.py, ukf.py
+//   noise    iw_step, iw_estimate                                 <- noisesel/kernels.py, noise.py
+//   control  reselect, law                                        <- noisesel/kernels.py, selection.py
+//   rk       combine (y + dt sum_s c_s k_s)                       <- noisesel/integrators.py
+//   Engine   one chunk of simulation steps for all agents         <- noisesel/sim.py Scenario._run
+//
+// Shapes (row-major, agent on the leading axis): n local agents (the filters this engine runs),
+// n_net agents in the network (n_net = n in a simulation, 1 local agent of n_net in an FMU),
+// m joints, L = 2m states, p measured channels (L or m), N = 2L + 1 sigma points.
+//
+// Dynamics are Pinocchio's own algorithms: aba (forward), rnea (inverse) and computeMinverse.
+// Nothing here re-implements rigid-body dynamics.
+#pragma once
+
+#include <pinocchio/algorithm/aba.hpp>
+#include <pinocchio/algorithm/compute-all-terms.hpp>
+#include <pinocchio/algorithm/rnea.hpp>
+#include <pinocchio/multibody/data.hpp>
+#include <pinocchio/multibody/model.hpp>
+#include <pinocchio/serialization/model.hpp>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+#include <Eigen/LU>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <stdexcept>
+#include <string>
+#include <utility>
+#include <vector>
+
+#ifdef _OPENMP
+#include <omp.h>
+#endif
+
+namespace noisesel {
+
+using Mat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+using Vec = Eigen::VectorXd;
+
+// ------------------------------------------------------------------ small helpers
+inline double spow(double x, double e) {  // sgn(x)|x|^e, as kernels._spow
+  if (x > 0.0) return std::pow(x, e);
+  if (x < 0.0) return -std::pow(-x, e);
+  return 0.0;
+}
+
+inline double sgn(double x) { return x > 0.0 ? 1.0 : (x < 0.0 ? -1.0 : 0.0); }
+
+// Lower Cholesky factor, row by row, as kernels.cholesky (the same operations in the same order).
+inline bool cholesky(const double* P, double* S, int L) {
+  for (int i = 0; i < L; ++i) {
+    for (int j = 0; j <= i; ++j) {
+      double s = P[i * L + j];
+      for (int k = 0; k < j; ++k) s -= S[i * L + k] * S[j * L + k];
+      if (i == j) {
+        if (!(s > 0.0)) return false;
+        S[i * L + i] = std::sqrt(s);
+      } else {
+        S[i * L + j] = s / S[j * L + j];
+      }
+    }
+    for (int j = i + 1; j < L; ++j) S[i * L + j] = 0.0;
+  }
+  return true;
+}
+
+// X = A^-1 B for SPD A (p, p) and B (p, L), as kernels.spd_solve
+inline bool spd_solve(const double* A, const double* B, double* G, double* X, int p, int L) {
+  if (!cholesky(A, G, p)) return false;
+  for (int col = 0; col < L; ++col) {
+    for (int i = 0; i < p; ++i) {
+      double s = B[i * L + col];
+      for (int k = 0; k < i; ++k) s -= G[i * p + k] * X[k * L + col];
+      X[i * L + col] = s / G[i * p + i];
+    }
+    for (int i = p - 1; i >= 0; --i) {
+      double s = X[i * L + col];
+      for (int k = i + 1; k < p; ++k) s -= G[k * p + i] * X[k * L + col];
+      X[i * L + col] = s / G[i * p + i];
+    }
+  }
+  return true;
+}
+
+struct Scratch {  // per-thread work arrays: nothing is allocated in the hot loop
+  std::vector<double> S, A, cross, ms, Ps, newm, newP, am, av, acc_hat, acc_var;
+  std::vector<std::vector<double>> km, kP, KQ, KV;  // filter stages; plant stages
+  std::vector<double> Py, PxyT, G, Kt, post;        // the update
+  Vec qs, vs, ts, zero, rhs, acc;
+  Mat Minv;
+  void resize(int m, int L, int N, int stages, int p_stages) {
+    S.assign(L * L, 0.0); A.assign(N * m, 0.0); cross.assign(L * L, 0.0); ms.assign(L, 0.0); Ps.assign(L * L, 0.0);
+    newm.assign(L, 0.0); newP.assign(L * L, 0.0); am.assign(m, 0.0); av.assign(m, 0.0); acc_hat.assign(m, 0.0);
+    acc_var.assign(m, 0.0);
+    km.assign(stages, std::vector<double>(L, 0.0)); kP.assign(stages, std::vector<double>(L * L, 0.0));
+    KQ.assign(p_stages, std::vector<double>(m, 0.0)); KV.assign(p_stages, std::vector<double>(m, 0.0));
+    Py.assign(L * L, 0.0); PxyT.assign(L * L, 0.0); G.assign(L * L, 0.0); Kt.assign(L * L, 0.0); post.assign(L * L, 0.0);
+    qs.setZero(m); vs.setZero(m); ts.setZero(m); zero.setZero(m); rhs.setZero(m); acc.setZero(m); Minv.setZero(m, m);
+  }
+};
+
+struct Event {  // a numerical warning or a divergence, reported to Python
+  int kind;     // 0: covariance repaired, 1: covariance not finite, 2: innovation singular,
+                // 3: prior covariance not finite, 4: plant state not finite
+  int agent;    // 0-based
+  double t;
+  double value; // smallest eigenvalue for a repair
+};
+
+// ------------------------------------------------------------------ inverse-Wishart (noise.py)
+struct IW {
+  int memory = 0;          // 0 cumulative, 1 window, 2 forgetting
+  double lam = 0.0;        // forgetting factor
+  double p = 1.0, floor_ = 1e-12;
+  bool bias_correction = false;
+  int N = 1;               // window length
+  int n = 0, d = 0;
+  std::vector<double> shape, scale, bias, ring, ring_bias, prior;  // (n) (n,d) (n,d) (N,n,d) (N,n,d) (n,d)
+  int head = 0, filled = 0;
+
+  // eqs. (11)-(12) on the diagonal for one sample per agent (kernels.iw_step)
+  void step(const double* sample, const double* bias_in) {
+    if (memory == 0) {
+      for (int a = 0; a < n; ++a) {
+        shape[a] += 1.0;
+        for (int k = 0; k < d; ++k) {
+          scale[a * d + k] += sample[a * d + k] * sample[a * d + k];
+          bias[a * d + k] += bias_in[a * d + k];
+        }
+      }
+      return;
+    }
+    if (memory == 2) {
+      for (int a = 0; a < n; ++a) {
+        shape[a] = lam * shape[a] + 1.0;
+        for (int k = 0; k < d; ++k) {
+          scale[a * d + k] = lam * scale[a * d + k] + sample[a * d + k] * sample[a * d + k];
+          bias[a * d + k] = lam * bias[a * d + k] + bias_in[a * d + k];
+        }
+      }
+      return;
+    }
+    const bool full = filled == N;
+    for (int a = 0; a < n; ++a) {
+      if (!full) shape[a] += 1.0;
+      for (int k = 0; k < d; ++k) {
+        const double sq = sample[a * d + k] * sample[a * d + k];
+        const size_t slot = (size_t(head) * n + a) * d + k;
+        if (full) {
+          scale[a * d + k] -= ring[slot];
+          bias[a * d + k] -= ring_bias[slot];
+        }
+        ring[slot] = sq;
+        ring_bias[slot] = bias_in[a * d + k];
+        scale[a * d + k] += sq;
+        bias[a * d + k] += bias_in[a * d + k];
+      }
+    }
+    if (!full) filled += 1;
+    head = (head + 1) % N;
+    if (head == 0) {  // re-sum once per lap, so that add/subtract rounding cannot drift
+      for (int a = 0; a < n; ++a)
+        for (int k = 0; k < d; ++k) {
+          double s = prior[a * d + k], b = 0.0;
+          for (int j = 0; j < N; ++j) {
+            s += ring[(size_t(j) * n + a) * d + k];
+            b += ring_bias[(size_t(j) * n + a) * d + k];
+          }
+          scale[a * d + k] = s;
+          bias[a * d + k] = b;
+        }
+    }
+  }
+
+  // the evolving state, for save and restore: f(name, vector) or f(name, int)
+  template <class F>
+  void state_fields(F&& f) {
+    f("shape", shape); f("scale", scale); f("bias", bias); f("ring", ring); f("ring_bias", ring_bias);
+    f("head", head); f("filled", filled);
+  }
+
+  // eq. (15): Diag(Phi) / (eps + 1 + p), floored (InverseWishart.estimate)
+  void estimate(double* out) const {
+    for (int a = 0; a < n; ++a) {
+      const double den = shape[a] + 1.0 + p;
+      for (int k = 0; k < d; ++k) {
+        const double num = bias_correction ? scale[a * d + k] - bias[a * d + k] : scale[a * d + k];
+        const double v = num / den;
+        out[a * d + k] = v > floor_ ? v : floor_;
+      }
+    }
+  }
+};
+
+// ====================================================================== the engine
+class Engine {
+ public:
+  // ---- configuration (set once, from the Python side's validated config)
+  pinocchio::Model model;
+  std::vector<pinocchio::Data> datas;  // one per thread
+  std::vector<Scratch> scratch;        // one per thread
+  int n, m, L, p, N, threads = 1;
+  bool shared_q = false;               // the M^-1 saving for the points that share the mean's q
+  // filter
+  double c = 0, w = 0, wc0 = 0;        // sigma spread, non-central weight 1/(2c^2), central cov weight
+  int stages = 1, substeps = 1;
+  std::vector<std::vector<double>> a_tab;  // RK stage coefficients, row s (s >= 1)
+  std::vector<double> b_tab;
+  double h = 1e-3;
+  double ivv = 1.0;                    // initial velocity variance (measure = position)
+  bool estimate_V = false;
+  std::vector<double> V0;              // (L,)
+  IW iwR, iwV;
+  // selection
+  int sel_kind = 0, sel_every = 1;     // 0: all neighbours, 1: noise threshold
+  std::vector<double> xi;              // (m,)
+  // controller
+  std::vector<double> alpha, beta, kappa;  // (n,)
+  int bae_mode = 1;
+  double bae_scale = 1.0, phi = 0.0, ff_gain = 1.0;
+  bool fallback_all = true;
+  // signals and plant
+  bool transmit_meas = false, self_meas = false;
+  int p_stages = 4, p_substeps = 1;
+  std::vector<std::vector<double>> pa_tab;
+  std::vector<double> pb_tab;
+  std::vector<double> b_lead;          // (n,) leader links
+
+  int n_net = 0;                       // agents in the network (the inbox rows)
+
+  // ---- evolving state
+  std::vector<double> q, v, mean, cov, qdd_hat, qdd_var, R, V, omega, tau, y;
+  long k = 0;
+  std::vector<Event> events;
+  // work arrays of the update and the control law (sized once)
+  std::vector<double> innovation, correction, hph, zeros_L;
+  std::vector<char> ok;
+
+  Engine(const std::string& model_text, int n_, int m_, int p_, int threads_, int n_net_ = -1)
+      : n(n_), m(m_), L(2 * m_), p(p_), N(4 * m_ + 1), threads(std::max(1, threads_)),
+        n_net(n_net_ < 0 ? n_ : n_net_) {
+    model.loadFromString(model_text);
+    init();
+  }
+  Engine(pinocchio::Model model_, int n_, int p_, int threads_, int n_net_)
+      : model(std::move(model_)), n(n_), m(model.nv), L(2 * model.nv), p(p_), N(4 * model.nv + 1),
+        threads(std::max(1, threads_)), n_net(n_net_) {
+    init();
+  }
+  void init() {
+    if (model.nv != m) throw std::invalid_argument("the model's nv differs from m");
+    if (m > 64) throw std::invalid_argument("the compiled core supports at most 64 joints");
+    if (p != m && p != L) throw std::invalid_argument("p must be m or 2m");
+    for (int i = 0; i < threads; ++i) datas.emplace_back(model);
+    scratch.resize(threads);
+    q.assign(n * m, 0.0); v.assign(n * m, 0.0); mean.assign(n * L, 0.0); cov.assign(n * L * L, 0.0);
+    qdd_hat.assign(n * m, 0.0); qdd_var.assign(n * m, 0.0); R.assign(n * p, 0.0); V.assign(n * L, 0.0);
+    omega.assign(size_t(n) * n_net * m, 1.0); tau.assign(n * m, 0.0); y.assign(n * p, 0.0);
+    innovation.assign(n * p, 0.0); correction.assign(n * L, 0.0); hph.assign(n * p, 0.0);
+    zeros_L.assign(n * L, 0.0); ok.assign(n, 1);
+  }
+
+  // the evolving state of the local agents, for save and restore: f(name, vector | long | int)
+  // (the plants' q, v are included: a simulation restores them, an FMU leaves them unused)
+  template <class F>
+  void state_fields(F&& f) {
+    f("q", q); f("v", v); f("mean", mean); f("cov", cov); f("qdd_hat", qdd_hat); f("qdd_var", qdd_var);
+    f("R", R); f("V", V); f("omega", omega); f("tau", tau); f("y", y); f("k", k);
+    iwR.state_fields([&](const char* nm, auto& x) { f((std::string("iwR.") + nm).c_str(), x); });
+    iwV.state_fields([&](const char* nm, auto& x) { f((std::string("iwV.") + nm).c_str(), x); });
+  }
+
+  static int tid() {
+#ifdef _OPENMP
+    return omp_get_thread_num();
+#else
+    return 0;
+#endif
+  }
+  pinocchio::Data& data() { return datas[tid()]; }
+  Scratch& work() {
+    Scratch& w = scratch[tid()];
+    if (int(w.km.size()) != stages || int(w.KQ.size()) != p_stages || int(w.S.size()) != L * L)
+      w.resize(m, L, N, stages, p_stages);
+    return w;
+  }
+
+  // ------------------------------------------------------------ ukf: sigma points (kernels.sigma_inputs)
+  // Factor cov[a] (LLT); on failure repair it as safe_cholesky does and record the event.
+  // Returns false if the covariance is not finite (a divergence).
+  bool factor(int a, double* P, double* S, double t) {
+    Eigen::Map<Mat> Pm(P, L, L);
+    for (int i = 0; i < L * L; ++i)
+      if (!std::isfinite(P[i])) return false;
+    if (cholesky(P, S, L)) return true;
+    // eigenvalue flooring (ukf.safe_cholesky)
+    Mat Pa = 0.5 * (Pm + Pm.transpose());
+    Eigen::SelfAdjointEigenSolver<Mat> es(Pa);
+    Vec wv = es.eigenvalues();
+    const double wmax = wv.cwiseAbs().maxCoeff();
+    const double fl = std::max(1e-12 * std::max(wmax, 1e-300), 1e-300);
+    Mat U = es.eigenvectors();
+    Mat fixed = U * wv.cwiseMax(fl).asDiagonal() * U.transpose();
+    fixed = (0.5 * (fixed + fixed.transpose())).eval();
+    Pm = fixed;
+#pragma omp critical
+    events.push_back({0, a, t, wv[0]});
+    if (!cholesky(P, S, L)) {  // the floor makes this unreachable, as in ukf.safe_cholesky
+      for (int i = 0; i < L; ++i) P[i * L + i] += fl;
+      cholesky(P, S, L);
+    }
+    return true;
+  }
+
+  // ------------------------------------------------------------ ukf: eqs. (8)-(9) at one stage
+  // (CDUKF._derivatives: sigma_inputs + ABA of every sigma point + accel_moments), one agent.
+  bool derivatives(int a, const double* ma, double* Pa, const double* tau_a, const double* Va, double* dm,
+                   double* dP, double* am, double* av, double t) {
+    Scratch& sc = work();
+    std::vector<double>& S = sc.S;
+    std::vector<double>& A = sc.A;
+    std::vector<double>& cross = sc.cross;
+    if (!factor(a, Pa, S.data(), t)) return false;
+    pinocchio::Data& d = data();
+    Vec& qs = sc.qs;
+    Vec& vs = sc.vs;
+    Vec& ts = sc.ts;
+    for (int kk = 0; kk < m; ++kk) ts[kk] = tau_a[kk];
+    // The sigma points along the velocity columns of the lower-triangular factor (j >= m), and the
+    // central point, share the mean's q: their accelerations use one M^-1(q) and one RNEA each,
+    // a = M^-1 (tau - (C v + g)), which is exactly what ABA computes (an exact saving).
+    if (shared_q) {
+      for (int kk = 0; kk < m; ++kk) qs[kk] = ma[kk];
+      pinocchio::computeMinverse(model, d, qs);
+      // the upper triangle as computed, mirrored into the lower one (RobotModel.inverse_mass_matrix)
+      for (int r = 0; r < m; ++r)
+        for (int cc = 0; cc < m; ++cc) sc.Minv(r, cc) = cc >= r ? d.Minv(r, cc) : d.Minv(cc, r);
+    }
+    for (int i = 0; i < N; ++i) {
+      const int j = i == 0 ? -1 : (i <= L ? i - 1 : i - 1 - L);
+      const double sign = i <= L ? 1.0 : -1.0;
+      const bool same_q = shared_q && (j < 0 || j >= m);
+      for (int kk = 0; kk < m; ++kk) {
+        qs[kk] = j < 0 ? ma[kk] : ma[kk] + sign * (c * S[kk * L + j]);
+        vs[kk] = j < 0 ? ma[m + kk] : ma[m + kk] + sign * (c * S[(m + kk) * L + j]);
+      }
+      if (same_q) {
+        pinocchio::rnea(model, d, qs, vs, sc.zero);
+        // M^-1 (tau - nle), summed in index order as kernels.minv_accelerations
+        for (int kk = 0; kk < m; ++kk) {
+          double sum = 0.0;
+          for (int jj = 0; jj < m; ++jj) sum += sc.Minv(kk, jj) * (ts[jj] - d.tau[jj]);
+          A[i * m + kk] = sum;
+        }
+      } else {
+        pinocchio::aba(model, d, qs, vs, ts, pinocchio::Convention::WORLD);  // as abaInParallel
+        for (int kk = 0; kk < m; ++kk) A[i * m + kk] = d.ddq[kk];
+      }
+    }
+    const double inv2c = 0.5 / c;
+    for (int kk = 0; kk < m; ++kk) {
+      const double a0 = A[kk];
+      double s = 0.0;
+      for (int j = 0; j < L; ++j) s += (A[(1 + j) * m + kk] - a0) + (A[(1 + L + j) * m + kk] - a0);
+      const double abar = a0 + w * s;
+      am[kk] = abar;
+      const double d0 = a0 - abar;
+      double var = wc0 * d0 * d0;
+      for (int j = 0; j < L; ++j) {
+        const double dp = A[(1 + j) * m + kk] - abar, dn = A[(1 + L + j) * m + kk] - abar;
+        var += w * (dp * dp + dn * dn);
+      }
+      av[kk] = var > 0.0 ? var : 0.0;
+      dm[kk] = ma[m + kk];
+      dm[m + kk] = abar;
+    }
+    for (int l = 0; l < L; ++l)
+      for (int kk = 0; kk < m; ++kk) {
+        cross[l * L + kk] = Pa[l * L + m + kk];
+        double s = 0.0;
+        for (int j = 0; j < L; ++j) s += S[l * L + j] * (A[(1 + j) * m + kk] - A[(1 + L + j) * m + kk]);
+        cross[l * L + m + kk] = inv2c * s;
+      }
+    for (int i = 0; i < L; ++i) {
+      for (int j = 0; j < L; ++j) dP[i * L + j] = cross[i * L + j] + cross[j * L + i];
+      dP[i * L + i] += Va[i];
+    }
+    return true;
+  }
+
+  // ------------------------------------------------------------ rk: y + dt sum_s c_s k_s (integrators.combine)
+  static void combine(const double* y, int size, double dt, const std::vector<double>& coeffs,
+                      const std::vector<std::vector<double>>& ks, double* out) {
+    for (int i = 0; i < size; ++i) {
+      bool any = false;
+      double acc = 0.0;
+      for (size_t s = 0; s < coeffs.size(); ++s) {
+        const double cf = coeffs[s];
+        if (cf != 0.0) {
+          acc = any ? acc + ks[s][i] * cf : ks[s][i] * cf;
+          any = true;
+        }
+      }
+      out[i] = any ? y[i] + dt * acc : y[i];
+    }
+  }
+
+  // ------------------------------------------------------------ ukf: predict one agent over h (CDUKF.predict)
+  bool predict_agent(int a, double t) {
+    double* ma = &mean[a * L];
+    double* Pa = &cov[a * L * L];
+    const double dt = h / substeps;
+    Scratch& sc = work();
+    std::vector<double>& acc_hat = sc.acc_hat;
+    std::vector<double>& acc_var = sc.acc_var;
+    std::fill(acc_hat.begin(), acc_hat.end(), 0.0);
+    std::fill(acc_var.begin(), acc_var.end(), 0.0);
+    for (int sub = 0; sub < substeps; ++sub) {
+      const double t0 = t + sub * dt;
+      for (int s = 0; s < stages; ++s) {
+        if (s == 0) {
+          std::copy(ma, ma + L, sc.ms.begin());
+          std::copy(Pa, Pa + L * L, sc.Ps.begin());
+        } else {
+          combine(ma, L, dt, a_tab[s], sc.km, sc.ms.data());
+          combine(Pa, L * L, dt, a_tab[s], sc.kP, sc.Ps.data());
+        }
+        // a repair changes only this stage's copy (as CDUKF._derivatives rebinds its local cov)
+        if (!derivatives(a, sc.ms.data(), sc.Ps.data(), &tau[a * m], &V[a * L], sc.km[s].data(), sc.kP[s].data(),
+                         sc.am.data(), sc.av.data(), t0))
+          return false;
+        const double wgt = b_tab[s] / substeps;
+        for (int kk = 0; kk < m; ++kk) {
+          acc_hat[kk] += wgt * sc.am[kk];
+          acc_var[kk] += wgt * sc.av[kk];
+        }
+      }
+      combine(ma, L, dt, b_tab, sc.km, sc.newm.data());
+      combine(Pa, L * L, dt, b_tab, sc.kP, sc.newP.data());
+      std::copy(sc.newm.begin(), sc.newm.end(), ma);
+      std::copy(sc.newP.begin(), sc.newP.end(), Pa);
+    }
+    for (int kk = 0; kk < m; ++kk) {
+      qdd_hat[a * m + kk] = acc_hat[kk];
+      qdd_var[a * m + kk] = acc_var[kk];
+    }
+    return true;
+  }
+
+  // ------------------------------------------------------------ ukf: the linear update (kernels.linear_update)
+  // returns -1, or the agent whose innovation covariance is singular
+  // one agent's update; false when its innovation covariance is not positive definite
+  bool update_agent(int a, const double* yk, std::vector<double>& innovation, std::vector<double>& correction,
+                    std::vector<double>& hph) {
+    Scratch& sc = work();
+    double* Pa = &cov[a * L * L];
+    double* ma = &mean[a * L];
+    double* Py = sc.Py.data();
+    double* PxyT = sc.PxyT.data();
+    double* Kt = sc.Kt.data();
+    for (int i = 0; i < p; ++i)
+      for (int j = 0; j < p; ++j) Py[i * p + j] = Pa[i * L + j];
+    for (int i = 0; i < p; ++i) {
+      Py[i * p + i] += R[a * p + i];
+      hph[a * p + i] = Pa[i * L + i];
+    }
+    for (int i = 0; i < p; ++i)  // Pxy = P[:, :p], so Pxy^T[i, l] = P[l, i]
+      for (int l = 0; l < L; ++l) PxyT[i * L + l] = Pa[l * L + i];
+    if (!spd_solve(Py, PxyT, sc.G.data(), Kt, p, L)) return false;  // Py K^T = Pxy^T
+    for (int i = 0; i < p; ++i) innovation[a * p + i] = yk[a * p + i] - ma[i];
+    for (int l = 0; l < L; ++l) {
+      double s = 0.0;
+      for (int i = 0; i < p; ++i) s += Kt[i * L + l] * innovation[a * p + i];
+      correction[a * L + l] = s;
+      ma[l] = ma[l] + s;
+    }
+    double* post = sc.post.data();
+    for (int i = 0; i < L; ++i)
+      for (int j = i; j < L; ++j) {
+        double s = 0.0, s2 = 0.0;
+        for (int kk = 0; kk < p; ++kk) s += Kt[kk * L + i] * Pa[j * L + kk];
+        for (int kk = 0; kk < p; ++kk) s2 += Kt[kk * L + j] * Pa[i * L + kk];
+        const double val = Pa[i * L + j] - 0.5 * (s + s2);
+        post[i * L + j] = val;
+        post[j * L + i] = val;
+      }
+    std::copy(post, post + L * L, Pa);
+    return true;
+  }
+
+  // the discrete update of every agent (kernels.linear_update); -1, or the first agent whose
+  // innovation covariance is singular
+  int update(const double* yk, std::vector<double>& innovation, std::vector<double>& correction,
+             std::vector<double>& hph, std::vector<char>& ok) {
+#pragma omp parallel for num_threads(threads) schedule(static) if (threads > 1)
+    for (int a = 0; a < n; ++a) ok[a] = update_agent(a, yk, innovation, correction, hph) ? 1 : 0;
+    for (int a = 0; a < n; ++a)
+      if (!ok[a]) return a;
+    return -1;
+  }
+
+  // ------------------------------------------------------------ one plant over [t, t + h], tau held (Plant.step)
+  void plant_agent(int a) {
+    const double pdt = h / p_substeps;
+      pinocchio::Data& d = data();
+      Scratch& sc = work();
+      double yq[64], yv[64], nq[64], nv[64];
+      std::vector<std::vector<double>>& KQ = sc.KQ;
+      std::vector<std::vector<double>>& KV = sc.KV;
+      for (int kk = 0; kk < m; ++kk) { yq[kk] = q[a * m + kk]; yv[kk] = v[a * m + kk]; }
+      Vec& qs = sc.qs;
+      Vec& vs = sc.vs;
+      Vec& ta = sc.ts;
+      for (int kk = 0; kk < m; ++kk) ta[kk] = tau[a * m + kk];
+      for (int sub = 0; sub < p_substeps; ++sub) {
+        for (int s = 0; s < p_stages; ++s) {
+          if (s == 0) {
+            for (int kk = 0; kk < m; ++kk) { qs[kk] = yq[kk]; vs[kk] = yv[kk]; }
+          } else {
+            combine(yq, m, pdt, pa_tab[s], KQ, qs.data());
+            combine(yv, m, pdt, pa_tab[s], KV, vs.data());
+          }
+          for (int kk = 0; kk < m; ++kk) KQ[s][kk] = vs[kk];
+          pinocchio::aba(model, d, qs, vs, ta, pinocchio::Convention::WORLD);  // as abaInParallel
+          for (int kk = 0; kk < m; ++kk) KV[s][kk] = d.ddq[kk];
+        }
+        combine(yq, m, pdt, pb_tab, KQ, nq);
+        combine(yv, m, pdt, pb_tab, KV, nv);
+        for (int kk = 0; kk < m; ++kk) { yq[kk] = nq[kk]; yv[kk] = nv[kk]; }
+      }
+      for (int kk = 0; kk < m; ++kk) {
+        q[a * m + kk] = yq[kk];
+        v[a * m + kk] = yv[kk];
+      }
+    
+  }
+
+
+  // ------------------------------------------------------------ the start: EstimatorState at y0 (FollowerEstimator.init)
+  // y0 (n, p) is the first measurement; the filters start at it, with P0 = diag(R0, ivv)
+  void start_filters(const double* y0) {
+    std::copy(y0, y0 + n * p, y.begin());
+    iwR.estimate(R.data());
+    std::fill(mean.begin(), mean.end(), 0.0);
+    std::fill(cov.begin(), cov.end(), 0.0);
+    for (int a = 0; a < n; ++a) {
+      for (int i = 0; i < p; ++i) mean[a * L + i] = y[a * p + i];
+      for (int i = 0; i < L; ++i) cov[(a * L + i) * L + i] = i < p ? R[a * p + i] : ivv;
+    }
+    if (estimate_V) {
+      iwV.estimate(V.data());
+      for (double& x : V) x = x / h;
+    } else {
+      for (int a = 0; a < n; ++a) std::copy(V0.begin(), V0.end(), V.begin() + a * L);
+    }
+    std::fill(omega.begin(), omega.end(), 1.0);
+    std::fill(tau.begin(), tau.end(), 0.0);
+    std::fill(qdd_hat.begin(), qdd_hat.end(), 0.0);
+    std::fill(qdd_var.begin(), qdd_var.end(), 0.0);
+    k = 0;
+    events.clear();
+  }
+
+  // the plants start at rest at q0 (n, m), the filters at y0 (n, p)
+  void start(const double* q0, const double* y0) {
+    std::copy(q0, q0 + n * m, q.begin());
+    std::fill(v.begin(), v.end(), 0.0);
+    start_filters(y0);
+  }
+
+  // ------------------------------------------------------------ step 1: the update with y (FollowerEstimator.update)
+  // y holds the measurement y_k (k > 0).  Returns 0, or the event kind of a failure (in events.back()).
+  int observe(double t) {
+    for (int a = 0; a < n; ++a) {
+      bool fin = true;
+      for (int i = 0; i < L * L; ++i) fin &= std::isfinite(cov[a * L * L + i]);
+      if (!fin) { events.push_back({3, a, t, 0.0}); return 3; }
+    }
+    const int bad = update(y.data(), innovation, correction, hph, ok);
+    if (bad >= 0) { events.push_back({2, bad, t, 0.0}); return 2; }
+    iwR.step(innovation.data(), hph.data());           // eq. (14)
+    iwR.estimate(R.data());
+    if (estimate_V) {                                   // eq. (13)
+      iwV.step(correction.data(), zeros_L.data());
+      iwV.estimate(V.data());
+      for (double& x : V) x = x / h;
+    }
+    return 0;
+  }
+
+  // ------------------------------------------------------------ step 3a: selection, eqs. (16)-(17)
+  // the weights local agent i gives every agent j from their noise levels nl[j * stride + kk]
+  void reselect(int i, const double* nl, int stride) {
+    for (int j = 0; j < n_net; ++j)
+      for (int kk = 0; kk < m; ++kk) {
+        double om = 1.0;
+        if (sel_kind == 1) {
+          const double x = nl[j * stride + kk];
+          om = (1.0 - x) * (sgn(xi[kk] - x) + 1.0) / 2.0;
+        }
+        omega[(size_t(i) * n_net + j) * m + kk] = om;
+      }
+  }
+
+  // ------------------------------------------------------------ step 3b: the law, eqs. (18)-(21) (kernels.ntsm_law)
+  // Local agent i's commanded acceleration D^-1 u from the inbox of every agent's message
+  // (msg_q, msg_qd, nb_qdd (n_net, m)), its adjacency row Arow (n_net), its own signals sq, sqd,
+  // its leader link b and the leader's q0, qd0, qdd0 (lead, 3m).
+  void law(int i, const double* Arow, const double* msg_q, const double* msg_qd, const double* nb_qdd,
+           const double* sq, const double* sqd, double b, const double* lead, double* acc_i) const {
+    const double *q0 = lead, *qd0 = lead + m, *qdd0 = lead + 2 * m;
+    double Dk[64], ek[64], edk[64], ffk[64], nbk[64];
+    bool dead[64];
+    const double* om = &omega[size_t(i) * n_net * m];
+    for (int kk = 0; kk < m; ++kk) {
+      double dsum = 0.0, e = 0.0, ed = 0.0, ff = 0.0;
+      for (int j = 0; j < n_net; ++j) {
+        const double wij = Arow[j] * om[j * m + kk];
+        dsum += wij;
+        e -= wij * msg_q[j * m + kk];
+        ed -= wij * msg_qd[j * m + kk];
+        ff += wij * nb_qdd[j * m + kk];
+      }
+      if (dsum <= 0.0 && b <= 0.0 && fallback_all) {
+        for (int j = 0; j < n_net; ++j) {
+          const double wij = Arow[j];
+          dsum += wij;
+          e -= wij * msg_q[j * m + kk];
+          ed -= wij * msg_qd[j * m + kk];
+          ff += wij * nb_qdd[j * m + kk];
+        }
+      }
+      const double nb_ = dsum;
+      dsum += b;
+      ek[kk] = dsum * sq[kk] + e - b * q0[kk];
+      edk[kk] = dsum * sqd[kk] + ed - b * qd0[kk];
+      ffk[kk] = ff_gain * ff + b * qdd0[kk];
+      Dk[kk] = dsum;
+      dead[kk] = dsum <= 0.0;
+      nbk[kk] = nb_;
+    }
+    double bae = 0.0;
+    for (int kk = 0; kk < m; ++kk) {
+      if (!dead[kk]) {
+        if (bae_mode == 1) bae += nbk[kk] * std::sqrt(qdd_var[i * m + kk]);
+        else if (bae_mode == 2) bae += nbk[kk] * qdd_var[i * m + kk];
+      }
+    }
+    const double bae_i = bae_scale * bae;
+    for (int kk = 0; kk < m; ++kk) {
+      const double s = ek[kk] + beta[i] * spow(edk[kk], alpha[i]);       // eq. (20)
+      const double sw = phi > 0.0 ? std::min(1.0, std::max(-1.0, s / phi)) : sgn(s);
+      const double u = -spow(edk[kk], 2.0 - alpha[i]) / (alpha[i] * beta[i]) + ffk[kk] - (bae_i + kappa[i]) * sw;
+      acc_i[kk] = dead[kk] ? 0.0 : u / Dk[kk];
+    }
+  }
+
+  // ------------------------------------------------------------ step 3c: tau = RNEA(q, qd, D^-1 u) (NTSM.torque)
+  void torque(int a, const double* sq, const double* sqd, const double* acc_a) {
+    pinocchio::Data& d = data();
+    Eigen::Map<const Vec> qa(sq, m), va(sqd, m), aa(acc_a, m);
+    pinocchio::rnea(model, d, qa, va, aa);
+    for (int kk = 0; kk < m; ++kk) tau[a * m + kk] = d.tau[kk];
+  }
+
+  // ------------------------------------------------------------ one chunk of steps (Scenario._run)
+  // Inputs, for the global steps k .. k1 (inclusive; the last step records but does not advance when last):
+  //   zs (K+1, n, p) scaled measurement noise; w (K, n, 2m) process-noise increments or null;
+  //   lead (K+1, 3, m) q0, qd0, qdd0; gphase (K+1,) topology phase; adj (S, n, n); t_all (K+1,)
+  // Outputs (recorded every dec steps, at row r = k / dec): rq, rqd, rqh, rqdh, rtau, rnl, rsel (T, n, m)
+  // Returns (status, steps done); status 0 ok, else an event kind (see Event) in events.back().
+  struct Record { double *q, *qd, *q_hat, *qd_hat, *tau, *noise_level, *selection; };
+  std::pair<int, long> run(long k1, bool last, int dec, const double* Z, const double* w, const double* lead,
+                           const int64_t* gphase, const double* adj, const double* t_all, const Record& rec) {
+    std::vector<double> msg_q(n * m), msg_qd(n * m), self_q(n * m), self_qd(n * m), acc(n * m);
+    std::vector<double> posterior(n * L);
+    const long start_k = k;
+    for (; k <= k1; ++k) {
+      const double t = t_all[k];
+      // 1: the filter update with y_k, then the noise estimates (FollowerEstimator.update)
+      if (k > 0) {
+        const int status = observe(t);
+        if (status) return {status, k - start_k};
+      }
+      std::copy(mean.begin(), mean.end(), posterior.begin());  // what LocalGroup.estimate() reports
+      // 2: the message (FollowerController.message)
+      for (int a = 0; a < n; ++a)
+        for (int kk = 0; kk < m; ++kk) {
+          msg_q[a * m + kk] = transmit_meas ? y[a * p + kk] : mean[a * L + kk];
+          msg_qd[a * m + kk] = transmit_meas ? y[a * p + m + kk] : mean[a * L + m + kk];
+          self_q[a * m + kk] = self_meas ? y[a * p + kk] : mean[a * L + kk];
+          self_qd[a * m + kk] = self_meas ? y[a * p + m + kk] : mean[a * L + m + kk];
+        }
+      // 3: selection (held for sel_every steps), control law, torque (FollowerController.act)
+      const double* A = adj + size_t(gphase[k]) * n * n;
+      if (k % sel_every == 0)
+        for (int i = 0; i < n; ++i) reselect(i, R.data(), p);
+      const double* ld = lead + size_t(k) * 3 * m;
+      for (int i = 0; i < n; ++i)
+        law(i, A + size_t(i) * n, msg_q.data(), msg_qd.data(), qdd_hat.data(), &self_q[i * m], &self_qd[i * m],
+            b_lead[i], ld, &acc[i * m]);
+      // Per agent, in one parallel region: tau = RNEA(q, qd, D^-1 u) (NTSM.torque), the filter prediction
+      // to t + h (eqs. 8-9) and the plant over [t, t + h]; q, qd are recorded before the plants move.
+      const bool record = k % dec == 0;
+      const bool final_step = k == k1 && last;
+      const size_t off = size_t(k / dec) * n * m;
+      if (record)
+        for (int i = 0; i < n * m; ++i) {
+          rec.q[off + i] = q[i];
+          rec.qd[off + i] = v[i];
+        }
+      int fail = -1;
+      std::fill(ok.begin(), ok.end(), 1);
+#pragma omp parallel for num_threads(threads) schedule(static) if (threads > 1)
+      for (int a = 0; a < n; ++a) {
+        torque(a, &self_q[a * m], &self_qd[a * m], &acc[a * m]);
+        ok[a] = predict_agent(a, t) ? 1 : 0;
+        if (!final_step) plant_agent(a);
+      }
+      for (int a = 0; a < n; ++a)
+        if (!ok[a]) { fail = a; break; }
+      if (record) {
+        for (int a = 0; a < n; ++a)
+          for (int kk = 0; kk < m; ++kk) {
+            rec.tau[off + a * m + kk] = tau[a * m + kk];
+            rec.noise_level[off + a * m + kk] = R[a * p + kk];
+            rec.q_hat[off + a * m + kk] = posterior[a * L + kk];
+            rec.qd_hat[off + a * m + kk] = posterior[a * L + m + kk];
+          }
+        // diag Omega_j as received: sum_i A_ij Omega_ij / sum_i A_ij (1 where nobody listens)
+        for (int j = 0; j < n; ++j) {
+          double deg = 0.0;
+          for (int i = 0; i < n; ++i) deg += A[i * n + j];
+          for (int kk = 0; kk < m; ++kk) {
+            double s = 0.0;
+            for (int i = 0; i < n; ++i) s += A[i * n + j] * omega[(i * n + j) * m + kk];
+            rec.selection[off + j * m + kk] = deg > 0 ? s / std::max(deg, 1e-300) : 1.0;
+          }
+        }
+      }
+      if (fail >= 0) {
+        events.push_back({1, fail, t, 0.0});
+        return {1, k - start_k};
+      }
+      if (final_step) { ++k; break; }
+      if (w != nullptr) {
+        const double* wk = w + size_t(k) * n * L;
+        for (int a = 0; a < n; ++a)
+          for (int kk = 0; kk < m; ++kk) {
+            q[a * m + kk] = q[a * m + kk] + wk[a * L + kk];
+            v[a * m + kk] = v[a * m + kk] + wk[a * L + m + kk];
+          }
+      }
+      double chk = 0.0;
+      for (int i = 0; i < n * m; ++i) chk += q[i] + v[i] + tau[i];
+      if (!std::isfinite(chk)) {
+        events.push_back({4, -1, t + h, 0.0});
+        ++k;
+        return {4, k - start_k};
+      }
+      // y_{k+1} = [q, qd][:p] + noise (Scenario._run.measure)
+      const double* zk = Z + size_t(k + 1) * n * p;
+      for (int a = 0; a < n; ++a)
+        for (int i = 0; i < p; ++i) {
+          const double x = i < m ? q[a * m + i] : v[a * m + i - m];
+          y[a * p + i] = x + zk[a * p + i];
+        }
+    }
+    return {0, k - start_k};
+  }
+};
+
+}  // namespace noisesel
