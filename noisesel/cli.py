@@ -43,6 +43,8 @@ def _examples(cmd: str, extra: str = "", variant: bool = True) -> str:
 
 VARIANT_HELP = ("Run only this variant of simulation.variants, e.g. --variant with-selection (repeatable; "
                 "default: every variant).")
+BACKEND_HELP = ("FMU backend: native (the compiled core; no Python needed at the importer), python (pythonfmu) "
+                "or auto (native whenever every component of the config has a native implementation).")
 
 
 def _user_errors(fn: Callable) -> Callable:
@@ -570,10 +572,12 @@ def export_fmu(
     variant: Optional[str] = typer.Option(None, "--variant", help="Export this variant of the scenario "
                                           "(default: the first one)."),
     sets: list[str] = typer.Option([], "--set", help=SET_HELP),
+    backend: str = typer.Option("auto", "--backend", help=BACKEND_HELP),
 ) -> None:
     """Export one follower's controller as an FMI 2.0 co-simulation FMU."""
     from fmpy.validation import validate_fmu
 
+    from .fmu_export import choose_backend
     from .fmu_export import export_fmu as build
 
     cfg = _load_with_overrides(config, sets, None)
@@ -586,14 +590,18 @@ def export_fmu(
         _check_folder_out(dest, "--out")
         dest = dest / f"noisesel_follower{agent}.fmu"
     replacing = _check_fmu_out(dest, "--out")
-    with console.status(f"building the FMU of follower {agent}..."):
-        path = build(cfg, agent, out or Path.cwd())
+    chosen, why = choose_backend(cfg, backend)
+    if why:
+        console.print(f"[yellow]info:[/] a pythonfmu FMU, because {why} (it needs Python, noisesel and "
+                      "Pinocchio at the importer)")
+    with console.status(f"building the {chosen} FMU of follower {agent}..."):
+        path = build(cfg, agent, out or Path.cwd(), chosen)
         problems = validate_fmu(str(path))
     if problems:
         err_console.print("[bold red]the FMU does not validate:[/]\n" + "\n".join(problems))
         raise typer.Exit(code=1)
     note = ", replacing the earlier FMU" if replacing else ""
-    console.print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB{note}), validated with fmpy")
+    console.print(f"wrote {path} ({chosen}, {path.stat().st_size / 1024:.0f} KiB{note}), validated with fmpy")
 
 
 @app.command(epilog=_examples("cosim"))
@@ -610,11 +618,17 @@ def cosim(
     sets: list[str] = typer.Option([], "--set", help=SET_HELP),
     variant: list[str] = typer.Option([], "--variant", help=VARIANT_HELP),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Write the PNG figures."),
+    backend: str = typer.Option("auto", "--backend", help=BACKEND_HELP + " Ignored with --fmu-dir."),
 ) -> None:
     """Co-simulate the follower-controller FMUs with fmpy; writes the same artefacts as `run`."""
     from .cosim import cosimulate
+    from .fmu_export import choose_backend
 
     cfg = _load_with_overrides(config, sets, seed)
+    if fmu_dir is None:
+        _, why = choose_backend(cfg, backend)
+        if why:
+            console.print(f"[yellow]info:[/] pythonfmu FMUs, because {why}")
     names = list(dict.fromkeys(variant))
     for v in names:
         cfg.variant(v)
@@ -633,7 +647,7 @@ def cosim(
     _check_results_out(out_dir, where)
     _simulate_write_report(cfg, config, out_dir, figures,
                            lambda report: cosimulate(cfg, variants=names or None, fmu_dir=fmu_dir,
-                                                     progress=report), label=" (co-simulation)")
+                                                     progress=report, backend=backend), label=" (co-simulation)")
 
 
 @app.command()

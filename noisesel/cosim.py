@@ -160,17 +160,19 @@ def _callbacks(logger):
     return cb
 
 
-def export_all(cfg: Config, folder: Path) -> dict[int, Path]:
-    """Export the FMU of every follower of ``cfg`` into ``folder``."""
+def export_all(cfg: Config, folder: Path, backend: str = "auto") -> dict[int, Path]:
+    """Export the FMU of every follower of ``cfg`` into ``folder`` (``backend`` as in ``export_fmu``)."""
     from .fmu_export import export_fmu
 
-    return {a: export_fmu(cfg, a, folder) for a in range(1, len(cfg.graph.leader) + 1)}
+    return {a: export_fmu(cfg, a, folder, backend) for a in range(1, len(cfg.graph.leader) + 1)}
 
 
 def cosimulate(cfg: Config, *, variants: Optional[list[str]] = None, fmu_dir: Optional[Path] = None,
-               progress=None):
+               progress=None, backend: str = "auto"):
     """Co-simulate every variant: n FMUs (exported on the fly unless ``fmu_dir`` holds them) + Python plants.
 
+    ``backend``: the FMUs exported on the fly are native (``"auto"`` when the config allows it,
+    ``"native"``) or pythonfmu (``"python"``).
     Returns a :class:`noisesel.sim.Results`, like :func:`noisesel.simulate`.
     """
     from .sim import Results, Scenario, _variant_config
@@ -184,7 +186,7 @@ def cosimulate(cfg: Config, *, variants: Optional[list[str]] = None, fmu_dir: Op
             n = len(vcfg.graph.leader)
             paths = {a: folder / f"noisesel_follower{a}.fmu" for a in range(1, n + 1)}
             if fmu_dir is None:
-                paths = export_all(vcfg, folder)
+                paths = export_all(vcfg, folder, backend)
             missing = [str(p) for p in paths.values() if not p.is_file()]
             if missing:
                 from .errors import ConfigError, Problem

@@ -155,17 +155,26 @@ class _InverseWishartBase(Component):
         rt = self.build(ctx)
         n = len(ctx.receivers)
 
-        def iw(est: InverseWishart, d: int) -> dict:
+        def iw(est: InverseWishart, d: int, base) -> dict:
+            # prior_base: Φ₀ = prior_base (ε₀ + 1 + p) when the prior is derived (prior_scale_for), so
+            # that a native FMU re-derives it when ε₀ or p are tuned; None when it is given
             return {"memory": {"cumulative": 0, "window": 1, "forgetting": 2}[est.memory],
                     "lam": est.forgetting or 0.0, "p": est.p, "floor": est.floor, "bias_correction":
                     est.bias_correction, "window": est.window or 1, "prior_shape": est.prior_shape,
-                    "prior": np.ascontiguousarray(np.broadcast_to(est.prior_scale, (n, d)), dtype=float)}
+                    "prior": np.ascontiguousarray(np.broadcast_to(est.prior_scale, (n, d)), dtype=float),
+                    "prior_base": None if base is None else np.ascontiguousarray(np.broadcast_to(base, (n, d)),
+                                                                                 dtype=float)}
+
+        nominal = None if ctx.nominal_noise is None else ctx.nominal_noise[list(ctx.receivers)][:, :rt.p]
+        base_R = None if self.prior_scale is not None or nominal is None else np.maximum(nominal, self.floor)
+        base_V = np.maximum(rt.V0 * ctx.sensor_period, self.floor)
 
         w = rt.ukf.weights
         return {"p": rt.p, "shared_q": rt.ukf.robot is not None, "c": w.c, "w": float(w.wm[1]), "wc0": float(w.wc[0]), "tableau": rt.ukf.tableau,
                 "substeps": rt.ukf.substeps, "h": rt.h, "ivv": rt.initial_velocity_variance,
-                "V0": np.ascontiguousarray(rt.V0, dtype=float), "R": iw(rt.noise_R, rt.p),
-                "V": None if rt.noise_V is None else iw(rt.noise_V, rt.ukf.L)}
+                "V0": np.ascontiguousarray(rt.V0, dtype=float), "R": iw(rt.noise_R, rt.p, base_R),
+                "V": None if rt.noise_V is None else iw(rt.noise_V, rt.ukf.L, base_V),
+                "ukf": {"kappa": self.ukf.kappa, "mu": self.ukf.mu, "varsigma": self.ukf.varsigma}}
 
     # memory of the kind: overridden by subclasses
     def _memory(self) -> dict:

@@ -1,6 +1,11 @@
-"""Export one follower's controller as an FMI 2.0 co-simulation FMU (pythonfmu).
+"""Export one follower's controller as an FMI 2.0 co-simulation FMU.
 
-The FMU's code is ``fmu/noisesel_follower.py``; its resources are the
+Two backends: ``native`` (the default; :mod:`noisesel.fmu_native`, the compiled
+core behind the FMI C API, no Python at the importer) and ``python``
+(pythonfmu, below).  ``auto`` takes the native one whenever every component of
+the config has a native implementation.
+
+The pythonfmu FMU's code is ``fmu/noisesel_follower.py``; its resources are the
 resolved config, the robot's URDF and ``agent.json``.  After pythonfmu has
 built the archive we complete its ``modelDescription.xml``: units and unit
 definitions on every signal, and a full ``ModelStructure`` (``Outputs`` and
@@ -23,7 +28,10 @@ from .build import build_graph, load_robot
 from .errors import ConfigError, Problem
 from .schema import Config, toml_safe
 
-__all__ = ["export_fmu", "fmu_source", "neighbors_of", "base_units"]
+__all__ = ["export_fmu", "fmu_source", "neighbors_of", "base_units", "choose_backend", "BACKENDS"]
+
+#: the FMU backends: the compiled core (no Python at the importer), or pythonfmu
+BACKENDS = ("auto", "native", "python")
 
 #: FMI base units, and the derived symbols a unit string may use, as base-unit exponents
 _SYMBOLS = {"kg": {"kg": 1}, "m": {"m": 1}, "s": {"s": 1}, "A": {"A": 1}, "K": {"K": 1}, "mol": {"mol": 1},
@@ -60,7 +68,7 @@ def fmu_source() -> Path:
     cand = Path(str(importlib.resources.files("noisesel").joinpath("fmu_slave", "noisesel_follower.py")))
     if cand.is_file():
         return cand
-    raise ConfigError(Problem("noisesel_fmu", "the FMU slave noisesel_follower.py is not installed; "
+    raise ConfigError(Problem("fmu_slave", "the FMU slave noisesel_follower.py is not installed; "
                               "reinstall noisesel"))
 
 
@@ -70,20 +78,46 @@ def neighbors_of(cfg: Config, agent: int) -> list[int]:
     return [j + 1 for j in range(g.n) if (g.adjacency[:, agent - 1, j] > 0).any()]
 
 
-def export_fmu(cfg: Config, agent: int, out: Path | str) -> Path:
+def choose_backend(cfg: Config, backend: str = "auto") -> tuple[str, str]:
+    """``(backend, why)``: the backend an export uses, and why ``auto`` fell back to ``python`` ("" otherwise)."""
+    from . import fmu_native
+
+    if backend not in BACKENDS:
+        raise ConfigError(Problem("--backend", f"unknown backend {backend!r}; use one of {', '.join(BACKENDS)}"))
+    if backend == "python":
+        return "python", ""
+    why = fmu_native.unsupported(cfg, load_robot(cfg))
+    if why is None:
+        return "native", ""
+    if backend == "native":
+        raise ConfigError(Problem("--backend", f"a native FMU cannot run this config: {why}; use --backend python"))
+    return "python", why
+
+
+def export_fmu(cfg: Config, agent: int, out: Path | str, backend: str = "auto") -> Path:
     """Build the FMU of follower ``agent`` (1-based) of a validated config at ``out``.
 
     ``out`` is a ``.fmu`` file name or a folder (then ``noisesel_follower<agent>.fmu`` in it).
+    ``backend``: ``"native"``, ``"python"`` or ``"auto"`` (native when the config allows it).
     Returns the FMU's path.
     """
-    from pythonfmu import FmuBuilder
-
     n = len(cfg.graph.leader)
     if not 1 <= agent <= n:
         raise ConfigError(Problem("--agent", f"follower {agent} does not exist; the scenario has followers 1..{n}"))
     out = Path(out)
     ident = f"noisesel_follower{agent}"
     dest = out if out.suffix == ".fmu" else out / f"{ident}.fmu"
+    if choose_backend(cfg, backend)[0] == "native":
+        from .fmu_native import export_native
+
+        return export_native(cfg, agent, dest)
+    return _export_python(cfg, agent, dest, ident)
+
+
+def _export_python(cfg: Config, agent: int, dest: Path, ident: str) -> Path:
+    """The pythonfmu FMU (it needs Python with noisesel and Pinocchio at the importer)."""
+    from pythonfmu import FmuBuilder
+
     dest.parent.mkdir(parents=True, exist_ok=True)
     robot = load_robot(cfg)
     with tempfile.TemporaryDirectory(prefix="noisesel_fmu_") as tmp:

@@ -1,0 +1,1023 @@
+// noisesel's native follower-controller FMU: FMI 2.0 co-simulation over the compiled core.
+//
+// One instance is one follower's controller: its CD-UKF, its inverse-Wishart noise estimators,
+// its neighbour selection and its NTSM law, exactly as noisesel/native/engine.hpp runs them in a
+// simulation (an Engine with one local agent in a network of n_net).  This file adds no numerics:
+// it maps FMI calls onto the engine's steps, with the timing of the pythonfmu slave
+// (fmu/noisesel_follower.py, docs/fmu.md):
+//
+//   set y[*]                  -> message.* and estimate.* reflect the update with y_k (observe)
+//   set leader.*, neighbor*.* -> tau[*] and neighbor*.selection[*] reflect the law at t_k (act)
+//   fmi2DoStep(t_k, h)        -> commits the point: the filter is at t_k+1 with tau_k held
+//
+// The resources folder holds what noisesel export-fmu wrote (noisesel/fmu_native.py):
+//   model.txt     Pinocchio's text serialization of the reduced robot model
+//   follower.txt  the agent's resolved settings, its variables and tunable parameters
+//
+// There is no global mutable state: every instance owns its engine, so instances of one FMU, or of
+// FMUs of different robots, may live in one process and be stepped from different threads.
+
+#include <cstdarg>
+#include <cstdint>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <map>
+#include <memory>
+#include <numeric>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "engine.hpp"
+#include "fmi2Functions.h"
+
+namespace {
+
+using noisesel::Engine;
+
+constexpr char kMagic[8] = {'n', 's', 'e', 'l', 'F', 'M', 'U', 's'};
+constexpr uint32_t kStateVersion = 1;  // bump when the fields of Instance::state_fields change
+constexpr int kSettingsFormat = 1;     // follower.txt's "format" line
+
+// ------------------------------------------------------------------ follower.txt
+// One entry per line: a key and its numbers ("key v1 v2 ..."), or
+//   var <vr> <group> <offset>               an input or output
+//   param <vr> <integer> <start> <name>     a tunable parameter
+// '#' starts a comment line.
+struct Settings {
+  std::map<std::string, std::vector<double>> values;
+  std::string guid;
+  struct Var { unsigned vr; std::string group; int offset; };
+  struct Param { unsigned vr; bool integer; double start; std::string name; };
+  std::vector<Var> vars;
+  std::vector<Param> params;
+
+  const std::vector<double>& at(const std::string& key) const {
+    auto it = values.find(key);
+    if (it == values.end()) throw std::runtime_error("follower.txt has no entry '" + key + "'");
+    return it->second;
+  }
+  bool has(const std::string& key) const { return values.count(key) > 0; }
+  double num(const std::string& key) const {
+    const auto& v = at(key);
+    if (v.size() != 1) throw std::runtime_error("follower.txt entry '" + key + "' must hold one number");
+    return v[0];
+  }
+  std::vector<double>& mut(const std::string& key) {
+    auto it = values.find(key);
+    if (it == values.end()) throw std::runtime_error("follower.txt has no entry '" + key + "'");
+    return it->second;
+  }
+};
+
+Settings read_settings(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw std::runtime_error("cannot read " + path);
+  Settings s;
+  std::string line;
+  int lineno = 0;
+  while (std::getline(in, line)) {
+    ++lineno;
+    if (line.empty() || line[0] == '#') continue;
+    std::istringstream ls(line);
+    std::string key;
+    ls >> key;
+    const std::string where = path + ":" + std::to_string(lineno);
+    if (key == "guid") {
+      ls >> s.guid;
+    } else if (key == "var") {
+      Settings::Var v;
+      if (!(ls >> v.vr >> v.group >> v.offset)) throw std::runtime_error(where + ": a malformed var line");
+      s.vars.push_back(v);
+    } else if (key == "param") {
+      Settings::Param p;
+      int integer = 0;
+      if (!(ls >> p.vr >> integer >> p.start >> p.name)) throw std::runtime_error(where + ": a malformed param line");
+      p.integer = integer != 0;
+      s.params.push_back(p);
+    } else {
+      std::vector<double> v;
+      std::string tok;
+      while (ls >> tok) {
+        char* end = nullptr;
+        const double x = std::strtod(tok.c_str(), &end);
+        if (end == tok.c_str() || *end != '\0') throw std::runtime_error(where + ": '" + tok + "' is not a number");
+        v.push_back(x);
+      }
+      s.values[key] = v;
+    }
+  }
+  if (s.num("format") != kSettingsFormat)
+    throw std::runtime_error(path + " has settings format " + std::to_string(s.num("format")) + ", this FMU reads " +
+                             std::to_string(kSettingsFormat));
+  return s;
+}
+
+std::vector<std::vector<double>> tableau_rows(const Settings& s, const std::string& prefix, int stages) {
+  std::vector<std::vector<double>> a;
+  for (int r = 0; r < stages; ++r) a.push_back(s.at(prefix + ".a" + std::to_string(r)));
+  return a;
+}
+
+// ------------------------------------------------------------------ tunable parameters
+// The built-in kinds' tunable fields (Component.fmu_parameters), and how each one changes the
+// engine's settings: the C++ twin of their native_spec.  noisesel export-fmu asks this table
+// (noisesel_fmu_tunable) before it declares a parameter, so a field missing here is an export
+// error, never a parameter without effect.
+std::string odd_ratio_problem(double x, double* out) {
+  if (!std::isfinite(x)) return "is not finite";
+  for (long q = 1; q <= 99; ++q) {
+    const double pr = std::round(x * double(q));
+    if (std::fabs(pr / double(q) - x) <= 1e-12) {
+      long p = long(pr), g = std::gcd(p, q);
+      p /= g;
+      const long qq = q / g;
+      if (p % 2 == 0 || qq % 2 == 0)
+        return "= " + std::to_string(p) + "/" + std::to_string(qq) + ": p and q must both be odd (eq. 20)";
+      if (!(double(p) / double(qq) > 1.0 && double(p) / double(qq) < 2.0))
+        return "= " + std::to_string(p) + "/" + std::to_string(qq) + " must lie in (1, 2)";
+      *out = double(p) / double(qq);
+      return "";
+    }
+  }
+  return "is not a ratio of small odd integers p/q (q <= 99)";
+}
+
+// Apply parameter `name` (= value v, component k for per-joint ones) to settings s; "" or the problem.
+std::string apply_parameter(Settings& s, const std::string& name, int k, double v) {
+  auto set = [&](const char* key, double x) { s.mut(key)[0] = x; };
+  auto both = [&](const std::string& field, double x) {  // the R and V estimators share the field
+    set(("R." + field).c_str(), x);
+    if (s.num("V.present") > 0) set(("V." + field).c_str(), x);
+  };
+  auto finite = [&]() { return std::isfinite(v); };
+  if (name == "estimator.p") {
+    if (!(finite() && v > 0)) return "must be positive";
+    both("p", v);
+  } else if (name == "estimator.prior_shape") {
+    if (!(finite() && v >= 0)) return "must be non-negative";
+    both("prior_shape", v);
+  } else if (name == "estimator.window") {
+    if (!(v >= 1 && v == std::floor(v) && v < 1e9)) return "must be a positive integer";
+    both("window", v);
+  } else if (name == "estimator.forgetting") {
+    if (!(finite() && v > 0 && v < 1)) return "must lie in (0, 1)";
+    both("lam", v);
+  } else if (name == "estimator.ukf.kappa" || name == "estimator.ukf.mu" || name == "estimator.ukf.varsigma") {
+    if (!finite()) return "is not finite";
+    if (name == "estimator.ukf.mu" && !(v > 0)) return "must be positive";
+    set(name == "estimator.ukf.kappa" ? "ukf.kappa" : name == "estimator.ukf.mu" ? "ukf.mu" : "ukf.varsigma", v);
+  } else if (name == "selection.xi") {
+    if (!(finite() && v >= 0 && v < 1)) return "must lie in [0, 1)";
+    auto& xi = s.mut("sel.xi");
+    if (k < 0 || k >= int(xi.size())) return "has no joint " + std::to_string(k + 1);
+    xi[k] = v;
+  } else if (name == "selection.period") {
+    const double h = s.num("h"), ratio = v / h;
+    if (!(finite() && v > 0) || std::fabs(ratio - std::round(ratio)) > 1e-9 * std::max(1.0, ratio) ||
+        std::round(ratio) < 1)
+      return "must be a whole multiple of the sensor period";
+    set("sel.every", std::round(ratio));
+  } else if (name == "controller.alpha") {
+    double a = 0.0;
+    const std::string why = odd_ratio_problem(v, &a);
+    if (!why.empty()) return "alpha " + why;
+    set("ctl.alpha", a);
+  } else if (name == "controller.beta" || name == "controller.kappa") {
+    if (!(finite() && v > 0)) return "must be positive";
+    set(name == "controller.beta" ? "ctl.beta" : "ctl.kappa", v);
+  } else if (name == "controller.bae_scale" || name == "controller.boundary_layer") {
+    if (!(finite() && v >= 0)) return "must be non-negative";
+    set(name == "controller.bae_scale" ? "ctl.bae_scale" : "ctl.phi", v);
+  } else if (name == "graph.leader") {
+    if (!(finite() && v >= 0)) return "must be non-negative";
+    set("b", v);
+  } else {
+    return "is not a parameter this FMU knows";
+  }
+  return "";
+}
+
+const char* const kTunables[] = {"estimator.p", "estimator.prior_shape", "estimator.window",
+                                 "estimator.forgetting", "estimator.ukf.kappa", "estimator.ukf.mu",
+                                 "estimator.ukf.varsigma", "selection.xi", "selection.period",
+                                 "controller.alpha", "controller.beta", "controller.kappa",
+                                 "controller.bae_scale", "controller.boundary_layer", "graph.leader"};
+
+// The engine of one follower from its settings (what noisesel/native/engine.py build_engine does).
+std::unique_ptr<Engine> make_engine(const pinocchio::Model& model, const Settings& s) {
+  const int m = model.nv, p = int(s.num("p")), n_net = int(s.num("n_net"));
+  auto e = std::make_unique<Engine>(model, 1, p, 1, n_net);
+  e->shared_q = s.num("shared_q") > 0;
+  // eqs. (5)-(6): the spread c and the weights (ukf.unscented_weights)
+  const double L = 2.0 * m, kap = s.num("ukf.kappa"), mu = s.num("ukf.mu"), vs = s.num("ukf.varsigma");
+  const double lam = std::pow(mu, 2) * (L + kap) - L;
+  if (!(L + lam > 0)) throw std::invalid_argument("L + lambda must be positive (estimator.ukf.mu, estimator.ukf.kappa)");
+  e->c = std::sqrt(L + lam);
+  e->w = 1.0 / (2.0 * (L + lam));
+  e->wc0 = lam / (L + lam) + (1.0 - std::pow(mu, 2) + vs);
+  e->stages = int(s.num("ukf.stages"));
+  e->a_tab = tableau_rows(s, "ukf", e->stages);
+  e->b_tab = s.at("ukf.b");
+  e->substeps = int(s.num("ukf.substeps"));
+  e->h = s.num("h");
+  e->ivv = s.num("ivv");
+  e->V0 = s.at("V0");
+  for (int which = 0; which < 2; ++which) {
+    const std::string pre = which ? "V." : "R.";
+    if (which && s.num("V.present") <= 0) continue;
+    noisesel::IW& iw = which ? e->iwV : e->iwR;
+    iw.memory = int(s.num(pre + "memory"));
+    iw.lam = s.num(pre + "lam");
+    iw.p = s.num(pre + "p");
+    iw.floor_ = s.num(pre + "floor");
+    iw.bias_correction = s.num(pre + "bias_correction") > 0;
+    iw.N = std::max(1, int(s.num(pre + "window")));
+    iw.n = 1;
+    iw.prior = s.at(pre + "prior");
+    if (s.num(pre + "prior_derived") > 0) {  // Phi0 = max(R0, floor) (eps0 + 1 + p) (prior_scale_for)
+      const auto& base = s.at(pre + "prior_base");
+      const double shape = s.num(pre + "prior_shape");
+      for (size_t i = 0; i < iw.prior.size(); ++i) iw.prior[i] = base[i] * (shape + 1.0 + iw.p);
+    }
+    iw.d = int(iw.prior.size());
+    iw.scale = iw.prior;
+    iw.shape.assign(1, s.num(pre + "prior_shape"));
+    iw.bias.assign(iw.d, 0.0);
+    iw.ring.assign(iw.memory == 1 ? size_t(iw.N) * iw.d : 0, 0.0);
+    iw.ring_bias = iw.ring;
+    iw.head = 0;
+    iw.filled = 0;
+    if (which) e->estimate_V = true;
+  }
+  e->sel_kind = int(s.num("sel.kind"));
+  e->sel_every = int(s.num("sel.every"));
+  e->xi = s.at("sel.xi");
+  e->alpha = {s.num("ctl.alpha")};
+  e->beta = {s.num("ctl.beta")};
+  e->kappa = {s.num("ctl.kappa")};
+  e->bae_mode = int(s.num("ctl.bae_mode"));
+  e->bae_scale = s.num("ctl.bae_scale");
+  e->phi = s.num("ctl.phi");
+  e->fallback_all = s.num("ctl.fallback_all") > 0;
+  e->ff_gain = s.num("ctl.ff_gain");
+  e->transmit_meas = s.num("sig.transmit_meas") > 0;
+  e->self_meas = s.num("sig.self_meas") > 0;
+  e->b_lead = {s.num("b")};
+  return e;
+}
+
+// ------------------------------------------------------------------ saved states
+// A saved state: the instance's fields, by name, as doubles (integers are exact up to 2^53).
+struct SavedState {
+  std::string guid;
+  std::vector<std::pair<std::string, std::vector<double>>> fields;
+};
+
+// The engine's evolving state, copied out and back (a point's "before" snapshot).
+struct Snapshot {
+  std::vector<std::vector<double>> parts;
+  void take(Engine& e) {
+    parts.clear();
+    e.state_fields([&](const char*, auto& x) { parts.push_back(as_doubles(x)); });
+  }
+  void give(Engine& e) const {
+    size_t i = 0;
+    e.state_fields([&](const char*, auto& x) { from_doubles(parts.at(i++), x); });
+  }
+  static std::vector<double> as_doubles(const std::vector<double>& x) { return x; }
+  static std::vector<double> as_doubles(long x) { return {double(x)}; }
+  static std::vector<double> as_doubles(int x) { return {double(x)}; }
+  static void from_doubles(const std::vector<double>& v, std::vector<double>& x) { x = v; }
+  static void from_doubles(const std::vector<double>& v, long& x) { x = long(v.at(0)); }
+  static void from_doubles(const std::vector<double>& v, int& x) { x = int(v.at(0)); }
+};
+
+enum class Mode { Instantiated, Initialization, Stepping, Terminated, Failed };
+
+// ------------------------------------------------------------------ one instance
+struct Instance {
+  std::string name;
+  fmi2CallbackFunctions cb{};
+  bool logging = false;
+  pinocchio::Model model;
+  Settings exported;       // as exported (reset returns here)
+  Settings settings;       // with the parameters applied
+  std::unique_ptr<Engine> eng;
+  Mode mode = Mode::Instantiated;
+  std::string failure;     // why the instance refuses to step (Mode::Failed)
+
+  int m = 0, p = 0, n_net = 0, agent = 0;  // agent is 1-based
+  double h = 0.0, t0 = 0.0;
+  long k = 0;                               // communication points committed since the start
+  std::vector<int> neighbors;               // 1-based
+  std::vector<double> graph_times, graph_rows;  // (S,), (S, n_net): this agent's row of each phase
+  // variables: inputs, outputs, parameters
+  std::vector<double> y, lead, nbr, tau, msg, est, sel, par;
+  std::map<unsigned, std::pair<std::vector<double>*, int>> reals;  // vr -> (array, offset)
+  std::map<unsigned, int> param_of;                                 // vr -> parameter index
+  std::vector<std::string> var_name;                                // by vr, for messages
+  // the current point: what is computed, and the engine before it
+  bool observed = false, acted = false;      // outputs valid for the current inputs
+  bool obs_taken = false, act_taken = false; // the snapshots below are of this point
+  Snapshot before_observe, before_act;
+  // work arrays of act
+  std::vector<double> ib_q, ib_qd, ib_qdd, ib_nl, acc;
+
+  void log(fmi2Status st, const std::string& msg_) const {
+    if (cb.logger && (logging || st != fmi2OK))
+      cb.logger(cb.componentEnvironment, name.c_str(), st,
+                st == fmi2OK ? "logAll" : st == fmi2Warning ? "logStatusWarning" : "logStatusError", "%s",
+                msg_.c_str());
+  }
+  fmi2Status fail(const std::string& why) {  // refuse to step until reset
+    failure = why;
+    mode = Mode::Failed;
+    log(fmi2Error, why);
+    return fmi2Error;
+  }
+
+  void load(const std::string& resources) {
+    std::ifstream mf(resources + "/model.txt");
+    if (!mf) throw std::runtime_error("cannot read " + resources + "/model.txt");
+    std::stringstream buf;
+    buf << mf.rdbuf();
+    model.loadFromString(buf.str());
+    exported = read_settings(resources + "/follower.txt");
+    m = model.nv;
+    if (int(exported.num("m")) != m) throw std::runtime_error("model.txt and follower.txt disagree on the joints");
+    p = int(exported.num("p"));
+    n_net = int(exported.num("n_net"));
+    agent = int(exported.num("agent"));
+    h = exported.num("h");
+    for (double j : exported.at("neighbors")) neighbors.push_back(int(j));
+    graph_times = exported.at("graph.times");
+    for (size_t s = 0; s < graph_times.size(); ++s) {
+      const auto& row = exported.at("graph.row" + std::to_string(s));
+      if (int(row.size()) != n_net) throw std::runtime_error("follower.txt: graph.row" + std::to_string(s));
+      graph_rows.insert(graph_rows.end(), row.begin(), row.end());
+    }
+    const int nb = int(neighbors.size()), S = 4;  // message signals: q, qd, qdd_hat, noise_level
+    y.assign(p, 0.0); lead.assign(3 * m, 0.0); nbr.assign(size_t(nb) * S * m, 0.0); tau.assign(m, 0.0);
+    msg.assign(S * m, 0.0); est.assign(2 * m, 0.0); sel.assign(size_t(nb) * m, 1.0);
+    ib_q.assign(n_net * m, 0.0); ib_qd = ib_q; ib_qdd = ib_q; ib_nl = ib_q; acc.assign(m, 0.0);
+    std::map<std::string, std::vector<double>*> groups = {{"y", &y}, {"leader", &lead}, {"nbr", &nbr},
+                                                          {"tau", &tau}, {"msg", &msg}, {"est", &est},
+                                                          {"sel", &sel}};
+    for (const auto& v : exported.vars) {
+      auto g = groups.find(v.group);
+      if (g == groups.end() || v.offset < 0 || v.offset >= int(g->second->size()))
+        throw std::runtime_error("follower.txt: variable " + std::to_string(v.vr) + " of group " + v.group +
+                                 " is out of range");
+      reals[v.vr] = {g->second, v.offset};
+    }
+    par.clear();
+    for (size_t i = 0; i < exported.params.size(); ++i) {
+      par.push_back(exported.params[i].start);
+      param_of[exported.params[i].vr] = int(i);
+    }
+    settings = exported;
+  }
+
+  std::string vr_name(unsigned vr) const {
+    for (const auto& pr : exported.params)
+      if (pr.vr == vr) return pr.name;
+    return "value reference " + std::to_string(vr);
+  }
+
+  // exitInitializationMode: the parameters into the settings, then the engine
+  fmi2Status configure() {
+    settings = exported;
+    for (size_t i = 0; i < exported.params.size(); ++i) {
+      const auto& pr = exported.params[i];
+      if (par[i] == pr.start) continue;  // the exported settings already hold the start values
+      std::string base = pr.name;
+      int joint = -1;
+      const auto br = base.find('[');
+      if (br != std::string::npos) {
+        joint = std::atoi(base.c_str() + br + 1) - 1;
+        base = base.substr(0, br);
+      }
+      const std::string why = apply_parameter(settings, base, joint, par[i]);
+      if (!why.empty()) return fail("parameter " + pr.name + " = " + std::to_string(par[i]) + " " + why);
+    }
+    try {
+      eng = make_engine(model, settings);
+    } catch (const std::exception& ex) {
+      return fail(std::string("the parameters do not make a controller: ") + ex.what());
+    }
+    k = 0;
+    observed = acted = obs_taken = act_taken = false;
+    mode = Mode::Stepping;
+    return fmi2OK;
+  }
+
+  double now() const { return t0 + double(k) * h; }
+
+  int phase(double t) const {  // graph.Graph.phase: the last switching time <= t
+    int s = 0;
+    for (size_t i = 0; i < graph_times.size(); ++i)
+      if (graph_times[i] <= t) s = int(i);
+    return s;
+  }
+
+  void report_events() {
+    for (const auto& ev : eng->events)
+      if (ev.kind == 0)
+        log(fmi2Warning, "follower " + std::to_string(agent) + ": filter covariance lost positive-definiteness at t=" +
+                             std::to_string(ev.t) + " s (smallest eigenvalue " + std::to_string(ev.value) +
+                             "); repaired by eigenvalue flooring");
+    eng->events.clear();
+  }
+
+  // the update with y_k, and the message (FollowerController.observe + message)
+  bool observe() {
+    if (obs_taken) before_observe.give(*eng);  // y was set again: redo the point from its start
+    else before_observe.take(*eng);
+    obs_taken = true;
+    acted = act_taken = false;
+    for (int i = 0; i < p; ++i)
+      if (!std::isfinite(y[i])) { fail("input y[" + std::to_string(i + 1) + "] is not finite"); return false; }
+    if (k == 0) {
+      eng->start_filters(y.data());
+    } else {
+      std::copy(y.begin(), y.end(), eng->y.begin());
+      const int status = eng->observe(now());
+      if (status) {
+        report_events();
+        fail("follower " + std::to_string(agent) + ": " +
+             (status == 2 ? "innovation covariance is singular" : "filter prior covariance is not finite") +
+             " at t=" + std::to_string(now()) + " s");
+        return false;
+      }
+    }
+    report_events();
+    const auto& e = *eng;
+    const int L = 2 * m;
+    for (int kk = 0; kk < m; ++kk) {
+      msg[kk] = e.transmit_meas ? e.y[kk] : e.mean[kk];
+      msg[m + kk] = e.transmit_meas ? e.y[m + kk] : e.mean[m + kk];
+      msg[2 * m + kk] = e.qdd_hat[kk];
+      msg[3 * m + kk] = e.R[kk];
+      est[kk] = e.mean[kk];
+      est[m + kk] = e.mean[m + kk];
+    }
+    (void)L;
+    observed = true;
+    return true;
+  }
+
+  // selection, law, torque and the filter's prediction to t_k+1 (FollowerController.act)
+  bool act() {
+    if (!observed && !observe()) return false;
+    if (act_taken) before_act.give(*eng);  // an input changed: redo the control step
+    else before_act.take(*eng);
+    act_taken = true;
+    for (size_t i = 0; i < lead.size(); ++i)
+      if (!std::isfinite(lead[i])) { fail("input " + lead_name(int(i)) + " is not finite"); return false; }
+    for (size_t i = 0; i < nbr.size(); ++i)
+      if (!std::isfinite(nbr[i])) { fail("input " + nbr_name(int(i)) + " is not finite"); return false; }
+    const int me = agent - 1;
+    std::fill(ib_q.begin(), ib_q.end(), 0.0); std::fill(ib_qd.begin(), ib_qd.end(), 0.0);
+    std::fill(ib_qdd.begin(), ib_qdd.end(), 0.0); std::fill(ib_nl.begin(), ib_nl.end(), 0.0);
+    auto put = [&](int j, const double* src) {  // a message (4 signals x m) into inbox row j
+      for (int kk = 0; kk < m; ++kk) {
+        ib_q[j * m + kk] = src[kk];
+        ib_qd[j * m + kk] = src[m + kk];
+        ib_qdd[j * m + kk] = src[2 * m + kk];
+        ib_nl[j * m + kk] = src[3 * m + kk];
+      }
+    };
+    put(me, msg.data());
+    for (size_t r = 0; r < neighbors.size(); ++r) put(neighbors[r] - 1, &nbr[r * 4 * m]);
+    Engine& e = *eng;
+    const double t = now();
+    const double* Arow = &graph_rows[size_t(phase(t)) * n_net];
+    if (k % e.sel_every == 0) e.reselect(0, ib_nl.data(), m);
+    const double* sq = e.self_meas ? e.y.data() : e.mean.data();
+    const double* sqd = e.self_meas ? e.y.data() + m : e.mean.data() + m;
+    e.law(0, Arow, ib_q.data(), ib_qd.data(), ib_qdd.data(), sq, sqd, e.b_lead[0], lead.data(), acc.data());
+    e.torque(0, sq, sqd, acc.data());
+    const bool ok = e.predict_agent(0, t);
+    report_events();
+    if (!ok) {
+      fail("follower " + std::to_string(agent) + ": filter covariance is not finite at t=" + std::to_string(t) + " s");
+      return false;
+    }
+    for (int kk = 0; kk < m; ++kk) tau[kk] = e.tau[kk];
+    for (size_t r = 0; r < neighbors.size(); ++r)
+      for (int kk = 0; kk < m; ++kk) sel[r * m + kk] = e.omega[size_t(neighbors[r] - 1) * m + kk];
+    acted = true;
+    return true;
+  }
+
+  std::string lead_name(int i) const {
+    static const char* f[] = {"q", "qd", "qdd"};
+    return std::string("leader.") + f[i / m] + "[" + std::to_string(i % m + 1) + "]";
+  }
+  std::string nbr_name(int i) const {
+    static const char* f[] = {"q", "qd", "qdd_hat", "noise_level"};
+    const int r = i / (4 * m), sg = (i / m) % 4;
+    return "neighbor" + std::to_string(neighbors[r]) + "." + f[sg] + "[" + std::to_string(i % m + 1) + "]";
+  }
+
+  // everything that evolves, for fmi2GetFMUstate / fmi2SetFMUstate: f(name, vector<double>&)
+  template <class F>
+  void state_fields(F&& f) {
+    std::vector<double> scal = {double(k), t0, double(observed), double(acted), double(obs_taken),
+                                double(act_taken)};
+    f("instance", scal);
+    f("parameters", par);
+    f("y", y); f("leader", lead); f("neighbors", nbr); f("tau", tau); f("message", msg); f("estimate", est);
+    f("selection", sel);
+    eng->state_fields([&](const char* nm, auto& x) { f(std::string("engine.") + nm, x); });
+    for (size_t i = 0; i < before_observe.parts.size(); ++i) f("before_observe." + std::to_string(i), before_observe.parts[i]);
+    for (size_t i = 0; i < before_act.parts.size(); ++i) f("before_act." + std::to_string(i), before_act.parts[i]);
+    k = long(scal[0]); t0 = scal[1]; observed = scal[2] > 0; acted = scal[3] > 0; obs_taken = scal[4] > 0;
+    act_taken = scal[5] > 0;
+  }
+
+  SavedState save() {
+    SavedState st;
+    st.guid = exported.guid;
+    if (before_observe.parts.empty()) before_observe.take(*eng);
+    if (before_act.parts.empty()) before_act.take(*eng);
+    state_fields([&](const std::string& nm, auto& x) { st.fields.emplace_back(nm, Snapshot::as_doubles(x)); });
+    return st;
+  }
+
+  fmi2Status restore(const SavedState& st) {
+    if (st.guid != exported.guid) return error("the state belongs to another FMU (GUID " + st.guid + ")");
+    auto field = [&](const std::string& nm) -> const std::vector<double>* {
+      for (const auto& pr : st.fields)
+        if (pr.first == nm) return &pr.second;
+      return nullptr;
+    };
+    const auto* pars = field("parameters");
+    if (!pars || pars->size() != par.size()) return error("the state's parameters do not fit this FMU");
+    // the parameters first: they decide the shapes (the window length) of everything else
+    std::vector<double> keep = par;
+    par = *pars;
+    if (configure() != fmi2OK) { par = keep; return fmi2Error; }
+    before_observe.take(*eng);
+    before_act.take(*eng);
+    std::string bad;
+    state_fields([&](const std::string& nm, auto& x) {
+      const auto* v = field(nm);
+      const auto cur = Snapshot::as_doubles(x);
+      if (!v || v->size() != cur.size()) { if (bad.empty()) bad = nm; return; }
+      Snapshot::from_doubles(*v, x);
+    });
+    if (!bad.empty()) return fail("the state does not fit this FMU: field " + bad);
+    mode = Mode::Stepping;
+    return fmi2OK;
+  }
+
+  fmi2Status error(const std::string& why) {  // an error that leaves the instance as it was
+    log(fmi2Error, why);
+    return fmi2Error;
+  }
+};
+
+// ------------------------------------------------------------------ serialized states
+void put_bytes(std::vector<char>& out, const void* p, size_t n) {
+  const char* c = static_cast<const char*>(p);
+  out.insert(out.end(), c, c + n);
+}
+
+std::vector<char> serialize(const SavedState& st) {
+  std::vector<char> out;
+  put_bytes(out, kMagic, sizeof kMagic);
+  put_bytes(out, &kStateVersion, sizeof kStateVersion);
+  auto put_str = [&](const std::string& s) {
+    const uint32_t n = uint32_t(s.size());
+    put_bytes(out, &n, sizeof n);
+    put_bytes(out, s.data(), n);
+  };
+  put_str(st.guid);
+  const uint32_t nf = uint32_t(st.fields.size());
+  put_bytes(out, &nf, sizeof nf);
+  for (const auto& f : st.fields) {
+    put_str(f.first);
+    const uint64_t cnt = f.second.size();
+    put_bytes(out, &cnt, sizeof cnt);
+    put_bytes(out, f.second.data(), cnt * sizeof(double));
+  }
+  const uint64_t total = out.size() + sizeof(uint64_t);  // a length trailer catches truncation
+  put_bytes(out, &total, sizeof total);
+  return out;
+}
+
+// "" and the state, or why the buffer is not a state of this format (never reads out of bounds)
+std::string deserialize(const char* buf, size_t size, SavedState& st) {
+  size_t pos = 0;
+  auto take = [&](void* dst, size_t n) {
+    if (n > size - pos) return false;
+    std::memcpy(dst, buf + pos, n);
+    pos += n;
+    return true;
+  };
+  char magic[8];
+  if (size < sizeof magic + 4 + 8 || !take(magic, sizeof magic) || std::memcmp(magic, kMagic, sizeof magic) != 0)
+    return "the buffer is not a serialized noisesel FMU state";
+  uint32_t version = 0;
+  take(&version, sizeof version);
+  if (version != kStateVersion)
+    return "the serialized state has version " + std::to_string(version) + "; this FMU reads version " +
+           std::to_string(kStateVersion);
+  uint64_t total = 0;
+  std::memcpy(&total, buf + size - sizeof total, sizeof total);
+  if (total != size) return "the serialized state is truncated or padded (" + std::to_string(size) + " bytes, " +
+                            "its trailer says " + std::to_string(total) + ")";
+  const size_t end = size - sizeof total;
+  auto take_str = [&](std::string& s) {
+    uint32_t n = 0;
+    if (!take(&n, sizeof n) || n > end - pos || n > 4096) return false;
+    s.assign(buf + pos, n);
+    pos += n;
+    return true;
+  };
+  if (!take_str(st.guid)) return "the serialized state is corrupted (its GUID)";
+  uint32_t nf = 0;
+  if (!take(&nf, sizeof nf) || nf > 4096) return "the serialized state is corrupted (its field count)";
+  for (uint32_t i = 0; i < nf; ++i) {
+    std::string name;
+    uint64_t cnt = 0;
+    if (!take_str(name) || !take(&cnt, sizeof cnt) || cnt > (end - pos) / sizeof(double))
+      return "the serialized state is corrupted (field " + std::to_string(i + 1) + ")";
+    std::vector<double> v(cnt);
+    take(v.data(), cnt * sizeof(double));
+    st.fields.emplace_back(std::move(name), std::move(v));
+  }
+  if (pos != end) return "the serialized state is corrupted (trailing bytes)";
+  return "";
+}
+
+std::string path_from_uri(const char* uri) {
+  std::string s = uri ? uri : "";
+  if (s.rfind("file://", 0) == 0) s = s.substr(7);
+  else if (s.rfind("file:", 0) == 0) s = s.substr(5);
+  if (s.rfind("localhost/", 0) == 0) s = s.substr(9);
+  std::string out;  // percent-decoding
+  for (size_t i = 0; i < s.size(); ++i) {
+    if (s[i] == '%' && i + 2 < s.size()) {
+      out += char(std::strtol(s.substr(i + 1, 2).c_str(), nullptr, 16));
+      i += 2;
+    } else {
+      out += s[i];
+    }
+  }
+  while (out.size() > 1 && out.back() == '/') out.pop_back();
+  return out;
+}
+
+Instance* as_instance(fmi2Component c) { return static_cast<Instance*>(c); }
+
+fmi2Status unsupported(fmi2Component c, const char* what) {
+  if (c) as_instance(c)->log(fmi2Error, std::string(what) + " is not supported by this co-simulation FMU");
+  return fmi2Error;
+}
+
+}  // namespace
+
+// ====================================================================== FMI 2.0 entry points
+extern "C" {
+
+const char* fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char* fmi2GetVersion(void) { return fmi2Version; }
+
+// a non-FMI query for noisesel export-fmu: 1 if this library applies the tunable parameter `name`
+FMI2_Export int noisesel_fmu_tunable(const char* name) {
+  for (const char* t : kTunables)
+    if (std::strcmp(t, name) == 0) return 1;
+  return 0;
+}
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t, const fmi2String[]) {
+  if (!c) return fmi2Error;
+  as_instance(c)->logging = on != fmi2False;
+  return fmi2OK;
+}
+
+fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                              fmi2String fmuResourceLocation, const fmi2CallbackFunctions* functions,
+                              fmi2Boolean, fmi2Boolean loggingOn) {
+  auto inst = std::make_unique<Instance>();
+  inst->name = instanceName ? instanceName : "";
+  if (functions) inst->cb = *functions;
+  inst->logging = loggingOn != fmi2False;
+  if (fmuType != fmi2CoSimulation) {
+    inst->log(fmi2Error, "this FMU supports co-simulation only");
+    return nullptr;
+  }
+  try {
+    inst->load(path_from_uri(fmuResourceLocation));
+  } catch (const std::exception& ex) {
+    inst->log(fmi2Error, std::string("cannot load the FMU's resources: ") + ex.what());
+    return nullptr;
+  }
+  if (fmuGUID && inst->exported.guid != fmuGUID) {
+    inst->log(fmi2Error, "GUID mismatch: the model description says " + std::string(fmuGUID) +
+                             ", the resources were exported as " + inst->exported.guid);
+    return nullptr;
+  }
+  return inst.release();
+}
+
+void fmi2FreeInstance(fmi2Component c) { delete as_instance(c); }
+
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean, fmi2Real, fmi2Real startTime, fmi2Boolean, fmi2Real) {
+  if (!c) return fmi2Error;
+  Instance* s = as_instance(c);
+  if (s->mode != Mode::Instantiated) return s->error("fmi2SetupExperiment is allowed only after fmi2Instantiate");
+  s->t0 = startTime;
+  return fmi2OK;
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
+  if (!c) return fmi2Error;
+  Instance* s = as_instance(c);
+  if (s->mode != Mode::Instantiated) return s->error("fmi2EnterInitializationMode is allowed only once, after "
+                                                     "fmi2Instantiate or fmi2Reset");
+  s->mode = Mode::Initialization;
+  return fmi2OK;
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
+  if (!c) return fmi2Error;
+  Instance* s = as_instance(c);
+  if (s->mode != Mode::Initialization) return s->error("fmi2ExitInitializationMode outside initialization mode");
+  return s->configure();
+}
+
+fmi2Status fmi2Terminate(fmi2Component c) {
+  if (!c) return fmi2Error;
+  as_instance(c)->mode = Mode::Terminated;
+  return fmi2OK;
+}
+
+fmi2Status fmi2Reset(fmi2Component c) {
+  if (!c) return fmi2Error;
+  Instance* s = as_instance(c);
+  s->mode = Mode::Instantiated;
+  s->failure.clear();
+  s->eng.reset();
+  s->k = 0;
+  s->t0 = 0.0;
+  s->observed = s->acted = s->obs_taken = s->act_taken = false;
+  s->before_observe.parts.clear();
+  s->before_act.parts.clear();
+  for (size_t i = 0; i < s->exported.params.size(); ++i) s->par[i] = s->exported.params[i].start;
+  for (auto* a : {&s->y, &s->lead, &s->nbr, &s->tau, &s->msg, &s->est}) std::fill(a->begin(), a->end(), 0.0);
+  std::fill(s->sel.begin(), s->sel.end(), 1.0);
+  return fmi2OK;
+}
+
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
+  if (!c) return fmi2Error;
+  Instance* s = as_instance(c);
+  if (nvr && (!vr || !value)) return s->error("fmi2GetReal: null arrays");
+  bool need_obs = false, need_act = false;
+  for (size_t i = 0; i < nvr; ++i) {
+    auto it = s->reals.find(vr[i]);
+    if (it == s->reals.end()) continue;
+    const auto* arr = it->second.first;
+    need_obs |= arr == &s->msg || arr == &s->est;
+    need_act |= arr == &s->tau || arr == &s->sel;
+  }
+  if (s->mode == Mode::Failed && (need_obs || need_act))
+    return s->error("the instance failed (" + s->failure + "); call fmi2Reset");
+  if (s->mode == Mode::Stepping) {
+    if (need_act && !s->acted && !s->act()) return fmi2Error;
+    if (need_obs && !s->observed && !s->observe()) return fmi2Error;
+  }
+  for (size_t i = 0; i < nvr; ++i) {
+    auto it = s->reals.find(vr[i]);
+    if (it != s->reals.end()) {
+      value[i] = (*it->second.first)[it->second.second];
+      continue;
+    }
+    auto pt = s->param_of.find(vr[i]);
+    if (pt == s->param_of.end() || s->exported.params[pt->second].integer)
+      return s->error("fmi2GetReal: no Real variable has value reference " + std::to_string(vr[i]));
+    value[i] = s->par[pt->second];
+  }
+  return fmi2OK;
+}
+
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
+  if (!c) return fmi2Error;
+  Instance* s = as_instance(c);
+  if (nvr && (!vr || !value)) return s->error("fmi2SetReal: null arrays");
+  if (s->mode == Mode::Failed) return s->error("the instance failed (" + s->failure + "); call fmi2Reset");
+  for (size_t i = 0; i < nvr; ++i) {
+    auto it = s->reals.find(vr[i]);
+    if (it != s->reals.end()) {
+      auto* arr = it->second.first;
+      if (arr != &s->y && arr != &s->lead && arr != &s->nbr)
+        return s->error("fmi2SetReal: " + s->vr_name(vr[i]) + " is an output");
+      if (!std::isfinite(value[i])) {
+        const int off = it->second.second;
+        const std::string nm = arr == &s->y ? "y[" + std::to_string(off + 1) + "]"
+                               : arr == &s->lead ? s->lead_name(off) : s->nbr_name(off);
+        return s->fail("input " + nm + " = " + std::to_string(value[i]) + " is not finite");
+      }
+      (*arr)[it->second.second] = value[i];
+      if (arr == &s->y) s->observed = s->acted = false;  // recomputed from the point's start
+      else s->acted = false;
+      continue;
+    }
+    auto pt = s->param_of.find(vr[i]);
+    if (pt == s->param_of.end() || s->exported.params[pt->second].integer)
+      return s->error("fmi2SetReal: no Real variable has value reference " + std::to_string(vr[i]));
+    if (s->mode != Mode::Instantiated && s->mode != Mode::Initialization)
+      return s->error("parameter " + s->exported.params[pt->second].name + " is fixed after initialization");
+    if (!std::isfinite(value[i]))
+      return s->fail("parameter " + s->exported.params[pt->second].name + " is not finite");
+    s->par[pt->second] = value[i];
+  }
+  // observed/acted flags were cleared: the engine is restored from the point's snapshot when recomputed
+  return fmi2OK;
+}
+
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
+  if (!c) return fmi2Error;
+  Instance* s = as_instance(c);
+  for (size_t i = 0; i < nvr; ++i) {
+    auto pt = s->param_of.find(vr[i]);
+    if (pt == s->param_of.end() || !s->exported.params[pt->second].integer)
+      return s->error("fmi2GetInteger: no Integer variable has value reference " + std::to_string(vr[i]));
+    value[i] = fmi2Integer(s->par[pt->second]);
+  }
+  return fmi2OK;
+}
+
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]) {
+  if (!c) return fmi2Error;
+  Instance* s = as_instance(c);
+  for (size_t i = 0; i < nvr; ++i) {
+    auto pt = s->param_of.find(vr[i]);
+    if (pt == s->param_of.end() || !s->exported.params[pt->second].integer)
+      return s->error("fmi2SetInteger: no Integer variable has value reference " + std::to_string(vr[i]));
+    if (s->mode != Mode::Instantiated && s->mode != Mode::Initialization)
+      return s->error("parameter " + s->exported.params[pt->second].name + " is fixed after initialization");
+    s->par[pt->second] = double(value[i]);
+  }
+  return fmi2OK;
+}
+
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference[], size_t nvr, fmi2Boolean[]) {
+  return nvr ? unsupported(c, "fmi2GetBoolean (the FMU has no Boolean variables)") : fmi2OK;
+}
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference[], size_t nvr, const fmi2Boolean[]) {
+  return nvr ? unsupported(c, "fmi2SetBoolean (the FMU has no Boolean variables)") : fmi2OK;
+}
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference[], size_t nvr, fmi2String[]) {
+  return nvr ? unsupported(c, "fmi2GetString (the FMU has no String variables)") : fmi2OK;
+}
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference[], size_t nvr, const fmi2String[]) {
+  return nvr ? unsupported(c, "fmi2SetString (the FMU has no String variables)") : fmi2OK;
+}
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* state) {
+  if (!c || !state) return fmi2Error;
+  Instance* s = as_instance(c);
+  if (!s->eng) return s->error("fmi2GetFMUstate is available after fmi2ExitInitializationMode");
+  SavedState* st = *state ? static_cast<SavedState*>(*state) : new SavedState();
+  *st = s->save();
+  *state = st;
+  return fmi2OK;
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
+  if (!c) return fmi2Error;
+  Instance* s = as_instance(c);
+  if (!state) return s->error("fmi2SetFMUstate: no state");
+  if (!s->eng && s->mode == Mode::Instantiated) s->mode = Mode::Initialization;
+  return s->restore(*static_cast<SavedState*>(state));
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component, fmi2FMUstate* state) {
+  if (state) {
+    delete static_cast<SavedState*>(*state);
+    *state = nullptr;
+  }
+  return fmi2OK;
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t* size) {
+  if (!c || !state || !size) return fmi2Error;
+  *size = serialize(*static_cast<SavedState*>(state)).size();
+  return fmi2OK;
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte buf[], size_t size) {
+  if (!c || !state || !buf) return fmi2Error;
+  const auto bytes = serialize(*static_cast<SavedState*>(state));
+  if (size < bytes.size())
+    return as_instance(c)->error("fmi2SerializeFMUstate: the buffer holds " + std::to_string(size) +
+                                 " bytes, the state needs " + std::to_string(bytes.size()));
+  std::memcpy(buf, bytes.data(), bytes.size());
+  return fmi2OK;
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte buf[], size_t size, fmi2FMUstate* state) {
+  if (!c || !state) return fmi2Error;
+  Instance* s = as_instance(c);
+  if (!buf) return s->error("fmi2DeSerializeFMUstate: no buffer");
+  auto st = std::make_unique<SavedState>();
+  const std::string why = deserialize(buf, size, *st);
+  if (!why.empty()) return s->error(why);
+  if (st->guid != s->exported.guid) return s->error("the serialized state belongs to another FMU (GUID " + st->guid + ")");
+  delete static_cast<SavedState*>(*state);
+  *state = st.release();
+  return fmi2OK;
+}
+
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference[], size_t,
+                                        const fmi2ValueReference[], size_t, const fmi2Real[], fmi2Real[]) {
+  return unsupported(c, "fmi2GetDirectionalDerivative");
+}
+
+// ---- co-simulation
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference[], size_t, const fmi2Integer[],
+                                       const fmi2Real[]) {
+  return unsupported(c, "fmi2SetRealInputDerivatives (canInterpolateInputs is false)");
+}
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference[], size_t, const fmi2Integer[],
+                                        fmi2Real[]) {
+  return unsupported(c, "fmi2GetRealOutputDerivatives (maxOutputDerivativeOrder is 0)");
+}
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
+                      fmi2Boolean) {
+  if (!c) return fmi2Error;
+  Instance* s = as_instance(c);
+  if (s->mode == Mode::Failed) return s->error("the instance failed (" + s->failure + "); call fmi2Reset");
+  if (s->mode != Mode::Stepping) return s->error("fmi2DoStep before fmi2ExitInitializationMode");
+  if (std::fabs(communicationStepSize - s->h) > 1e-9 * s->h)
+    return s->error("the communication step must be the sensor period h = " + std::to_string(s->h) + " s, got " +
+                    std::to_string(communicationStepSize));
+  if (std::fabs(currentCommunicationPoint - s->now()) > 1e-6 * s->h)
+    return s->error("fmi2DoStep from t = " + std::to_string(currentCommunicationPoint) + " s, but the FMU is at t = " +
+                    std::to_string(s->now()) + " s");
+  if (!s->acted && !s->act()) return fmi2Error;
+  s->k += 1;
+  s->observed = s->acted = s->obs_taken = s->act_taken = false;
+  return fmi2OK;
+}
+
+fmi2Status fmi2CancelStep(fmi2Component c) { return unsupported(c, "fmi2CancelStep (doStep is synchronous)"); }
+
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind, fmi2Status*) {
+  return unsupported(c, "fmi2GetStatus (doStep is synchronous)");
+}
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Real* value) {
+  if (!c || !value) return fmi2Error;
+  if (kind != fmi2LastSuccessfulTime) return unsupported(c, "fmi2GetRealStatus of this kind");
+  *value = as_instance(c)->now();
+  return fmi2OK;
+}
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind, fmi2Integer*) {
+  return unsupported(c, "fmi2GetIntegerStatus");
+}
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Boolean* value) {
+  if (!c || !value) return fmi2Error;
+  if (kind != fmi2Terminated) return unsupported(c, "fmi2GetBooleanStatus of this kind");
+  *value = fmi2False;
+  return fmi2OK;
+}
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind, fmi2String*) {
+  return unsupported(c, "fmi2GetStringStatus");
+}
+
+// ---- model exchange: not this FMU's interface, but every symbol is there
+fmi2Status fmi2EnterEventMode(fmi2Component c) { return unsupported(c, "model exchange (fmi2EnterEventMode)"); }
+fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo*) {
+  return unsupported(c, "model exchange (fmi2NewDiscreteStates)");
+}
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
+  return unsupported(c, "model exchange (fmi2EnterContinuousTimeMode)");
+}
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean, fmi2Boolean*, fmi2Boolean*) {
+  return unsupported(c, "model exchange (fmi2CompletedIntegratorStep)");
+}
+fmi2Status fmi2SetTime(fmi2Component c, fmi2Real) { return unsupported(c, "model exchange (fmi2SetTime)"); }
+fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real[], size_t) {
+  return unsupported(c, "model exchange (fmi2SetContinuousStates)");
+}
+fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real[], size_t) {
+  return unsupported(c, "model exchange (fmi2GetDerivatives)");
+}
+fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real[], size_t) {
+  return unsupported(c, "model exchange (fmi2GetEventIndicators)");
+}
+fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real[], size_t) {
+  return unsupported(c, "model exchange (fmi2GetContinuousStates)");
+}
+fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real[], size_t) {
+  return unsupported(c, "model exchange (fmi2GetNominalsOfContinuousStates)");
+}
+
+}  // extern "C"

@@ -1,0 +1,346 @@
+"""Export one follower's controller as a native FMI 2.0 co-simulation FMU.
+
+The FMU's code is the compiled core (``noisesel/native/engine.hpp``) behind
+the FMI C API (``fmu/native/follower_fmu.cpp``), built with the package as
+``noisesel/native/libnoisesel_follower.so``.  The importer needs no Python.
+
+Archive layout::
+
+    modelDescription.xml
+    binaries/linux64/<id>.so      the library, renamed to the model identifier
+    binaries/linux64/lib*.so*     the non-system libraries it needs (Pinocchio, boost), found via $ORIGIN
+    resources/model.txt           Pinocchio's text serialization of the reduced robot model
+    resources/follower.txt        the agent's resolved settings, variables and tunable parameters
+    resources/config.toml, *.urdf the scenario and the robot, for people
+
+The variable names come from :mod:`noisesel.signals`, the tunable parameters
+from each component's declared fields (``Component.fmu_parameters``); the
+library is asked whether it applies each one (``noisesel_fmu_tunable``), so
+that a field without a native rule is an export error, never a parameter
+without effect.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import datetime
+import hashlib
+import shutil
+import subprocess
+import tempfile
+import uuid
+import xml.etree.ElementTree as ET
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from . import __version__
+from . import signals as S
+from .errors import ConfigError, Problem
+
+__all__ = ["library", "bundled_libraries", "unsupported", "export_native", "SETTINGS_FORMAT"]
+
+#: the "format" line of resources/follower.txt that the library reads (kSettingsFormat in follower_fmu.cpp)
+SETTINGS_FORMAT = 1
+LIBRARY_NAME = "libnoisesel_follower.so"
+#: directories whose libraries every Linux importer has (not bundled)
+_SYSTEM_DIRS = ("/lib/", "/lib64/", "/usr/lib/", "/usr/lib64/", "/usr/local/lib/")
+
+
+def library() -> Path:
+    """The native FMU's library, built with the package."""
+    from .native import engine
+
+    # next to the extension module (an editable install keeps both outside the source tree)
+    where = Path(engine._native.__file__).parent if engine.available() else Path(__file__).parent / "native"
+    path = where / LIBRARY_NAME
+    if not path.is_file():
+        raise ConfigError(Problem("--backend", f"the native FMU library {LIBRARY_NAME} is not built; reinstall "
+                                  "noisesel (pip install .) or export with --backend python"))
+    return path
+
+
+def bundled_libraries(lib: Path) -> list[Path]:
+    """The non-system shared libraries ``lib`` loads (resolved by ``ldd``), which the FMU must carry."""
+    try:
+        out = subprocess.run(["ldd", str(lib)], capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError) as exc:
+        raise ConfigError(Problem("--backend", f"cannot list the libraries of {lib.name} with ldd: {exc}"))
+    libs = []
+    for line in out.splitlines():
+        name, arrow, rest = line.strip().partition("=>")
+        if not arrow:
+            continue
+        target = rest.strip().split(" (")[0].strip()
+        if target == "not found":
+            raise ConfigError(Problem("--backend", f"{lib.name} needs {name.strip()}, which is not installed"))
+        if target and not target.startswith(_SYSTEM_DIRS):
+            libs.append(Path(target))
+    return libs
+
+
+def unsupported(cfg, robot) -> Optional[str]:
+    """Why a config's controller cannot be a native FMU, or ``None`` when it can."""
+    from .base import BuildContext
+    from .native.engine import available
+
+    if not available():
+        return "the compiled core is not built"
+    ctx = BuildContext(robot, len(cfg.graph.leader), cfg.noise.sensor_period)
+    for section in ("estimator", "selection", "controller"):
+        comp = getattr(cfg, section)
+        if comp.native_spec(ctx) is None:
+            return f"{section} kind {comp.kind!r} has no native implementation"
+    if len(S.message_signals(cfg)) != len(S.MESSAGE):
+        return "the estimator adds message signals, which the native FMU does not carry"
+    return None
+
+
+# ---------------------------------------------------------------- variables
+@dataclass
+class _Var:
+    name: str
+    causality: str          # input | output | parameter
+    description: str
+    unit: Optional[str] = None
+    group: str = ""         # the library's array (y, leader, nbr, tau, msg, est, sel) or "param"
+    offset: int = 0
+    start: Optional[float] = None
+    integer: bool = False
+
+
+def _variables(cfg, agent: int, m: int, p: int, neighbors: list[int]) -> list[_Var]:
+    """Every FMU variable, in value-reference order (the library's arrays and offsets)."""
+    from .registry import GROUPS
+
+    n, i = len(cfg.graph.leader), agent - 1
+    out: list[_Var] = []
+    units_y = ["rad"] * m + ["rad/s"] * (p - m)
+    out += [_Var(S.y(k), "input", f"follower {agent}'s measurement [q; qd], component {k + 1}", units_y[k], "y", k,
+                 0.0) for k in range(p)]
+    for s, sig in enumerate(S.LEADER):
+        out += [_Var(S.leader(sig.name, k), "input", f"{sig.description}, joint {k + 1}", sig.unit, "leader",
+                     s * m + k, 0.0) for k in range(m)]
+    for r, j in enumerate(neighbors):
+        for s, sig in enumerate(S.MESSAGE):
+            out += [_Var(S.neighbor(j, sig.name, k), "input", f"neighbour {j}'s transmitted {sig.description}, "
+                         f"joint {k + 1}", sig.unit, "nbr", (r * len(S.MESSAGE) + s) * m + k, 0.0)
+                    for k in range(m)]
+    out += [_Var(S.tau(k), "output", f"follower {agent}'s joint torque, joint {k + 1}", "N.m", "tau", k)
+            for k in range(m)]
+    for s, sig in enumerate(S.MESSAGE):
+        out += [_Var(S.message(sig.name, k), "output", f"transmitted {sig.description}, joint {k + 1}", sig.unit,
+                     "msg", s * m + k) for k in range(m)]
+    for s, sig in enumerate(S.ESTIMATE):
+        out += [_Var(S.estimate(sig.name, k), "output", f"{sig.description}, joint {k + 1}", sig.unit, "est",
+                     s * m + k) for k in range(m)]
+    for r, j in enumerate(neighbors):
+        out += [_Var(S.selection(j, k), "output", f"selection weight of neighbour {j} (eq. 16), joint {k + 1}", "1",
+                     "sel", r * m + k) for k in range(m)]
+    # tunable parameters: every component's declared fields, then the leader link
+    for section in GROUPS:
+        comp = getattr(cfg, section)
+        for tun in comp.fmu_parameters():
+            full = comp.parameter_array(tun.path, n, m)
+            vals = np.atleast_1d(np.array(full[i] if tun.per == "agent" else full, dtype=float))
+            names = ([S.parameter(section, tun.path, k) for k in range(m)] if tun.per == "joint"
+                     else [S.parameter(section, tun.path)])
+            out += [_Var(nm, "parameter", tun.description, tun.unit, "param", 0, float(v), tun.integer)
+                    for nm, v in zip(names, vals)]
+    out.append(_Var(S.parameter("graph", "leader"), "parameter", f"leader link b_{agent}", "1", "param", 0,
+                    float(cfg.graph.leader[i])))
+    return out
+
+
+def _check_tunables(lib: Path, variables: list[_Var]) -> None:
+    """Every declared parameter must be one the library applies."""
+    handle = ctypes.CDLL(str(lib))
+    query = handle.noisesel_fmu_tunable
+    query.restype = ctypes.c_int
+    query.argtypes = [ctypes.c_char_p]
+    missing = sorted({v.name.split("[")[0] for v in variables if v.causality == "parameter"
+                      and not query(v.name.split("[")[0].encode())})
+    if missing:
+        raise ConfigError(Problem("--backend", "the native FMU has no rule for the tunable parameter(s) "
+                                  f"{', '.join(missing)}; export with --backend python"))
+
+
+# ---------------------------------------------------------------- resources/follower.txt
+def _num(x) -> str:
+    return repr(float(x))
+
+
+def _settings(cfg, robot, agent: int, variables: list[_Var], neighbors: list[int], guid: str) -> str:
+    """The agent's resolved settings as the library reads them (see read_settings in follower_fmu.cpp)."""
+    from .base import BuildContext
+    from .build import build_graph, noise_variances
+
+    n, m, i = len(cfg.graph.leader), robot.nv, agent - 1
+    h = float(cfg.noise.sensor_period)
+    R0 = noise_variances(cfg, n, m)[1][0]
+    nominal = np.concatenate([R0, cfg.noise.velocity_factor * R0], axis=1)
+    ctx = BuildContext(robot, n, h, receivers=[i], nominal_noise=nominal)
+    est, sel, ctl = (getattr(cfg, s).native_spec(ctx) for s in ("estimator", "selection", "controller"))
+    lines = [f"# noisesel {__version__}: follower {agent}'s native FMU settings (docs/fmu.md)"]
+
+    def put(key: str, *values) -> None:
+        flat = np.concatenate([np.atleast_1d(np.asarray(v, dtype=float)).ravel() for v in values]) if values else []
+        lines.append(" ".join([key] + [_num(x) for x in flat]))
+
+    put("format", SETTINGS_FORMAT)
+    lines.append(f"guid {guid}")
+    put("agent", agent); put("n_net", n); put("m", m); put("p", est["p"]); put("h", h)
+    put("shared_q", est["shared_q"])
+    for key in ("kappa", "mu", "varsigma"):
+        put(f"ukf.{key}", est["ukf"][key])
+    tab = est["tableau"]
+    put("ukf.stages", len(tab.b))
+    for s, row in enumerate(tab.a):
+        put(f"ukf.a{s}", *row) if len(row) else lines.append(f"ukf.a{s}")
+    put("ukf.b", tab.b); put("ukf.substeps", est["substeps"]); put("ivv", est["ivv"]); put("V0", est["V0"])
+    for name in ("R", "V"):
+        spec = est[name]
+        put(f"{name}.present", spec is not None)
+        if spec is None:
+            continue
+        for key in ("memory", "lam", "p", "floor", "bias_correction", "window", "prior_shape"):
+            put(f"{name}.{key}", spec[key])
+        put(f"{name}.prior", spec["prior"][0])
+        put(f"{name}.prior_derived", spec["prior_base"] is not None)
+        put(f"{name}.prior_base", spec["prior"][0] if spec["prior_base"] is None else spec["prior_base"][0])
+    put("sel.kind", sel["kind"]); put("sel.every", sel["every"]); put("sel.xi", sel["xi"])
+    put("ctl.alpha", ctl["alpha"][0]); put("ctl.beta", ctl["beta"][0]); put("ctl.kappa", ctl["kappa"][0])
+    for key in ("bae_mode", "bae_scale", "phi", "fallback_all", "ff_gain"):
+        put(f"ctl.{key}", ctl[key])
+    put("sig.transmit_meas", cfg.simulation.transmit == "measurement")
+    put("sig.self_meas", cfg.simulation.self_signal == "measurement")
+    put("b", cfg.graph.leader[i])
+    g = build_graph(cfg)
+    put("graph.times", g.times)
+    for s in range(len(g.times)):
+        put(f"graph.row{s}", g.adjacency[s, i])
+    put("neighbors", *neighbors) if neighbors else lines.append("neighbors")
+    for vr, v in enumerate(variables):
+        if v.causality == "parameter":
+            lines.append(f"param {vr} {int(v.integer)} {_num(v.start)} {v.name}")
+        else:
+            lines.append(f"var {vr} {v.group} {v.offset}")
+    return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------- modelDescription.xml
+def _model_description(cfg, ident: str, guid: str, agent: int, variables: list[_Var]) -> bytes:
+    from .fmu_export import base_units
+
+    root = ET.Element("fmiModelDescription", {
+        "fmiVersion": "2.0", "modelName": ident, "guid": guid,
+        "description": (f"noisesel follower {agent}: CD-UKF, online noise estimation, neighbour selection and "
+                        "sliding-mode control (native)"),
+        "author": "noisesel", "version": __version__, "generationTool": f"noisesel {__version__}",
+        "generationDateAndTime": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "variableNamingConvention": "structured", "numberOfEventIndicators": "0"})
+    ET.SubElement(root, "CoSimulation", {
+        "modelIdentifier": ident, "needsExecutionTool": "false", "canHandleVariableCommunicationStepSize": "false",
+        "canInterpolateInputs": "false", "maxOutputDerivativeOrder": "0", "canRunAsynchronuously": "false",
+        "canBeInstantiatedOnlyOncePerProcess": "false", "canNotUseMemoryManagementFunctions": "true",
+        "canGetAndSetFMUstate": "true", "canSerializeFMUstate": "true", "providesDirectionalDerivative": "false"})
+    units = sorted({v.unit for v in variables if v.unit})
+    ud = ET.SubElement(root, "UnitDefinitions")
+    for u in units:
+        ET.SubElement(ET.SubElement(ud, "Unit", name=u), "BaseUnit", {k: str(e) for k, e in base_units(u).items()})
+    cats = ET.SubElement(root, "LogCategories")
+    for name, text in (("logStatusError", "errors: bad inputs, parameters and states, numerical failures"),
+                       ("logStatusWarning", "warnings: covariance repairs"), ("logAll", "everything")):
+        ET.SubElement(cats, "Category", name=name, description=text)
+    h = float(cfg.noise.sensor_period)
+    ET.SubElement(root, "DefaultExperiment", startTime="0.0", stopTime=_num(cfg.simulation.duration),
+                  stepSize=_num(h))
+    mv = ET.SubElement(root, "ModelVariables")
+    for vr, v in enumerate(variables):
+        attrib = {"name": v.name, "valueReference": str(vr), "description": v.description, "causality": v.causality}
+        if v.causality == "parameter":
+            attrib.update(variability="fixed", initial="exact")
+        elif v.causality == "output":
+            attrib.update(variability="discrete", initial="calculated")
+        else:
+            attrib.update(variability="discrete")
+        sv = ET.SubElement(mv, "ScalarVariable", attrib)
+        typ = {}
+        if v.unit and not v.integer:
+            typ["unit"] = v.unit
+        if v.start is not None:
+            typ["start"] = str(int(v.start)) if v.integer else _num(v.start)
+        ET.SubElement(sv, "Integer" if v.integer else "Real", typ)
+    # structure: messages and estimates depend on y; torque and selection on every input
+    index = {v.name: idx for idx, v in enumerate(variables, start=1)}
+    y_in = [index[v.name] for v in variables if v.causality == "input" and S.is_measurement(v.name)]
+    all_in = [index[v.name] for v in variables if v.causality == "input"]
+    ms = ET.SubElement(root, "ModelStructure")
+    outputs, initial = ET.SubElement(ms, "Outputs"), ET.SubElement(ms, "InitialUnknowns")
+    for v in variables:
+        if v.causality != "output":
+            continue
+        deps = y_in if S.after_update(v.name) else all_in
+        ET.SubElement(outputs, "Unknown", {"index": str(index[v.name]), "dependencies": " ".join(map(str, deps)),
+                                           "dependenciesKind": " ".join(["dependent"] * len(deps))})
+        ET.SubElement(initial, "Unknown", {"index": str(index[v.name]), "dependencies": " ".join(map(str, deps)),
+                                           "dependenciesKind": " ".join(["dependent"] * len(deps))})
+    ET.indent(root)
+    return ET.tostring(root, encoding="utf-8", xml_declaration=True)
+
+
+# ---------------------------------------------------------------- the archive
+def export_native(cfg, agent: int, dest: Path) -> Path:
+    """Write follower ``agent``'s (1-based) native FMU to ``dest`` (a ``.fmu`` path); returns it."""
+    import tomli_w
+
+    from .build import load_robot
+    from .fmu_export import neighbors_of
+    from .schema import toml_safe
+
+    robot = load_robot(cfg)
+    why = unsupported(cfg, robot)
+    if why is not None:
+        raise ConfigError(Problem("--backend", f"a native FMU cannot run this config: {why}; export with "
+                                  "--backend python"))
+    lib = library()
+    ident = dest.stem
+    m = robot.nv
+    neighbors = neighbors_of(cfg, agent)
+    from .base import BuildContext
+
+    p = cfg.estimator.native_spec(BuildContext(robot, len(cfg.graph.leader), cfg.noise.sensor_period))["p"]
+    variables = _variables(cfg, agent, m, p, neighbors)
+    _check_tunables(lib, variables)
+    model_text = robot.model.saveToString()
+    # a GUID from the content: the same export gives the same FMU identity
+    provisional = _settings(cfg, robot, agent, variables, neighbors, "-")
+    digest = hashlib.sha256((provisional + model_text + ident).encode()).hexdigest()
+    guid = "{" + str(uuid.UUID(digest[:32])) + "}"
+    settings = _settings(cfg, robot, agent, variables, neighbors, guid)
+    data = cfg.model_dump(mode="json", exclude_none=True)
+    urdf_name = Path(robot.source).name
+    data["robot"]["urdf"] = urdf_name
+    data["robot"].pop("name", None)
+    data["simulation"]["variants"] = {}
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.NamedTemporaryFile(dir=dest.parent, prefix=f".{dest.name}.", suffix=".tmp", delete=False) as tmpf:
+        tmp = Path(tmpf.name)
+    try:
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+            z.writestr("modelDescription.xml", _model_description(cfg, ident, guid, agent, variables))
+            z.write(lib, f"binaries/linux64/{ident}.so")
+            for dep in bundled_libraries(lib):
+                z.write(dep, f"binaries/linux64/{dep.name}")
+            z.writestr("resources/model.txt", model_text)
+            z.writestr("resources/follower.txt", settings)
+            z.writestr("resources/config.toml", tomli_w.dumps(toml_safe(data)))
+            z.write(robot.source, f"resources/{urdf_name}")
+        tmp.chmod(0o644)
+        tmp.replace(dest)   # nothing half-written at dest
+    finally:
+        tmp.unlink(missing_ok=True)
+    return dest
