@@ -66,6 +66,11 @@ class FMUGroup:
         self._est = [self.vr[S.estimate(sig.name, k)] for sig in S.ESTIMATE for k in range(m)]
         self._tau = [self.vr[S.tau(k)] for k in range(m)]
         self._sel = [self.vr[S.selection(j, k)] for j in self.neighbors for k in range(m)]
+        # the exchanges, with their value references and value buffers prepared once (fmpy's list-based
+        # getReal/setReal would rebuild both at every call)
+        self._x_y, self._x_msg, self._x_est = _Exchange(self._y), _Exchange(self._msg), _Exchange(self._est)
+        self._x_in, self._x_out = _Exchange(self._lead + self._nbr), _Exchange(self._tau + self._sel)
+        self._rows = np.array(self.neighbors, dtype=int) - 1
         self.t = 0.0
         self._callbacks = _callbacks(logger) if logger is not None else None
         self.fmu.instantiate(callbacks=self._callbacks, loggingOn=logger is not None)
@@ -81,28 +86,29 @@ class FMUGroup:
     def observe(self, y: np.ndarray, t: float) -> None:
         """Set the measurement ``y (1, p)`` of communication point ``t``."""
         self.t = t
-        self.fmu.setReal(self._y, list(map(float, y[0])))
+        self._x_y.values[:] = y[0]
+        self._x_y.set(self.fmu)
 
     def message(self) -> Message:
         """The agent's message at the current point (after the update with its measurement)."""
-        v = np.array(self.fmu.getReal(self._msg)).reshape(len(self.signals), 1, self.m)
+        v = self._x_msg.get(self.fmu).reshape(len(self.signals), 1, self.m)
         base = len(S.MESSAGE)
         return Message(*v[:base], extra=dict(zip(self.signals[base:], v[base:])))
 
     def estimate(self) -> np.ndarray:
-        return np.array(self.fmu.getReal(self._est))[None, :]
+        return self._x_est.get(self.fmu)[None, :]
 
     def set_inputs(self, inbox: Message, leader) -> None:
         """Set the neighbours' messages (rows of ``inbox``) and the leader's ``(q0, q̇0, q̈0)``."""
-        vals = list(np.concatenate(leader))
-        for j in self.neighbors:
-            for f in self.signals:
-                vals += list(inbox.get(f)[j - 1])
-        self.fmu.setReal(self._lead + self._nbr, vals)
+        vals, m3 = self._x_in.values, 3 * self.m
+        vals[:m3] = np.concatenate(leader)
+        if self.neighbors:  # (neighbour, signal, joint), the order of the neighbour variables
+            vals[m3:] = np.stack([inbox.get(f)[self._rows] for f in self.signals], axis=1).ravel()
+        self._x_in.set(self.fmu)
 
     def torque(self) -> np.ndarray:
         """τ ``(1, m)`` at the current point, and the selection weights it used (kept for :meth:`selection`)."""
-        out = np.array(self.fmu.getReal(self._tau + self._sel))
+        out = self._x_out.get(self.fmu)
         self._last_sel = out[self.m:].reshape(len(self.neighbors), self.m)
         return out[: self.m][None, :]
 
@@ -129,6 +135,25 @@ class FMUGroup:
         finally:
             self.fmu.freeInstance()
             shutil.rmtree(self.unzipdir, ignore_errors=True)
+
+
+class _Exchange:
+    """One getReal/setReal exchange: its value references and a value buffer, as ctypes arrays made once."""
+
+    def __init__(self, vrs: list[int]) -> None:
+        import ctypes
+
+        self.n = len(vrs)
+        self.vrs = (ctypes.c_uint * self.n)(*vrs)
+        self.values = np.zeros(self.n)
+        self._ptr = self.values.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+
+    def set(self, fmu) -> None:
+        fmu.fmi2SetReal(fmu.component, self.vrs, self.n, self._ptr)
+
+    def get(self, fmu) -> np.ndarray:
+        fmu.fmi2GetReal(fmu.component, self.vrs, self.n, self._ptr)
+        return self.values.copy()
 
 
 def _callbacks(logger):

@@ -1,4 +1,8 @@
-"""The follower-controller FMU: validation, feedthrough, state rollback, reset, bad input, co-simulation."""
+"""The follower-controller FMU, both backends: validation, feedthrough, state rollback, reset, co-simulation.
+
+What only the native FMU promises (no Python at the importer, fmi2Error on bad input, serialized
+states, threads) is in tests/test_fmu_native.py.
+"""
 
 from __future__ import annotations
 
@@ -18,9 +22,14 @@ def paper():
     return with_overrides(load_config(CONFIGS / "paper.toml"), {"simulation.duration": 1.0})
 
 
+@pytest.fixture(scope="module", params=["native", "python"])
+def backend(request):
+    return request.param
+
+
 @pytest.fixture(scope="module")
-def fmus(paper, tmp_path_factory):
-    return export_all(paper.variant("with-selection"), tmp_path_factory.mktemp("fmus"))
+def fmus(paper, backend, tmp_path_factory):
+    return export_all(paper.variant("with-selection"), tmp_path_factory.mktemp(f"fmus-{backend}"), backend)
 
 
 def test_fmu_validates(fmus):
@@ -118,8 +127,18 @@ def test_reset_returns_to_the_initial_state(fmus):
         g.close()
 
 
-def test_nan_input_is_an_error_status_not_a_crash(fmus):
-    """doStep refuses non-finite inputs with a non-OK status and an error-level log naming them."""
+@pytest.fixture(scope="module")
+def python_fmus(paper, tmp_path_factory):
+    from noisesel.fmu_export import export_fmu
+
+    return {2: export_fmu(paper.variant("with-selection"), 2, tmp_path_factory.mktemp("pyfmu"), "python")}
+
+
+def test_nan_input_is_an_error_status_not_a_crash(python_fmus):
+    """pythonfmu: doStep refuses non-finite inputs with a non-OK status and an error-level log naming them.
+
+    (The native FMU's stricter contract, fmi2Error until reset, is in test_fmu_native.py.)"""
+    fmus = python_fmus
     messages = []
     g = FMUGroup(fmus[2], 2, 4, 3, 1e-3, instance_name="nan", logger=lambda status, msg: messages.append((status, msg)))
     try:
@@ -142,7 +161,7 @@ def test_nan_input_is_an_error_status_not_a_crash(fmus):
 
 
 def test_cli_export_and_cosim(tmp_path):
-    """`noisesel export-fmu` and `noisesel cosim --fmu-dir` from the command line."""
+    """`noisesel export-fmu` (native by default) and `noisesel cosim --fmu-dir` from the command line."""
     from typer.testing import CliRunner
 
     from noisesel.cli import app
@@ -152,7 +171,7 @@ def test_cli_export_and_cosim(tmp_path):
         res = runner.invoke(app, ["export-fmu", str(CONFIGS / "paper.toml"), "--agent", str(agent),
                                   "--out", str(tmp_path / "fmus")])
         assert res.exit_code == 0, res.output
-        assert "validated" in res.output
+        assert "validated" in res.output and "native" in res.output
     out = tmp_path / "co"
     res = runner.invoke(app, ["cosim", str(CONFIGS / "paper.toml"), "--fmu-dir", str(tmp_path / "fmus"),
                               "--variant", "with-selection", "--set", "simulation.duration=0.2", "--out", str(out),

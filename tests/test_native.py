@@ -72,7 +72,8 @@ def test_the_full_paper_scenario_runs_identically(variant):
     _assert_same(a, b, 1e-9)
 
 
-@pytest.mark.parametrize("overrides", [
+#: one scenario per option the core implements (also co-simulated in test_fmu_native.py)
+OPTIONS = [
     {"estimator.ukf.integrator": "rk4", "estimator.ukf.substeps": 2, "simulation.plant_integrator": "euler",
      "simulation.plant_substeps": 3},
     {"estimator": {"kind": "inverse-wishart-forgetting", "forgetting": 0.95, "bias_correction": True}},
@@ -81,8 +82,12 @@ def test_the_full_paper_scenario_runs_identically(variant):
      "controller.alpha": ["7/5", "9/7", "7/5", "5/3"], "controller.kappa": [8.0, 6.0, 8.0, 7.0]},
     {"controller.bae": "zero", "controller.no_reference": "coast", "simulation.self_signal": "measurement"},
     {"noise.process": 1e-5, "estimator.process_noise.estimate": True},
-], ids=["rk4-substeps-euler-plant", "forgetting-bias", "position-only", "ntsm-options", "coast-self-measured",
-        "process-noise"])
+]
+OPTION_IDS = ["rk4-substeps-euler-plant", "forgetting-bias", "position-only", "ntsm-options", "coast-self-measured",
+              "process-noise"]
+
+
+@pytest.mark.parametrize("overrides", OPTIONS, ids=OPTION_IDS)
 def test_every_option_runs_identically(overrides):
     cfg = noisesel.with_overrides(noisesel.load_config(CONFIGS / "paper.toml").variant("with-selection"),
                                   {"simulation.duration": 0.6, **overrides})

@@ -196,8 +196,9 @@ def test_a_plugin_fmu_exposes_its_parameters_and_runs(plugins, tmp_path):
     cfg = with_overrides(load_config(CONFIGS / "paper.toml").variant("with-selection"), {
         "simulation.duration": 0.05,
         "selection": {"kind": "k-least-noisy", "k": 2}, "controller": {"kind": "computed-torque-pd", "kp": 30.0}})
-    paths = export_all(cfg, tmp_path)
+    paths = export_all(cfg, tmp_path)   # backend auto: pythonfmu, since the plugins have no native twin
     md = read_model_description(str(paths[2]))
+    assert md.coSimulation.needsExecutionTool is True
     by_name = {v.name: v for v in md.modelVariables}
     k = by_name["selection.k"]
     assert (k.causality, k.type, int(k.start)) == ("parameter", "Integer", 2)
@@ -223,3 +224,15 @@ def test_the_plugin_example_needs_no_file_outside_its_own():
     assert mentions == [], mentions
     table = (ROOT / "docs" / "architecture.md").read_text()
     assert "| a selection policy |" in table and "your module and your `pyproject.toml`" in table
+
+
+def test_a_plugin_config_cannot_be_a_native_fmu(plugins, tmp_path):
+    """--backend native names why, and which backend to use instead; nothing is written."""
+    from noisesel.errors import ConfigError
+    from noisesel.fmu_export import export_fmu
+
+    cfg = with_overrides(load_config(CONFIGS / "paper.toml").variant("with-selection"), {
+        "selection": {"kind": "k-least-noisy", "k": 2}})
+    with pytest.raises(ConfigError, match=r"k-least-noisy.*--backend python"):
+        export_fmu(cfg, 1, tmp_path, "native")
+    assert not list(tmp_path.iterdir())
