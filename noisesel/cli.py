@@ -672,7 +672,7 @@ def bench(
         "components": "per step, 4 agents: filter, controller and plant separately",
         "scaling": "closed loop: µs per agent-step (batched vs one group per agent)",
         "robots": "Omni (m = 3) vs UR5 (m = 6), 4 agents on a ring",
-        "fmu": "FMU: µs per doStep",
+        "fmu": "FMUs, native and pythonfmu: µs per communication step of one follower, and co-simulation RTF",
     }
     for key, title in titles.items():
         if key in res:

@@ -307,7 +307,7 @@ def export_native(cfg, agent: int, dest: Path) -> Path:
         raise ConfigError(Problem("--backend", f"a native FMU cannot run this config: {why}; export with "
                                   "--backend python"))
     lib = library()
-    ident = dest.stem
+    ident = f"noisesel_follower{agent}"   # a C identifier, whatever the file is called
     m = robot.nv
     neighbors = neighbors_of(cfg, agent)
     from .base import BuildContext

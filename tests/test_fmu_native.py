@@ -436,3 +436,21 @@ print("ok", len(res), float(res["tau[1]"][-1]))
     run = subprocess.run([str(py), str(script)], cwd=tmp_path, capture_output=True, text=True, env=env)
     assert run.returncode == 0, run.stdout + run.stderr
     assert run.stdout.strip().splitlines()[-1].startswith("ok 3"), run.stdout
+
+
+@pytest.mark.slow
+def test_four_fmus_run_in_libcosim(fmus, tmp_path):
+    """Another importer: docs/examples/libcosim_followers.py in a venv with only libcosimpy."""
+    venv = tmp_path / "lc"
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+    py = venv / "bin" / "python"
+    pip = subprocess.run([str(py), "-m", "pip", "install", "-q", "libcosimpy"], capture_output=True, text=True)
+    assert pip.returncode == 0, pip.stderr[-2000:]
+    for a, path in fmus.items():
+        shutil.copy(path, tmp_path / f"noisesel_follower{a}.fmu")
+    example = Path(__file__).resolve().parents[1] / "docs" / "examples" / "libcosim_followers.py"
+    env = {"PATH": f"{venv / 'bin'}:/usr/bin:/bin", "HOME": str(tmp_path)}
+    run = subprocess.run([str(py), str(example)], cwd=tmp_path, capture_output=True, text=True, env=env)
+    assert run.returncode == 0, run.stdout + run.stderr[-3000:]
+    lines = run.stdout.strip().splitlines()
+    assert lines[0].startswith("1 s of 4 follower FMUs") and sum(ln.startswith("follower ") for ln in lines) == 4

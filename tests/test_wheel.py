@@ -95,3 +95,16 @@ def test_run_a_config_by_path_from_the_wheel(wheel_venv):
     summary = json.loads((work / "paper" / "summary.json").read_text())
     assert set(summary["variants"]) == {"with-selection", "without-selection"}
     assert (work / "paper" / "fig4_tracking_error.png").is_file()
+
+
+@pytest.mark.slow
+def test_a_native_fmu_from_the_wheel(wheel_venv):
+    """The wheel carries the FMU library; its export bundles the libraries of the wheel's pin."""
+    import zipfile
+
+    bin_, work = wheel_venv
+    out = _run([str(bin_ / "noisesel"), "export-fmu", str(CONFIGS / "paper.toml"), "--agent", "2", "--out",
+                "f2.fmu"], work, env=_env(bin_))
+    assert "native" in out.stdout, out.stdout
+    names = zipfile.ZipFile(work / "f2.fmu").namelist()
+    assert "binaries/linux64/noisesel_follower2.so" in names and any("libpinocchio" in n for n in names)

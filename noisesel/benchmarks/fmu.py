@@ -15,7 +15,8 @@ __all__ = ["bench_fmu"]
 
 def bench_fmu(repeats: int = 5, steps: int = 500, cosim_duration: float = 1.0,
               backends: tuple[str, ...] = ("native", "python")) -> list[dict]:
-    """Per backend: µs per FMU exchange (set y, read message, set inputs, read tau, doStep), and the
+    """Per backend: µs per FMU exchange (set y, read message, set inputs, read tau, doStep), of doStep
+    alone within it (the work happens at the reads), of set-inputs-and-doStep without reads, and the
     co-simulation RTF against the in-process run, all in the same run."""
     from ..cosim import FMUGroup, cosimulate
     from ..fmu_export import export_fmu
@@ -59,6 +60,17 @@ def bench_fmu(repeats: int = 5, steps: int = 500, cosim_duration: float = 1.0,
 
             total = median_time(exchange, repeats=repeats) / steps
             do_step = float(np.median(t_do[1:])) / steps
+
+            def blind():
+                # a master that sets every input and steps without reading in between: doStep does it all
+                g.fmu.setFMUstate(state)
+                for k in range(steps):
+                    if k:
+                        g.observe(ys[k : k + 1], k * 1e-3)
+                    g.set_inputs(inbox, lead)
+                    g.step(k * 1e-3)
+
+            blind_step = median_time(blind, repeats=repeats) / steps
             g.fmu.freeFMUstate(state)
             g.close()
             t0 = time.perf_counter()
@@ -67,7 +79,8 @@ def bench_fmu(repeats: int = 5, steps: int = 500, cosim_duration: float = 1.0,
         r_co = next(iter(co.values()))
         rtf[backend] = r_co.real_time_factor
         rows.append({"what": f"{backend} FMU: one follower, per communication step", "us_total": 1e6 * total,
-                     "us_doStep": 1e6 * do_step, "fmu_size_kib": size})
+                     "us_doStep": 1e6 * do_step, "us_doStep_without_reads": 1e6 * blind_step,
+                     "fmu_size_kib": size})
         rows.append({"what": f"{backend} FMUs: paper scenario, {cosim_duration:g} s, co-simulation vs in-process",
                      "rtf_cosim": r_co.real_time_factor, "rtf_in_process": r_in.real_time_factor,
                      "cosim_over_in_process": r_co.wall_time / r_in.wall_time,
