@@ -26,7 +26,6 @@ import ctypes
 import datetime
 import hashlib
 import shutil
-import subprocess
 import tempfile
 import uuid
 import xml.etree.ElementTree as ET
@@ -46,7 +45,7 @@ __all__ = ["library", "bundled_libraries", "unsupported", "export_native", "SETT
 #: the "format" line of resources/follower.txt that the library reads (kSettingsFormat in follower_fmu.cpp)
 SETTINGS_FORMAT = 1
 LIBRARY_NAME = "libnoisesel_follower.so"
-#: directories whose libraries every Linux importer has (not bundled)
+#: directories whose libraries every Linux importer has (never bundled)
 _SYSTEM_DIRS = ("/lib/", "/lib64/", "/usr/lib/", "/usr/lib64/", "/usr/local/lib/")
 
 
@@ -63,23 +62,46 @@ def library() -> Path:
     return path
 
 
+def _dynamic(path: Path) -> tuple[list[str], list[str]]:
+    """``(DT_NEEDED, DT_RUNPATH or DT_RPATH)`` of a shared library (pyelftools)."""
+    from elftools.elf.dynamic import DynamicSection
+    from elftools.elf.elffile import ELFFile
+
+    needed, runpath = [], []
+    with open(path, "rb") as fh:
+        for section in ELFFile(fh).iter_sections():
+            if isinstance(section, DynamicSection):
+                for tag in section.iter_tags():
+                    if tag.entry.d_tag == "DT_NEEDED":
+                        needed.append(tag.needed)
+                    elif tag.entry.d_tag in ("DT_RUNPATH", "DT_RPATH"):
+                        runpath += (tag.runpath if tag.entry.d_tag == "DT_RUNPATH" else tag.rpath).split(":")
+    return needed, runpath
+
+
 def bundled_libraries(lib: Path) -> list[Path]:
-    """The non-system shared libraries ``lib`` loads (resolved by ``ldd``), which the FMU must carry."""
-    try:
-        out = subprocess.run(["ldd", str(lib)], capture_output=True, text=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError) as exc:
-        raise ConfigError(Problem("--backend", f"cannot list the libraries of {lib.name} with ldd: {exc}"))
-    libs = []
-    for line in out.splitlines():
-        name, arrow, rest = line.strip().partition("=>")
-        if not arrow:
-            continue
-        target = rest.strip().split(" (")[0].strip()
-        if target == "not found":
-            raise ConfigError(Problem("--backend", f"{lib.name} needs {name.strip()}, which is not installed"))
-        if target and not target.startswith(_SYSTEM_DIRS):
-            libs.append(Path(target))
-    return libs
+    """The non-system shared libraries ``lib`` loads, which the FMU must carry.
+
+    The loader's own rule for these libraries: each ``DT_NEEDED`` name is looked up in the
+    ``RUNPATH`` of the library that needs it (``$ORIGIN`` expanded).  What is found there (the
+    pin wheel's Pinocchio and boost) is bundled, and its own needs followed; anything else is
+    left to the system (libstdc++, libc, libm).
+    """
+    found: dict[str, Path] = {}
+    todo = [lib]
+    while todo:
+        cur = todo.pop()
+        needed, runpath = _dynamic(cur)
+        dirs = [Path(d.replace("$ORIGIN", str(cur.parent)).replace("${ORIGIN}", str(cur.parent)))
+                for d in runpath if d]
+        for name in needed:
+            if name in found:
+                continue
+            hit = next((d / name for d in dirs if (d / name).is_file()), None)
+            if hit is not None and not str(hit.resolve()).startswith(_SYSTEM_DIRS):
+                found[name] = hit
+                todo.append(hit)
+    return [found[k] for k in sorted(found)]
 
 
 def unsupported(cfg, robot) -> Optional[str]:

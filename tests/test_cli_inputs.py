@@ -180,6 +180,7 @@ CASES = [
     ("export-fmu {C}", "--agent", None),
     ("export-fmu {C} --agent 1 --variant nosuch", "simulation.variants", None),
     ("export-fmu {C} --agent 1 --set simulation.seed=-3", "simulation.seed", None),
+    ("export-fmu {C} --agent 1 --backend fortran", "--backend", None),
     # cosim
     ("cosim {C} --seed -3", "--seed", None),
     ("cosim {C} --set simulation.seed=-3", "simulation.seed", None),
@@ -187,6 +188,7 @@ CASES = [
     ("cosim {C} --set simulation.duration=1e9", "simulation.duration", None),
     ("cosim {C} --variant nosuch", "simulation.variants", None),
     ("cosim {C} --fmu-dir nowhere", "--fmu-dir", None),
+    ("cosim {C} --backend fortran", "--backend", None),
     ("cosim {C} --fmu-dir notes.txt", "--fmu-dir", None),
     ("cosim {C} --fmu-dir fmus", "noisesel_follower1.fmu", "empty_fmus"),
     ("cosim {C} --out notes.txt", "--out", None),
