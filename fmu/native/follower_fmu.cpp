@@ -313,6 +313,8 @@ struct Instance {
   long k = 0;                               // communication points committed since the start
   std::vector<int> neighbors;               // 1-based
   std::vector<double> graph_times, graph_rows;  // (S,), (S, n_net): this agent's row of each phase
+  std::vector<std::vector<int>> graph_cols;     // per phase, the agents it hears (0-based)
+  std::vector<int> heard;                       // the agents it hears in any phase (0-based)
   // variables: inputs, outputs, parameters
   std::vector<double> y, lead, nbr, tau, msg, est, sel, par;
   std::map<unsigned, std::pair<std::vector<double>*, int>> reals;  // vr -> (array, offset)
@@ -357,7 +359,16 @@ struct Instance {
       const auto& row = exported.at("graph.row" + std::to_string(s));
       if (int(row.size()) != n_net) throw std::runtime_error("follower.txt: graph.row" + std::to_string(s));
       graph_rows.insert(graph_rows.end(), row.begin(), row.end());
+      graph_cols.emplace_back();
+      for (int j = 0; j < n_net; ++j)
+        if (row[j] != 0.0) graph_cols.back().push_back(j);
     }
+    for (int j = 0; j < n_net; ++j)
+      for (const auto& c : graph_cols)
+        if (std::find(c.begin(), c.end(), j) != c.end()) {
+          heard.push_back(j);
+          break;
+        }
     const int nb = int(neighbors.size()), S = 4;  // message signals: q, qd, qdd_hat, noise_level
     y.assign(p, 0.0); lead.assign(3 * m, 0.0); nbr.assign(size_t(nb) * S * m, 0.0); tau.assign(m, 0.0);
     msg.assign(S * m, 0.0); est.assign(2 * m, 0.0); sel.assign(size_t(nb) * m, 1.0);
@@ -493,11 +504,13 @@ struct Instance {
     for (size_t r = 0; r < neighbors.size(); ++r) put(neighbors[r] - 1, &nbr[r * 4 * m]);
     Engine& e = *eng;
     const double t = now();
-    const double* Arow = &graph_rows[size_t(phase(t)) * n_net];
-    if (k % e.sel_every == 0) e.reselect(0, ib_nl.data(), m);
+    const int ph = phase(t);
+    const double* Arow = &graph_rows[size_t(ph) * n_net];
+    if (k % e.sel_every == 0) e.reselect(0, ib_nl.data(), m, heard.data(), int(heard.size()));
     const double* sq = e.self_meas ? e.y.data() : e.mean.data();
     const double* sqd = e.self_meas ? e.y.data() + m : e.mean.data() + m;
-    e.law(0, Arow, ib_q.data(), ib_qd.data(), ib_qdd.data(), sq, sqd, e.b_lead[0], lead.data(), acc.data());
+    e.law(0, Arow, graph_cols[ph].data(), int(graph_cols[ph].size()), ib_q.data(), ib_qd.data(), ib_qdd.data(), sq,
+          sqd, e.b_lead[0], lead.data(), acc.data());
     e.torque(0, sq, sqd, acc.data());
     const bool ok = e.predict_agent(0, t);
     report_events();

@@ -11,6 +11,7 @@
 #include <nanobind/stl/vector.h>
 
 #include <chrono>
+#include <stdexcept>
 #include <cstdio>
 #include <tuple>
 
@@ -76,8 +77,10 @@ NB_MODULE(_native, mod) {
              const Engine::Record rec{rq.data(), rqd.data(), rqh.data(), rqdh.data(), rtau.data(), rnl.data(),
                                       rsel.data()};
              nb::gil_scoped_release release;
+             if (adj.ndim() != 3 || adj.shape(1) != size_t(e.n) || adj.shape(2) != size_t(e.n))
+               throw std::invalid_argument("adj must have the shape (phases, n, n)");
              auto r = e.run(k1, last, dec, zs.data(), w.size() > 0 ? w.data() : nullptr, lead.data(),
-                            gphase.data(), adj.data(), t_all.data(), rec);
+                            gphase.data(), adj.data(), int(adj.shape(0)), t_all.data(), rec);
              return std::make_tuple(r.first, r.second);
            })
       .def("state", [](Engine& e, Arr q, Arr v, Arr tau) {

@@ -241,6 +241,11 @@ class Engine {
   std::vector<double> b_lead;          // (n,) leader links
 
   int n_net = 0;                       // agents in the network (the inbox rows)
+  // the topology's sparsity (index_topology): per phase s and agent i the agents it hears,
+  // cols[s][i]; per agent, those it hears in any phase, cols_any[i]; per phase and agent j,
+  // the agents that hear it, rows[s][j]
+  std::vector<std::vector<std::vector<int>>> cols, rows;
+  std::vector<std::vector<int>> cols_any;
 
   // ---- evolving state
   std::vector<double> q, v, mean, cov, qdd_hat, qdd_var, R, V, omega, tau, y;
@@ -603,10 +608,12 @@ class Engine {
   }
 
   // ------------------------------------------------------------ step 3a: selection, eqs. (16)-(17)
-  // the weights local agent i gives every agent j from their noise levels nl[j * stride + kk]
-  void reselect(int i, const double* nl, int stride) {
-    for (int j = 0; j < n_net; ++j)
-      for (int kk = 0; kk < m; ++kk) {
+  // The weights local agent i gives the agents cols[0 .. ncols) (those it listens to in some phase
+  // of the topology) from their noise levels nl[j * stride + kk].  The others' weights are never
+  // used: their links are zero in every phase.
+  void reselect(int i, const double* nl, int stride, const int* cols, int ncols) {
+    for (int c = 0; c < ncols; ++c)
+      for (int kk = 0, j = cols[c]; kk < m; ++kk) {
         double om = 1.0;
         if (sel_kind == 1) {
           const double x = nl[j * stride + kk];
@@ -619,16 +626,20 @@ class Engine {
   // ------------------------------------------------------------ step 3b: the law, eqs. (18)-(21) (kernels.ntsm_law)
   // Local agent i's commanded acceleration D^-1 u from the inbox of every agent's message
   // (msg_q, msg_qd, nb_qdd (n_net, m)), its adjacency row Arow (n_net), its own signals sq, sqd,
-  // its leader link b and the leader's q0, qd0, qdd0 (lead, 3m).
-  void law(int i, const double* Arow, const double* msg_q, const double* msg_qd, const double* nb_qdd,
-           const double* sq, const double* sqd, double b, const double* lead, double* acc_i) const {
+  // its leader link b and the leader's q0, qd0, qdd0 (lead, 3m).  The sums run over the nonzero
+  // entries cols[0 .. ncols) of Arow only, in index order: a zero link adds exactly zero, so this
+  // is the dense sum of kernels.ntsm_law, without the O(n) scan per agent.
+  void law(int i, const double* Arow, const int* cols, int ncols, const double* msg_q, const double* msg_qd,
+           const double* nb_qdd, const double* sq, const double* sqd, double b, const double* lead,
+           double* acc_i) const {
     const double *q0 = lead, *qd0 = lead + m, *qdd0 = lead + 2 * m;
     double Dk[64], ek[64], edk[64], ffk[64], nbk[64];
     bool dead[64];
     const double* om = &omega[size_t(i) * n_net * m];
     for (int kk = 0; kk < m; ++kk) {
       double dsum = 0.0, e = 0.0, ed = 0.0, ff = 0.0;
-      for (int j = 0; j < n_net; ++j) {
+      for (int c = 0; c < ncols; ++c) {
+        const int j = cols[c];
         const double wij = Arow[j] * om[j * m + kk];
         dsum += wij;
         e -= wij * msg_q[j * m + kk];
@@ -636,7 +647,8 @@ class Engine {
         ff += wij * nb_qdd[j * m + kk];
       }
       if (dsum <= 0.0 && b <= 0.0 && fallback_all) {
-        for (int j = 0; j < n_net; ++j) {
+        for (int c = 0; c < ncols; ++c) {
+          const int j = cols[c];
           const double wij = Arow[j];
           dsum += wij;
           e -= wij * msg_q[j * m + kk];
@@ -669,6 +681,27 @@ class Engine {
     }
   }
 
+  // the index of the nonzero links of adj (S, n, n)
+  void index_topology(const double* adj, int S) {
+    cols.assign(S, std::vector<std::vector<int>>(n));
+    rows.assign(S, std::vector<std::vector<int>>(n));
+    cols_any.assign(n, {});
+    for (int s = 0; s < S; ++s)
+      for (int i = 0; i < n; ++i)
+        for (int j = 0; j < n; ++j)
+          if (adj[(size_t(s) * n + i) * n + j] != 0.0) {
+            cols[s][i].push_back(j);
+            rows[s][j].push_back(i);
+          }
+    for (int i = 0; i < n; ++i)
+      for (int j = 0; j < n; ++j)
+        for (int s = 0; s < S; ++s)
+          if (adj[(size_t(s) * n + i) * n + j] != 0.0) {
+            cols_any[i].push_back(j);
+            break;
+          }
+  }
+
   // ------------------------------------------------------------ step 3c: tau = RNEA(q, qd, D^-1 u) (NTSM.torque)
   void torque(int a, const double* sq, const double* sqd, const double* acc_a) {
     pinocchio::Data& d = data();
@@ -685,7 +718,9 @@ class Engine {
   // Returns (status, steps done); status 0 ok, else an event kind (see Event) in events.back().
   struct Record { double *q, *qd, *q_hat, *qd_hat, *tau, *noise_level, *selection; };
   std::pair<int, long> run(long k1, bool last, int dec, const double* Z, const double* w, const double* lead,
-                           const int64_t* gphase, const double* adj, const double* t_all, const Record& rec) {
+                           const int64_t* gphase, const double* adj, int n_phases, const double* t_all,
+                           const Record& rec) {
+    index_topology(adj, n_phases);
     std::vector<double> msg_q(n * m), msg_qd(n * m), self_q(n * m), self_qd(n * m), acc(n * m);
     std::vector<double> posterior(n * L);
     const long start_k = k;
@@ -706,13 +741,14 @@ class Engine {
           self_qd[a * m + kk] = self_meas ? y[a * p + m + kk] : mean[a * L + m + kk];
         }
       // 3: selection (held for sel_every steps), control law, torque (FollowerController.act)
-      const double* A = adj + size_t(gphase[k]) * n * n;
+      const int ph = int(gphase[k]);
+      const double* A = adj + size_t(ph) * n * n;
       if (k % sel_every == 0)
-        for (int i = 0; i < n; ++i) reselect(i, R.data(), p);
+        for (int i = 0; i < n; ++i) reselect(i, R.data(), p, cols_any[i].data(), int(cols_any[i].size()));
       const double* ld = lead + size_t(k) * 3 * m;
       for (int i = 0; i < n; ++i)
-        law(i, A + size_t(i) * n, msg_q.data(), msg_qd.data(), qdd_hat.data(), &self_q[i * m], &self_qd[i * m],
-            b_lead[i], ld, &acc[i * m]);
+        law(i, A + size_t(i) * n, cols[ph][i].data(), int(cols[ph][i].size()), msg_q.data(), msg_qd.data(),
+            qdd_hat.data(), &self_q[i * m], &self_qd[i * m], b_lead[i], ld, &acc[i * m]);
       // Per agent, in one parallel region: tau = RNEA(q, qd, D^-1 u) (NTSM.torque), the filter prediction
       // to t + h (eqs. 8-9) and the plant over [t, t + h]; q, qd are recorded before the plants move.
       const bool record = k % dec == 0;
@@ -743,11 +779,12 @@ class Engine {
           }
         // diag Omega_j as received: sum_i A_ij Omega_ij / sum_i A_ij (1 where nobody listens)
         for (int j = 0; j < n; ++j) {
+          const std::vector<int>& hear = rows[ph][j];  // the nonzero A_ij, in index order
           double deg = 0.0;
-          for (int i = 0; i < n; ++i) deg += A[i * n + j];
+          for (int i : hear) deg += A[i * n + j];
           for (int kk = 0; kk < m; ++kk) {
             double s = 0.0;
-            for (int i = 0; i < n; ++i) s += A[i * n + j] * omega[(i * n + j) * m + kk];
+            for (int i : hear) s += A[i * n + j] * omega[(i * n + j) * m + kk];
             rec.selection[off + j * m + kk] = deg > 0 ? s / std::max(deg, 1e-300) : 1.0;
           }
         }
