@@ -171,17 +171,14 @@ def _callbacks(logger):
     def log(component, instance, status, category, message):
         logger(labels[status], message.decode("utf-8", "replace"))
 
+    # No fmpy.logging.addLoggerProxy here: that proxy keeps one process-wide logger, so a second
+    # group's logger would receive the first one's messages, and a closed group's would dangle
+    # (a crash at the next message of any FMU).  Both noisesel FMUs pass their messages
+    # pre-formatted, with no variadic arguments.
     cb = fmi2CallbackFunctions()
     cb.logger = fmi2CallbackLoggerTYPE(log)
     cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
     cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-    try:
-        from fmpy.logging import addLoggerProxy
-        from ctypes import byref
-
-        addLoggerProxy(byref(cb))
-    except Exception:  # pragma: no cover - formatting proxy is optional
-        pass
     return cb
 
 

@@ -45,8 +45,9 @@ __all__ = ["library", "bundled_libraries", "unsupported", "export_native", "SETT
 #: the "format" line of resources/follower.txt that the library reads (kSettingsFormat in follower_fmu.cpp)
 SETTINGS_FORMAT = 1
 LIBRARY_NAME = "libnoisesel_follower.so"
-#: directories whose libraries every Linux importer has (never bundled)
-_SYSTEM_DIRS = ("/lib/", "/lib64/", "/usr/lib/", "/usr/lib64/", "/usr/local/lib/")
+#: the libraries every glibc Linux importer has (never bundled): the C and C++ runtimes
+_SYSTEM_LIBS = ("libc.so", "libm.so", "libdl.so", "librt.so", "libpthread.so", "libstdc++.so", "libgcc_s.so",
+                "ld-linux")
 
 
 def library() -> Path:
@@ -82,10 +83,10 @@ def _dynamic(path: Path) -> tuple[list[str], list[str]]:
 def bundled_libraries(lib: Path) -> list[Path]:
     """The non-system shared libraries ``lib`` loads, which the FMU must carry.
 
-    The loader's own rule for these libraries: each ``DT_NEEDED`` name is looked up in the
-    ``RUNPATH`` of the library that needs it (``$ORIGIN`` expanded).  What is found there (the
-    pin wheel's Pinocchio and boost) is bundled, and its own needs followed; anything else is
-    left to the system (libstdc++, libc, libm).
+    Every needed library but the C and C++ runtimes (:data:`_SYSTEM_LIBS`) is bundled, found
+    as the loader finds it: in the ``RUNPATH`` of the library that needs it (``$ORIGIN``
+    expanded), and its own needs are followed.  A library that is needed but not found there
+    is an export error, never an FMU that fails to load elsewhere.
     """
     found: dict[str, Path] = {}
     todo = [lib]
@@ -95,12 +96,14 @@ def bundled_libraries(lib: Path) -> list[Path]:
         dirs = [Path(d.replace("$ORIGIN", str(cur.parent)).replace("${ORIGIN}", str(cur.parent)))
                 for d in runpath if d]
         for name in needed:
-            if name in found:
+            if name in found or name.startswith(_SYSTEM_LIBS):
                 continue
             hit = next((d / name for d in dirs if (d / name).is_file()), None)
-            if hit is not None and not str(hit.resolve()).startswith(_SYSTEM_DIRS):
-                found[name] = hit
-                todo.append(hit)
+            if hit is None:
+                raise ConfigError(Problem("--backend", f"{cur.name} needs {name}, which is not in its RUNPATH "
+                                          f"({', '.join(map(str, dirs)) or 'none'}); reinstall noisesel"))
+            found[name] = hit
+            todo.append(hit)
     return [found[k] for k in sorted(found)]
 
 
@@ -151,17 +154,17 @@ def _variables(cfg, agent: int, m: int, p: int, neighbors: list[int]) -> list[_V
             out += [_Var(S.neighbor(j, sig.name, k), "input", f"neighbour {j}'s transmitted {sig.description}, "
                          f"joint {k + 1}", sig.unit, "nbr", (r * len(S.MESSAGE) + s) * m + k, 0.0)
                     for k in range(m)]
-    out += [_Var(S.tau(k), "output", f"follower {agent}'s joint torque, joint {k + 1}", "N.m", "tau", k)
+    out += [_Var(S.tau(k), "output", f"follower {agent}'s joint torque, joint {k + 1}", "N.m", "tau", k, 0.0)
             for k in range(m)]
     for s, sig in enumerate(S.MESSAGE):
         out += [_Var(S.message(sig.name, k), "output", f"transmitted {sig.description}, joint {k + 1}", sig.unit,
-                     "msg", s * m + k) for k in range(m)]
+                     "msg", s * m + k, 0.0) for k in range(m)]
     for s, sig in enumerate(S.ESTIMATE):
         out += [_Var(S.estimate(sig.name, k), "output", f"{sig.description}, joint {k + 1}", sig.unit, "est",
-                     s * m + k) for k in range(m)]
+                     s * m + k, 0.0) for k in range(m)]
     for r, j in enumerate(neighbors):
         out += [_Var(S.selection(j, k), "output", f"selection weight of neighbour {j} (eq. 16), joint {k + 1}", "1",
-                     "sel", r * m + k) for k in range(m)]
+                     "sel", r * m + k, 1.0) for k in range(m)]
     # tunable parameters: every component's declared fields, then the leader link
     for section in GROUPS:
         comp = getattr(cfg, section)
@@ -249,7 +252,7 @@ def _settings(cfg, robot, agent: int, variables: list[_Var], neighbors: list[int
         if v.causality == "parameter":
             lines.append(f"param {vr} {int(v.integer)} {_num(v.start)} {v.name}")
         else:
-            lines.append(f"var {vr} {v.group} {v.offset}")
+            lines.append(f"var {vr} {v.group} {v.offset} {v.name}")
     return "\n".join(lines) + "\n"
 
 
@@ -286,7 +289,9 @@ def _model_description(cfg, ident: str, guid: str, agent: int, variables: list[_
         if v.causality == "parameter":
             attrib.update(variability="fixed", initial="exact")
         elif v.causality == "output":
-            attrib.update(variability="discrete", initial="calculated")
+            # before the first communication point the outputs are their start values (0, Ω = 1):
+            # the engine starts at exitInitializationMode, with the first measurement
+            attrib.update(variability="discrete", initial="exact")
         else:
             attrib.update(variability="discrete")
         sv = ET.SubElement(mv, "ScalarVariable", attrib)
@@ -301,14 +306,12 @@ def _model_description(cfg, ident: str, guid: str, agent: int, variables: list[_
     y_in = [index[v.name] for v in variables if v.causality == "input" and S.is_measurement(v.name)]
     all_in = [index[v.name] for v in variables if v.causality == "input"]
     ms = ET.SubElement(root, "ModelStructure")
-    outputs, initial = ET.SubElement(ms, "Outputs"), ET.SubElement(ms, "InitialUnknowns")
+    outputs = ET.SubElement(ms, "Outputs")   # no InitialUnknowns: every output has initial="exact"
     for v in variables:
         if v.causality != "output":
             continue
         deps = y_in if S.after_update(v.name) else all_in
         ET.SubElement(outputs, "Unknown", {"index": str(index[v.name]), "dependencies": " ".join(map(str, deps)),
-                                           "dependenciesKind": " ".join(["dependent"] * len(deps))})
-        ET.SubElement(initial, "Unknown", {"index": str(index[v.name]), "dependencies": " ".join(map(str, deps)),
                                            "dependenciesKind": " ".join(["dependent"] * len(deps))})
     ET.indent(root)
     return ET.tostring(root, encoding="utf-8", xml_declaration=True)

@@ -49,7 +49,10 @@ def test_model_description_has_units_structure_and_parameters(fmus):
     assert by_name["controller.kappa"].causality == "parameter" and float(by_name["controller.kappa"].start) == 8.0
     assert all(v.description for v in md.modelVariables)
     outputs = [v for v in md.modelVariables if v.causality == "output"]
-    assert len(md.outputs) == len(outputs) == len(md.initialUnknowns)
+    assert len(md.outputs) == len(outputs)
+    # outputs are calculated at initialization (pythonfmu), or start at their exact start values (native)
+    calculated = [v for v in outputs if v.initial in (None, "calculated")]
+    assert len(md.initialUnknowns) == len(calculated)
     # messages depend on the measurement only; the torque on every input
     dep = {u.variable.name: {d.name for d in u.dependencies} for u in md.outputs}
     assert dep["message.q[1]"] == {f"y[{k}]" for k in range(1, 7)}

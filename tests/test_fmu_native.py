@@ -164,6 +164,8 @@ def test_nan_input_is_fmi2error_and_the_instance_refuses_until_reset(fmus, what)
     ("selection.period", 0.0015, "multiple"),
     ("selection.xi[2]", 1.2, "[0, 1)"),
     ("estimator.window", 0, "positive integer"),
+    ("estimator.window", 10**9, "at most 1e6"),
+    ("selection.period", 1e12, "multiple"),
 ])
 def test_invalid_parameter_is_fmi2error_at_exit_initialization(fmus, name, value, says):
     logs = []
@@ -320,6 +322,111 @@ def test_corrupted_truncated_and_foreign_states_are_errors_not_crashes(fmus):
     finally:
         g.close()
         other.close()
+
+
+# the serialized format of docs/fmu.md, written out here to craft buffers
+def _fnv(data: bytes) -> int:
+    h = 1469598103934665603
+    for byte in data:
+        h = ((h ^ byte) * 1099511628211) % (1 << 64)
+    return h
+
+
+def _parse(blob: bytes):
+    import struct
+
+    pos = 12
+    (glen,) = struct.unpack_from("<I", blob, pos)
+    guid = blob[pos + 4: pos + 4 + glen].decode()
+    pos += 4 + glen
+    (nf,) = struct.unpack_from("<I", blob, pos)
+    pos += 4
+    fields = []
+    for _ in range(nf):
+        (ln,) = struct.unpack_from("<I", blob, pos)
+        name = blob[pos + 4: pos + 4 + ln].decode()
+        pos += 4 + ln
+        (cnt,) = struct.unpack_from("<Q", blob, pos)
+        pos += 8
+        fields.append([name, list(struct.unpack_from(f"<{cnt}d", blob, pos))])
+        pos += 8 * cnt
+    return guid, fields
+
+
+def _pack(guid: str, fields, version: int = 1, counts=None) -> bytes:
+    import struct
+
+    out = b"nselFMUs" + struct.pack("<I", version) + struct.pack("<I", len(guid)) + guid.encode()
+    out += struct.pack("<I", len(fields))
+    for i, (name, values) in enumerate(fields):
+        cnt = len(values) if counts is None or i not in counts else counts[i]
+        out += struct.pack("<I", len(name)) + name.encode() + struct.pack("<Q", cnt)
+        out += struct.pack(f"<{len(values)}d", *values)
+    out += struct.pack("<Q", _fnv(out))
+    return out + struct.pack("<Q", len(out) + 8)
+
+
+def test_crafted_states_with_valid_checksums_are_errors_not_crashes(fmus):
+    """Buffers that pass the checksum but lie: a count past the end, a field of the wrong size,
+    a window position out of range, a non-finite value.  Each is fmi2Error with a log line."""
+    logs = []
+    g = _group(fmus[2], 2, "crafted", logger=lambda s, msg: logs.append((s, msg)))
+    try:
+        _drive(g, 120)
+        good = g.fmu.serializeFMUstate(g.fmu.getFMUstate())
+        guid, fields = _parse(good)
+        assert _pack(guid, fields) == good          # the format is what docs/fmu.md says
+        names = [f[0] for f in fields]
+        head = names.index("engine.iwR.head")
+        cov = names.index("engine.cov")
+
+        def changed(i, value):
+            out = [[n, list(v)] for n, v in fields]
+            out[i][1] = value
+            return out
+
+        cases = {
+            "count past the end": _pack(guid, fields, counts={cov: 10**12}),
+            "wrong size": _pack(guid, changed(cov, fields[cov][1][:-1])),
+            "window position": _pack(guid, changed(head, [1e5])),
+            "negative position": _pack(guid, changed(head, [-3.0])),
+            "not finite": _pack(guid, changed(cov, [float("nan")] * len(fields[cov][1]))),
+            "a field missing": _pack(guid, fields[:-1]),
+        }
+        for label, blob in cases.items():
+            with pytest.raises(FMICallException):
+                st = g.fmu.deSerializeFMUstate(blob)
+                g.fmu.setFMUstate(st)
+            g.fmu.reset()
+            _drive(g, 2)
+        assert any("window position" in msg for _, msg in logs), logs
+        assert any("not finite" in msg for _, msg in logs), logs
+    finally:
+        g.close()
+
+
+def test_time_and_step_are_checked_and_multiples_of_h_hold_the_inputs(fmus):
+    a, b = _group(fmus[2], 2, "one"), _group(fmus[2], 2, "two")
+    try:
+        for g in (a, b):
+            _drive(g, 5)
+            g.observe(np.array([[0.1, 0.0, -0.3, 0.0, 0.0, 0.0]]), 0.005)
+            g.message()
+            g.torque()
+        for t, h in ((float("nan"), 1e-3), (0.005, float("nan")), (0.005, 1.5e-3), (0.004, 1e-3)):
+            with pytest.raises(FMICallException):
+                a.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+            a.fmu.reset()
+            _drive(a, 5)
+            a.observe(np.array([[0.1, 0.0, -0.3, 0.0, 0.0, 0.0]]), 0.005)
+        # one step of 3h equals three steps of h with the same inputs
+        a.fmu.doStep(currentCommunicationPoint=0.005, communicationStepSize=3e-3)
+        for k in range(3):
+            b.fmu.doStep(currentCommunicationPoint=0.005 + k * 1e-3, communicationStepSize=1e-3)
+        assert np.array_equal(a.torque(), b.torque()) and np.array_equal(a.estimate(), b.estimate())
+    finally:
+        a.close()
+        b.close()
 
 
 # ---------------------------------------------------------------- instances and threads

@@ -42,13 +42,13 @@ constexpr int kSettingsFormat = 1;     // follower.txt's "format" line
 
 // ------------------------------------------------------------------ follower.txt
 // One entry per line: a key and its numbers ("key v1 v2 ..."), or
-//   var <vr> <group> <offset>               an input or output
+//   var <vr> <group> <offset> <name>        an input or output
 //   param <vr> <integer> <start> <name>     a tunable parameter
 // '#' starts a comment line.
 struct Settings {
   std::map<std::string, std::vector<double>> values;
   std::string guid;
-  struct Var { unsigned vr; std::string group; int offset; };
+  struct Var { unsigned vr; std::string group; int offset; std::string name; };
   struct Param { unsigned vr; bool integer; double start; std::string name; };
   std::vector<Var> vars;
   std::vector<Param> params;
@@ -88,7 +88,7 @@ Settings read_settings(const std::string& path) {
       ls >> s.guid;
     } else if (key == "var") {
       Settings::Var v;
-      if (!(ls >> v.vr >> v.group >> v.offset)) throw std::runtime_error(where + ": a malformed var line");
+      if (!(ls >> v.vr >> v.group >> v.offset >> v.name)) throw std::runtime_error(where + ": a malformed var line");
       s.vars.push_back(v);
     } else if (key == "param") {
       Settings::Param p;
@@ -159,7 +159,7 @@ std::string apply_parameter(Settings& s, const std::string& name, int k, double 
     if (!(finite() && v >= 0)) return "must be non-negative";
     both("prior_shape", v);
   } else if (name == "estimator.window") {
-    if (!(v >= 1 && v == std::floor(v) && v < 1e9)) return "must be a positive integer";
+    if (!(v >= 1 && v == std::floor(v) && v <= 1e6)) return "must be a positive integer, at most 1e6";
     both("window", v);
   } else if (name == "estimator.forgetting") {
     if (!(finite() && v > 0 && v < 1)) return "must lie in (0, 1)";
@@ -176,8 +176,8 @@ std::string apply_parameter(Settings& s, const std::string& name, int k, double 
   } else if (name == "selection.period") {
     const double h = s.num("h"), ratio = v / h;
     if (!(finite() && v > 0) || std::fabs(ratio - std::round(ratio)) > 1e-9 * std::max(1.0, ratio) ||
-        std::round(ratio) < 1)
-      return "must be a whole multiple of the sensor period";
+        std::round(ratio) < 1 || ratio > 1e9)
+      return "must be a whole multiple of the sensor period (at most 1e9 of them)";
     set("sel.every", std::round(ratio));
   } else if (name == "controller.alpha") {
     double a = 0.0;
@@ -290,8 +290,8 @@ struct Snapshot {
   static std::vector<double> as_doubles(long x) { return {double(x)}; }
   static std::vector<double> as_doubles(int x) { return {double(x)}; }
   static void from_doubles(const std::vector<double>& v, std::vector<double>& x) { x = v; }
-  static void from_doubles(const std::vector<double>& v, long& x) { x = long(v.at(0)); }
-  static void from_doubles(const std::vector<double>& v, int& x) { x = int(v.at(0)); }
+  static void from_doubles(const std::vector<double>& v, long& x) { x = long(std::clamp(v.at(0), -9e15, 9e15)); }
+  static void from_doubles(const std::vector<double>& v, int& x) { x = int(std::clamp(v.at(0), -2e9, 2e9)); }
 };
 
 enum class Mode { Instantiated, Initialization, Stepping, Terminated, Failed };
@@ -327,11 +327,18 @@ struct Instance {
   // work arrays of act
   std::vector<double> ib_q, ib_qd, ib_qdd, ib_nl, acc;
 
+  // The message is passed as the format itself, with every '%' doubled and no variadic
+  // arguments: correct for loggers that format (as the standard says) and for those that do not.
   void log(fmi2Status st, const std::string& msg_) const {
-    if (cb.logger && (logging || st != fmi2OK))
-      cb.logger(cb.componentEnvironment, name.c_str(), st,
-                st == fmi2OK ? "logAll" : st == fmi2Warning ? "logStatusWarning" : "logStatusError", "%s",
-                msg_.c_str());
+    if (!cb.logger || !(logging || st != fmi2OK)) return;
+    std::string fmt;
+    fmt.reserve(msg_.size());
+    for (char ch : msg_) {
+      fmt += ch;
+      if (ch == '%') fmt += '%';
+    }
+    cb.logger(cb.componentEnvironment, name.c_str(), st,
+              st == fmi2OK ? "logAll" : st == fmi2Warning ? "logStatusWarning" : "logStatusError", fmt.c_str());
   }
   fmi2Status fail(const std::string& why) {  // refuse to step until reset
     failure = why;
@@ -394,6 +401,8 @@ struct Instance {
   std::string vr_name(unsigned vr) const {
     for (const auto& pr : exported.params)
       if (pr.vr == vr) return pr.name;
+    for (const auto& v : exported.vars)
+      if (v.vr == vr) return v.name;
     return "value reference " + std::to_string(vr);
   }
 
@@ -569,6 +578,9 @@ struct Instance {
     };
     const auto* pars = field("parameters");
     if (!pars || pars->size() != par.size()) return error("the state's parameters do not fit this FMU");
+    for (const auto& pr : st.fields)
+      for (double x : pr.second)
+        if (!std::isfinite(x)) return error("the state is corrupted: field " + pr.first + " is not finite");
     // the parameters first: they decide the shapes (the window length) of everything else
     std::vector<double> keep = par;
     par = *pars;
@@ -583,8 +595,25 @@ struct Instance {
       Snapshot::from_doubles(*v, x);
     });
     if (!bad.empty()) return fail("the state does not fit this FMU: field " + bad);
+    const std::string why = invariant_problem();
+    if (!why.empty()) return fail("the state is corrupted: " + why);
     mode = Mode::Stepping;
     return fmi2OK;
+  }
+
+  // what a restored state must satisfy before the engine may index with it ("" when it does)
+  std::string invariant_problem() const {
+    auto whole = [](double x, double lo, double hi) { return x == std::floor(x) && x >= lo && x <= hi; };
+    if (!whole(double(k), 0, 9e15)) return "the step count";
+    for (const noisesel::IW* iw : {&eng->iwR, &eng->iwV}) {
+      if (iw->n == 0) continue;
+      if (!(iw->head >= 0 && iw->head < iw->N && iw->filled >= 0 && iw->filled <= iw->N))
+        return "the inverse-Wishart window position";
+      for (double x : iw->shape)
+        if (!(x >= 0)) return "the inverse-Wishart shape";
+    }
+    if (!whole(double(eng->k), 0, 9e15)) return "the engine's step count";
+    return "";
   }
 
   fmi2Status error(const std::string& why) {  // an error that leaves the instance as it was
@@ -597,6 +626,16 @@ struct Instance {
 void put_bytes(std::vector<char>& out, const void* p, size_t n) {
   const char* c = static_cast<const char*>(p);
   out.insert(out.end(), c, c + n);
+}
+
+// FNV-1a over the payload: a corrupted buffer is refused before any value is read
+uint64_t checksum(const char* p, size_t n) {
+  uint64_t h = 1469598103934665603ull;
+  for (size_t i = 0; i < n; ++i) {
+    h ^= uint8_t(p[i]);
+    h *= 1099511628211ull;
+  }
+  return h;
 }
 
 std::vector<char> serialize(const SavedState& st) {
@@ -617,36 +656,42 @@ std::vector<char> serialize(const SavedState& st) {
     put_bytes(out, &cnt, sizeof cnt);
     put_bytes(out, f.second.data(), cnt * sizeof(double));
   }
-  const uint64_t total = out.size() + sizeof(uint64_t);  // a length trailer catches truncation
+  // trailer: the payload's checksum, then the total length (catches truncation and padding)
+  const uint64_t sum = checksum(out.data(), out.size());
+  put_bytes(out, &sum, sizeof sum);
+  const uint64_t total = out.size() + sizeof(uint64_t);
   put_bytes(out, &total, sizeof total);
   return out;
 }
 
-// "" and the state, or why the buffer is not a state of this format (never reads out of bounds)
+// "" and the state, or why the buffer is not a state of this format.  Every read is checked
+// against the end of the payload (before the trailer); nothing is allocated from an unchecked count.
 std::string deserialize(const char* buf, size_t size, SavedState& st) {
-  size_t pos = 0;
+  constexpr size_t kHead = sizeof kMagic + sizeof(uint32_t), kTrail = 2 * sizeof(uint64_t);
+  if (size < kHead + kTrail || std::memcmp(buf, kMagic, sizeof kMagic) != 0)
+    return "the buffer is not a serialized noisesel FMU state";
+  uint32_t version = 0;
+  std::memcpy(&version, buf + sizeof kMagic, sizeof version);
+  if (version != kStateVersion)
+    return "the serialized state has version " + std::to_string(version) + "; this FMU reads version " +
+           std::to_string(kStateVersion);
+  uint64_t total = 0, sum = 0;
+  std::memcpy(&total, buf + size - sizeof total, sizeof total);
+  if (total != size) return "the serialized state is truncated or padded (" + std::to_string(size) + " bytes, " +
+                            "its trailer says " + std::to_string(total) + ")";
+  const size_t end = size - kTrail;
+  std::memcpy(&sum, buf + end, sizeof sum);
+  if (sum != checksum(buf, end)) return "the serialized state is corrupted (checksum mismatch)";
+  size_t pos = kHead;
   auto take = [&](void* dst, size_t n) {
-    if (n > size - pos) return false;
+    if (pos > end || n > end - pos) return false;
     std::memcpy(dst, buf + pos, n);
     pos += n;
     return true;
   };
-  char magic[8];
-  if (size < sizeof magic + 4 + 8 || !take(magic, sizeof magic) || std::memcmp(magic, kMagic, sizeof magic) != 0)
-    return "the buffer is not a serialized noisesel FMU state";
-  uint32_t version = 0;
-  take(&version, sizeof version);
-  if (version != kStateVersion)
-    return "the serialized state has version " + std::to_string(version) + "; this FMU reads version " +
-           std::to_string(kStateVersion);
-  uint64_t total = 0;
-  std::memcpy(&total, buf + size - sizeof total, sizeof total);
-  if (total != size) return "the serialized state is truncated or padded (" + std::to_string(size) + " bytes, " +
-                            "its trailer says " + std::to_string(total) + ")";
-  const size_t end = size - sizeof total;
   auto take_str = [&](std::string& s) {
     uint32_t n = 0;
-    if (!take(&n, sizeof n) || n > end - pos || n > 4096) return false;
+    if (!take(&n, sizeof n) || n > 4096 || n > end - pos) return false;
     s.assign(buf + pos, n);
     pos += n;
     return true;
@@ -659,8 +704,9 @@ std::string deserialize(const char* buf, size_t size, SavedState& st) {
     uint64_t cnt = 0;
     if (!take_str(name) || !take(&cnt, sizeof cnt) || cnt > (end - pos) / sizeof(double))
       return "the serialized state is corrupted (field " + std::to_string(i + 1) + ")";
-    std::vector<double> v(cnt);
-    take(v.data(), cnt * sizeof(double));
+    std::vector<double> v(static_cast<size_t>(cnt));
+    if (!take(v.data(), size_t(cnt) * sizeof(double)))
+      return "the serialized state is corrupted (field " + name + ")";
     st.fields.emplace_back(std::move(name), std::move(v));
   }
   if (pos != end) return "the serialized state is corrupted (trailing bytes)";
@@ -687,6 +733,25 @@ std::string path_from_uri(const char* uri) {
 
 Instance* as_instance(fmi2Component c) { return static_cast<Instance*>(c); }
 
+// No C++ exception crosses the C API: whatever escapes an entry point (a bad allocation, an
+// out-of-range access in a corrupted state) fails the instance with a log line, fmi2Error.
+fmi2Status guard_failure(fmi2Component c, const char* where) {
+  std::string why = "an unexpected error";
+  try {
+    throw;
+  } catch (const std::exception& ex) {
+    why = ex.what();
+  } catch (...) {
+  }
+  if (c) {
+    try {
+      as_instance(c)->fail(std::string(where) + " failed: " + why);
+    } catch (...) {
+    }
+  }
+  return fmi2Error;
+}
+
 fmi2Status unsupported(fmi2Component c, const char* what) {
   if (c) as_instance(c)->log(fmi2Error, std::string(what) + " is not supported by this co-simulation FMU");
   return fmi2Error;
@@ -708,329 +773,511 @@ FMI2_Export int noisesel_fmu_tunable(const char* name) {
 }
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t, const fmi2String[]) {
-  if (!c) return fmi2Error;
-  as_instance(c)->logging = on != fmi2False;
-  return fmi2OK;
+  try {
+    if (!c) return fmi2Error;
+    as_instance(c)->logging = on != fmi2False;
+    return fmi2OK;
+  } catch (...) {
+    return guard_failure(c, "fmi2SetDebugLogging");
+  }
 }
 
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                               fmi2String fmuResourceLocation, const fmi2CallbackFunctions* functions,
                               fmi2Boolean, fmi2Boolean loggingOn) {
-  auto inst = std::make_unique<Instance>();
-  inst->name = instanceName ? instanceName : "";
-  if (functions) inst->cb = *functions;
-  inst->logging = loggingOn != fmi2False;
-  if (fmuType != fmi2CoSimulation) {
-    inst->log(fmi2Error, "this FMU supports co-simulation only");
-    return nullptr;
-  }
   try {
-    inst->load(path_from_uri(fmuResourceLocation));
-  } catch (const std::exception& ex) {
-    inst->log(fmi2Error, std::string("cannot load the FMU's resources: ") + ex.what());
+    auto inst = std::make_unique<Instance>();
+    inst->name = instanceName ? instanceName : "";
+    if (functions) inst->cb = *functions;
+    inst->logging = loggingOn != fmi2False;
+    if (fmuType != fmi2CoSimulation) {
+      inst->log(fmi2Error, "this FMU supports co-simulation only");
+      return nullptr;
+    }
+    try {
+      inst->load(path_from_uri(fmuResourceLocation));
+    } catch (const std::exception& ex) {
+      inst->log(fmi2Error, std::string("cannot load the FMU's resources: ") + ex.what());
+      return nullptr;
+    }
+    if (fmuGUID && inst->exported.guid != fmuGUID) {
+      inst->log(fmi2Error, "GUID mismatch: the model description says " + std::string(fmuGUID) +
+                               ", the resources were exported as " + inst->exported.guid);
+      return nullptr;
+    }
+    return inst.release();
+  } catch (...) {
     return nullptr;
   }
-  if (fmuGUID && inst->exported.guid != fmuGUID) {
-    inst->log(fmi2Error, "GUID mismatch: the model description says " + std::string(fmuGUID) +
-                             ", the resources were exported as " + inst->exported.guid);
-    return nullptr;
-  }
-  return inst.release();
 }
 
-void fmi2FreeInstance(fmi2Component c) { delete as_instance(c); }
+void fmi2FreeInstance(fmi2Component c) {
+  try { delete as_instance(c);
+  } catch (...) {
+    return;
+  }
+}
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean, fmi2Real, fmi2Real startTime, fmi2Boolean, fmi2Real) {
-  if (!c) return fmi2Error;
-  Instance* s = as_instance(c);
-  if (s->mode != Mode::Instantiated) return s->error("fmi2SetupExperiment is allowed only after fmi2Instantiate");
-  s->t0 = startTime;
-  return fmi2OK;
+  try {
+    if (!c) return fmi2Error;
+    Instance* s = as_instance(c);
+    if (s->mode != Mode::Instantiated) return s->error("fmi2SetupExperiment is allowed only after fmi2Instantiate");
+    if (!std::isfinite(startTime)) return s->error("fmi2SetupExperiment: the start time is not finite");
+    s->t0 = startTime;
+    return fmi2OK;
+  } catch (...) {
+    return guard_failure(c, "fmi2SetupExperiment");
+  }
 }
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
-  if (!c) return fmi2Error;
-  Instance* s = as_instance(c);
-  if (s->mode != Mode::Instantiated) return s->error("fmi2EnterInitializationMode is allowed only once, after "
-                                                     "fmi2Instantiate or fmi2Reset");
-  s->mode = Mode::Initialization;
-  return fmi2OK;
+  try {
+    if (!c) return fmi2Error;
+    Instance* s = as_instance(c);
+    if (s->mode != Mode::Instantiated) return s->error("fmi2EnterInitializationMode is allowed only once, after "
+                                                       "fmi2Instantiate or fmi2Reset");
+    s->mode = Mode::Initialization;
+    return fmi2OK;
+  } catch (...) {
+    return guard_failure(c, "fmi2EnterInitializationMode");
+  }
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
-  if (!c) return fmi2Error;
-  Instance* s = as_instance(c);
-  if (s->mode != Mode::Initialization) return s->error("fmi2ExitInitializationMode outside initialization mode");
-  return s->configure();
+  try {
+    if (!c) return fmi2Error;
+    Instance* s = as_instance(c);
+    if (s->mode != Mode::Initialization) return s->error("fmi2ExitInitializationMode outside initialization mode");
+    return s->configure();
+  } catch (...) {
+    return guard_failure(c, "fmi2ExitInitializationMode");
+  }
 }
 
 fmi2Status fmi2Terminate(fmi2Component c) {
-  if (!c) return fmi2Error;
-  as_instance(c)->mode = Mode::Terminated;
-  return fmi2OK;
+  try {
+    if (!c) return fmi2Error;
+    as_instance(c)->mode = Mode::Terminated;
+    return fmi2OK;
+  } catch (...) {
+    return guard_failure(c, "fmi2Terminate");
+  }
 }
 
 fmi2Status fmi2Reset(fmi2Component c) {
-  if (!c) return fmi2Error;
-  Instance* s = as_instance(c);
-  s->mode = Mode::Instantiated;
-  s->failure.clear();
-  s->eng.reset();
-  s->k = 0;
-  s->t0 = 0.0;
-  s->observed = s->acted = s->obs_taken = s->act_taken = false;
-  s->before_observe.parts.clear();
-  s->before_act.parts.clear();
-  for (size_t i = 0; i < s->exported.params.size(); ++i) s->par[i] = s->exported.params[i].start;
-  for (auto* a : {&s->y, &s->lead, &s->nbr, &s->tau, &s->msg, &s->est}) std::fill(a->begin(), a->end(), 0.0);
-  std::fill(s->sel.begin(), s->sel.end(), 1.0);
-  return fmi2OK;
+  try {
+    if (!c) return fmi2Error;
+    Instance* s = as_instance(c);
+    s->mode = Mode::Instantiated;
+    s->failure.clear();
+    s->eng.reset();
+    s->k = 0;
+    s->t0 = 0.0;
+    s->observed = s->acted = s->obs_taken = s->act_taken = false;
+    s->before_observe.parts.clear();
+    s->before_act.parts.clear();
+    for (size_t i = 0; i < s->exported.params.size(); ++i) s->par[i] = s->exported.params[i].start;
+    for (auto* a : {&s->y, &s->lead, &s->nbr, &s->tau, &s->msg, &s->est}) std::fill(a->begin(), a->end(), 0.0);
+    std::fill(s->sel.begin(), s->sel.end(), 1.0);
+    return fmi2OK;
+  } catch (...) {
+    return guard_failure(c, "fmi2Reset");
+  }
 }
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
-  if (!c) return fmi2Error;
-  Instance* s = as_instance(c);
-  if (nvr && (!vr || !value)) return s->error("fmi2GetReal: null arrays");
-  bool need_obs = false, need_act = false;
-  for (size_t i = 0; i < nvr; ++i) {
-    auto it = s->reals.find(vr[i]);
-    if (it == s->reals.end()) continue;
-    const auto* arr = it->second.first;
-    need_obs |= arr == &s->msg || arr == &s->est;
-    need_act |= arr == &s->tau || arr == &s->sel;
-  }
-  if (s->mode == Mode::Failed && (need_obs || need_act))
-    return s->error("the instance failed (" + s->failure + "); call fmi2Reset");
-  if (s->mode == Mode::Stepping) {
-    if (need_act && !s->acted && !s->act()) return fmi2Error;
-    if (need_obs && !s->observed && !s->observe()) return fmi2Error;
-  }
-  for (size_t i = 0; i < nvr; ++i) {
-    auto it = s->reals.find(vr[i]);
-    if (it != s->reals.end()) {
-      value[i] = (*it->second.first)[it->second.second];
-      continue;
+  try {
+    if (!c) return fmi2Error;
+    Instance* s = as_instance(c);
+    if (nvr && (!vr || !value)) return s->error("fmi2GetReal: null arrays");
+    bool need_obs = false, need_act = false;
+    for (size_t i = 0; i < nvr; ++i) {
+      auto it = s->reals.find(vr[i]);
+      if (it == s->reals.end()) continue;
+      const auto* arr = it->second.first;
+      need_obs |= arr == &s->msg || arr == &s->est;
+      need_act |= arr == &s->tau || arr == &s->sel;
     }
-    auto pt = s->param_of.find(vr[i]);
-    if (pt == s->param_of.end() || s->exported.params[pt->second].integer)
-      return s->error("fmi2GetReal: no Real variable has value reference " + std::to_string(vr[i]));
-    value[i] = s->par[pt->second];
+    if (s->mode == Mode::Failed && (need_obs || need_act))
+      return s->error("the instance failed (" + s->failure + "); call fmi2Reset");
+    if (s->mode == Mode::Stepping) {
+      if (need_act && !s->acted && !s->act()) return fmi2Error;
+      if (need_obs && !s->observed && !s->observe()) return fmi2Error;
+    }
+    for (size_t i = 0; i < nvr; ++i) {
+      auto it = s->reals.find(vr[i]);
+      if (it != s->reals.end()) {
+        value[i] = (*it->second.first)[it->second.second];
+        continue;
+      }
+      auto pt = s->param_of.find(vr[i]);
+      if (pt == s->param_of.end() || s->exported.params[pt->second].integer)
+        return s->error("fmi2GetReal: no Real variable has value reference " + std::to_string(vr[i]));
+      value[i] = s->par[pt->second];
+    }
+    return fmi2OK;
+  } catch (...) {
+    return guard_failure(c, "fmi2GetReal");
   }
-  return fmi2OK;
 }
 
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
-  if (!c) return fmi2Error;
-  Instance* s = as_instance(c);
-  if (nvr && (!vr || !value)) return s->error("fmi2SetReal: null arrays");
-  if (s->mode == Mode::Failed) return s->error("the instance failed (" + s->failure + "); call fmi2Reset");
-  for (size_t i = 0; i < nvr; ++i) {
-    auto it = s->reals.find(vr[i]);
-    if (it != s->reals.end()) {
-      auto* arr = it->second.first;
-      if (arr != &s->y && arr != &s->lead && arr != &s->nbr)
-        return s->error("fmi2SetReal: " + s->vr_name(vr[i]) + " is an output");
-      if (!std::isfinite(value[i])) {
-        const int off = it->second.second;
-        const std::string nm = arr == &s->y ? "y[" + std::to_string(off + 1) + "]"
-                               : arr == &s->lead ? s->lead_name(off) : s->nbr_name(off);
-        return s->fail("input " + nm + " = " + std::to_string(value[i]) + " is not finite");
+  try {
+    if (!c) return fmi2Error;
+    Instance* s = as_instance(c);
+    if (nvr && (!vr || !value)) return s->error("fmi2SetReal: null arrays");
+    if (s->mode == Mode::Failed) return s->error("the instance failed (" + s->failure + "); call fmi2Reset");
+    for (size_t i = 0; i < nvr; ++i) {
+      auto it = s->reals.find(vr[i]);
+      if (it != s->reals.end()) {
+        auto* arr = it->second.first;
+        if (arr != &s->y && arr != &s->lead && arr != &s->nbr)
+          return s->error("fmi2SetReal: " + s->vr_name(vr[i]) + " is an output");
+        if (!std::isfinite(value[i])) {
+          const int off = it->second.second;
+          const std::string nm = arr == &s->y ? "y[" + std::to_string(off + 1) + "]"
+                                 : arr == &s->lead ? s->lead_name(off) : s->nbr_name(off);
+          return s->fail("input " + nm + " = " + std::to_string(value[i]) + " is not finite");
+        }
+        (*arr)[it->second.second] = value[i];
+        if (arr == &s->y) s->observed = s->acted = false;  // recomputed from the point's start
+        else s->acted = false;
+        continue;
       }
-      (*arr)[it->second.second] = value[i];
-      if (arr == &s->y) s->observed = s->acted = false;  // recomputed from the point's start
-      else s->acted = false;
-      continue;
+      auto pt = s->param_of.find(vr[i]);
+      if (pt == s->param_of.end() || s->exported.params[pt->second].integer)
+        return s->error("fmi2SetReal: no Real variable has value reference " + std::to_string(vr[i]));
+      if (s->mode != Mode::Instantiated && s->mode != Mode::Initialization)
+        return s->error("parameter " + s->exported.params[pt->second].name + " is fixed after initialization");
+      if (!std::isfinite(value[i]))
+        return s->fail("parameter " + s->exported.params[pt->second].name + " is not finite");
+      s->par[pt->second] = value[i];
     }
-    auto pt = s->param_of.find(vr[i]);
-    if (pt == s->param_of.end() || s->exported.params[pt->second].integer)
-      return s->error("fmi2SetReal: no Real variable has value reference " + std::to_string(vr[i]));
-    if (s->mode != Mode::Instantiated && s->mode != Mode::Initialization)
-      return s->error("parameter " + s->exported.params[pt->second].name + " is fixed after initialization");
-    if (!std::isfinite(value[i]))
-      return s->fail("parameter " + s->exported.params[pt->second].name + " is not finite");
-    s->par[pt->second] = value[i];
+    // observed/acted flags were cleared: the engine is restored from the point's snapshot when recomputed
+    return fmi2OK;
+  } catch (...) {
+    return guard_failure(c, "fmi2SetReal");
   }
-  // observed/acted flags were cleared: the engine is restored from the point's snapshot when recomputed
-  return fmi2OK;
 }
 
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
-  if (!c) return fmi2Error;
-  Instance* s = as_instance(c);
-  for (size_t i = 0; i < nvr; ++i) {
-    auto pt = s->param_of.find(vr[i]);
-    if (pt == s->param_of.end() || !s->exported.params[pt->second].integer)
-      return s->error("fmi2GetInteger: no Integer variable has value reference " + std::to_string(vr[i]));
-    value[i] = fmi2Integer(s->par[pt->second]);
+  try {
+    if (!c) return fmi2Error;
+    Instance* s = as_instance(c);
+    if (nvr && (!vr || !value)) return s->error("fmi2GetInteger: null arrays");
+    for (size_t i = 0; i < nvr; ++i) {
+      auto pt = s->param_of.find(vr[i]);
+      if (pt == s->param_of.end() || !s->exported.params[pt->second].integer)
+        return s->error("fmi2GetInteger: no Integer variable has value reference " + std::to_string(vr[i]));
+      value[i] = fmi2Integer(s->par[pt->second]);
+    }
+    return fmi2OK;
+  } catch (...) {
+    return guard_failure(c, "fmi2GetInteger");
   }
-  return fmi2OK;
 }
 
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]) {
-  if (!c) return fmi2Error;
-  Instance* s = as_instance(c);
-  for (size_t i = 0; i < nvr; ++i) {
-    auto pt = s->param_of.find(vr[i]);
-    if (pt == s->param_of.end() || !s->exported.params[pt->second].integer)
-      return s->error("fmi2SetInteger: no Integer variable has value reference " + std::to_string(vr[i]));
-    if (s->mode != Mode::Instantiated && s->mode != Mode::Initialization)
-      return s->error("parameter " + s->exported.params[pt->second].name + " is fixed after initialization");
-    s->par[pt->second] = double(value[i]);
+  try {
+    if (!c) return fmi2Error;
+    Instance* s = as_instance(c);
+    if (nvr && (!vr || !value)) return s->error("fmi2SetInteger: null arrays");
+    for (size_t i = 0; i < nvr; ++i) {
+      auto pt = s->param_of.find(vr[i]);
+      if (pt == s->param_of.end() || !s->exported.params[pt->second].integer)
+        return s->error("fmi2SetInteger: no Integer variable has value reference " + std::to_string(vr[i]));
+      if (s->mode != Mode::Instantiated && s->mode != Mode::Initialization)
+        return s->error("parameter " + s->exported.params[pt->second].name + " is fixed after initialization");
+      s->par[pt->second] = double(value[i]);
+    }
+    return fmi2OK;
+  } catch (...) {
+    return guard_failure(c, "fmi2SetInteger");
   }
-  return fmi2OK;
 }
 
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference[], size_t nvr, fmi2Boolean[]) {
-  return nvr ? unsupported(c, "fmi2GetBoolean (the FMU has no Boolean variables)") : fmi2OK;
+  try {
+    return nvr ? unsupported(c, "fmi2GetBoolean (the FMU has no Boolean variables)") : fmi2OK;
+  } catch (...) {
+    return guard_failure(c, "fmi2GetBoolean");
+  }
 }
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference[], size_t nvr, const fmi2Boolean[]) {
-  return nvr ? unsupported(c, "fmi2SetBoolean (the FMU has no Boolean variables)") : fmi2OK;
+  try {
+    return nvr ? unsupported(c, "fmi2SetBoolean (the FMU has no Boolean variables)") : fmi2OK;
+  } catch (...) {
+    return guard_failure(c, "fmi2SetBoolean");
+  }
 }
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference[], size_t nvr, fmi2String[]) {
-  return nvr ? unsupported(c, "fmi2GetString (the FMU has no String variables)") : fmi2OK;
+  try {
+    return nvr ? unsupported(c, "fmi2GetString (the FMU has no String variables)") : fmi2OK;
+  } catch (...) {
+    return guard_failure(c, "fmi2GetString");
+  }
 }
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference[], size_t nvr, const fmi2String[]) {
-  return nvr ? unsupported(c, "fmi2SetString (the FMU has no String variables)") : fmi2OK;
+  try {
+    return nvr ? unsupported(c, "fmi2SetString (the FMU has no String variables)") : fmi2OK;
+  } catch (...) {
+    return guard_failure(c, "fmi2SetString");
+  }
 }
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* state) {
-  if (!c || !state) return fmi2Error;
-  Instance* s = as_instance(c);
-  if (!s->eng) return s->error("fmi2GetFMUstate is available after fmi2ExitInitializationMode");
-  SavedState* st = *state ? static_cast<SavedState*>(*state) : new SavedState();
-  *st = s->save();
-  *state = st;
-  return fmi2OK;
+  try {
+    if (!c || !state) return fmi2Error;
+    Instance* s = as_instance(c);
+    if (!s->eng) return s->error("fmi2GetFMUstate is available after fmi2ExitInitializationMode");
+    if (s->mode == Mode::Failed) return s->error("the instance failed (" + s->failure + "); there is no state to save");
+    SavedState* st = *state ? static_cast<SavedState*>(*state) : new SavedState();
+    *st = s->save();
+    *state = st;
+    return fmi2OK;
+  } catch (...) {
+    return guard_failure(c, "fmi2GetFMUstate");
+  }
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
-  if (!c) return fmi2Error;
-  Instance* s = as_instance(c);
-  if (!state) return s->error("fmi2SetFMUstate: no state");
-  if (!s->eng && s->mode == Mode::Instantiated) s->mode = Mode::Initialization;
-  return s->restore(*static_cast<SavedState*>(state));
+  try {
+    if (!c) return fmi2Error;
+    Instance* s = as_instance(c);
+    if (!state) return s->error("fmi2SetFMUstate: no state");
+    if (!s->eng && s->mode == Mode::Instantiated) s->mode = Mode::Initialization;
+    return s->restore(*static_cast<SavedState*>(state));
+  } catch (...) {
+    return guard_failure(c, "fmi2SetFMUstate");
+  }
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component, fmi2FMUstate* state) {
-  if (state) {
-    delete static_cast<SavedState*>(*state);
-    *state = nullptr;
+  try {
+    if (state) {
+      delete static_cast<SavedState*>(*state);
+      *state = nullptr;
+    }
+    return fmi2OK;
+  } catch (...) {
+    return guard_failure(nullptr, "fmi2FreeFMUstate");
   }
-  return fmi2OK;
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t* size) {
-  if (!c || !state || !size) return fmi2Error;
-  *size = serialize(*static_cast<SavedState*>(state)).size();
-  return fmi2OK;
+  try {
+    if (!c || !state || !size) return fmi2Error;
+    *size = serialize(*static_cast<SavedState*>(state)).size();
+    return fmi2OK;
+  } catch (...) {
+    return guard_failure(c, "fmi2SerializedFMUstateSize");
+  }
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte buf[], size_t size) {
-  if (!c || !state || !buf) return fmi2Error;
-  const auto bytes = serialize(*static_cast<SavedState*>(state));
-  if (size < bytes.size())
-    return as_instance(c)->error("fmi2SerializeFMUstate: the buffer holds " + std::to_string(size) +
-                                 " bytes, the state needs " + std::to_string(bytes.size()));
-  std::memcpy(buf, bytes.data(), bytes.size());
-  return fmi2OK;
+  try {
+    if (!c || !state || !buf) return fmi2Error;
+    const auto bytes = serialize(*static_cast<SavedState*>(state));
+    if (size < bytes.size())
+      return as_instance(c)->error("fmi2SerializeFMUstate: the buffer holds " + std::to_string(size) +
+                                   " bytes, the state needs " + std::to_string(bytes.size()));
+    std::memcpy(buf, bytes.data(), bytes.size());
+    return fmi2OK;
+  } catch (...) {
+    return guard_failure(c, "fmi2SerializeFMUstate");
+  }
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte buf[], size_t size, fmi2FMUstate* state) {
-  if (!c || !state) return fmi2Error;
-  Instance* s = as_instance(c);
-  if (!buf) return s->error("fmi2DeSerializeFMUstate: no buffer");
-  auto st = std::make_unique<SavedState>();
-  const std::string why = deserialize(buf, size, *st);
-  if (!why.empty()) return s->error(why);
-  if (st->guid != s->exported.guid) return s->error("the serialized state belongs to another FMU (GUID " + st->guid + ")");
-  delete static_cast<SavedState*>(*state);
-  *state = st.release();
-  return fmi2OK;
+  try {
+    if (!c || !state) return fmi2Error;
+    Instance* s = as_instance(c);
+    if (!buf) return s->error("fmi2DeSerializeFMUstate: no buffer");
+    auto st = std::make_unique<SavedState>();
+    const std::string why = deserialize(buf, size, *st);
+    if (!why.empty()) return s->error(why);
+    if (st->guid != s->exported.guid) return s->error("the serialized state belongs to another FMU (GUID " + st->guid + ")");
+    delete static_cast<SavedState*>(*state);
+    *state = st.release();
+    return fmi2OK;
+  } catch (...) {
+    return guard_failure(c, "fmi2DeSerializeFMUstate");
+  }
 }
 
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference[], size_t,
                                         const fmi2ValueReference[], size_t, const fmi2Real[], fmi2Real[]) {
-  return unsupported(c, "fmi2GetDirectionalDerivative");
+  try {
+    return unsupported(c, "fmi2GetDirectionalDerivative");
+  } catch (...) {
+    return guard_failure(c, "fmi2GetDirectionalDerivative");
+  }
 }
 
 // ---- co-simulation
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference[], size_t, const fmi2Integer[],
                                        const fmi2Real[]) {
-  return unsupported(c, "fmi2SetRealInputDerivatives (canInterpolateInputs is false)");
+  try {
+    return unsupported(c, "fmi2SetRealInputDerivatives (canInterpolateInputs is false)");
+  } catch (...) {
+    return guard_failure(c, "fmi2SetRealInputDerivatives");
+  }
 }
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference[], size_t, const fmi2Integer[],
                                         fmi2Real[]) {
-  return unsupported(c, "fmi2GetRealOutputDerivatives (maxOutputDerivativeOrder is 0)");
+  try {
+    return unsupported(c, "fmi2GetRealOutputDerivatives (maxOutputDerivativeOrder is 0)");
+  } catch (...) {
+    return guard_failure(c, "fmi2GetRealOutputDerivatives");
+  }
 }
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                       fmi2Boolean) {
-  if (!c) return fmi2Error;
-  Instance* s = as_instance(c);
-  if (s->mode == Mode::Failed) return s->error("the instance failed (" + s->failure + "); call fmi2Reset");
-  if (s->mode != Mode::Stepping) return s->error("fmi2DoStep before fmi2ExitInitializationMode");
-  if (std::fabs(communicationStepSize - s->h) > 1e-9 * s->h)
-    return s->error("the communication step must be the sensor period h = " + std::to_string(s->h) + " s, got " +
-                    std::to_string(communicationStepSize));
-  if (std::fabs(currentCommunicationPoint - s->now()) > 1e-6 * s->h)
-    return s->error("fmi2DoStep from t = " + std::to_string(currentCommunicationPoint) + " s, but the FMU is at t = " +
-                    std::to_string(s->now()) + " s");
-  if (!s->acted && !s->act()) return fmi2Error;
-  s->k += 1;
-  s->observed = s->acted = s->obs_taken = s->act_taken = false;
-  return fmi2OK;
+  try {
+    if (!c) return fmi2Error;
+    Instance* s = as_instance(c);
+    if (s->mode == Mode::Failed) return s->error("the instance failed (" + s->failure + "); call fmi2Reset");
+    if (s->mode == Mode::Terminated) return s->error("fmi2DoStep after fmi2Terminate");
+    if (s->mode != Mode::Stepping) return s->error("fmi2DoStep before fmi2ExitInitializationMode");
+    // a whole number of sensor periods: the controller samples every h, with the inputs held between
+    const double ratio = communicationStepSize / s->h;
+    const double steps = std::round(ratio);
+    if (!(steps >= 1 && steps <= 1e9 && std::fabs(ratio - steps) <= 1e-9 * steps))
+      return s->error("the communication step must be a whole multiple of the sensor period h = " +
+                      std::to_string(s->h) + " s, got " + std::to_string(communicationStepSize));
+    if (!(std::fabs(currentCommunicationPoint - s->now()) <= 1e-6 * s->h))
+      return s->error("fmi2DoStep from t = " + std::to_string(currentCommunicationPoint) + " s, but the FMU is at t = " +
+                      std::to_string(s->now()) + " s");
+    for (long i = 0; i < long(steps); ++i) {
+      if (!s->acted && !s->act()) return fmi2Error;
+      s->k += 1;
+      s->observed = s->acted = s->obs_taken = s->act_taken = false;
+    }
+    return fmi2OK;
+  } catch (...) {
+    return guard_failure(c, "fmi2DoStep");
+  }
 }
 
-fmi2Status fmi2CancelStep(fmi2Component c) { return unsupported(c, "fmi2CancelStep (doStep is synchronous)"); }
+fmi2Status fmi2CancelStep(fmi2Component c) {
+  try { return unsupported(c, "fmi2CancelStep (doStep is synchronous)");
+  } catch (...) {
+    return guard_failure(c, "fmi2CancelStep");
+  }
+}
 
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind, fmi2Status*) {
-  return unsupported(c, "fmi2GetStatus (doStep is synchronous)");
+  try {
+    return unsupported(c, "fmi2GetStatus (doStep is synchronous)");
+  } catch (...) {
+    return guard_failure(c, "fmi2GetStatus");
+  }
 }
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Real* value) {
-  if (!c || !value) return fmi2Error;
-  if (kind != fmi2LastSuccessfulTime) return unsupported(c, "fmi2GetRealStatus of this kind");
-  *value = as_instance(c)->now();
-  return fmi2OK;
+  try {
+    if (!c || !value) return fmi2Error;
+    if (kind != fmi2LastSuccessfulTime) return unsupported(c, "fmi2GetRealStatus of this kind");
+    *value = as_instance(c)->now();
+    return fmi2OK;
+  } catch (...) {
+    return guard_failure(c, "fmi2GetRealStatus");
+  }
 }
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind, fmi2Integer*) {
-  return unsupported(c, "fmi2GetIntegerStatus");
+  try {
+    return unsupported(c, "fmi2GetIntegerStatus");
+  } catch (...) {
+    return guard_failure(c, "fmi2GetIntegerStatus");
+  }
 }
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Boolean* value) {
-  if (!c || !value) return fmi2Error;
-  if (kind != fmi2Terminated) return unsupported(c, "fmi2GetBooleanStatus of this kind");
-  *value = fmi2False;
-  return fmi2OK;
+  try {
+    if (!c || !value) return fmi2Error;
+    if (kind != fmi2Terminated) return unsupported(c, "fmi2GetBooleanStatus of this kind");
+    *value = fmi2False;
+    return fmi2OK;
+  } catch (...) {
+    return guard_failure(c, "fmi2GetBooleanStatus");
+  }
 }
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind, fmi2String*) {
-  return unsupported(c, "fmi2GetStringStatus");
+  try {
+    return unsupported(c, "fmi2GetStringStatus");
+  } catch (...) {
+    return guard_failure(c, "fmi2GetStringStatus");
+  }
 }
 
 // ---- model exchange: not this FMU's interface, but every symbol is there
-fmi2Status fmi2EnterEventMode(fmi2Component c) { return unsupported(c, "model exchange (fmi2EnterEventMode)"); }
+fmi2Status fmi2EnterEventMode(fmi2Component c) {
+  try { return unsupported(c, "model exchange (fmi2EnterEventMode)");
+  } catch (...) {
+    return guard_failure(c, "fmi2EnterEventMode");
+  }
+}
 fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo*) {
-  return unsupported(c, "model exchange (fmi2NewDiscreteStates)");
+  try {
+    return unsupported(c, "model exchange (fmi2NewDiscreteStates)");
+  } catch (...) {
+    return guard_failure(c, "fmi2NewDiscreteStates");
+  }
 }
 fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
-  return unsupported(c, "model exchange (fmi2EnterContinuousTimeMode)");
+  try {
+    return unsupported(c, "model exchange (fmi2EnterContinuousTimeMode)");
+  } catch (...) {
+    return guard_failure(c, "fmi2EnterContinuousTimeMode");
+  }
 }
 fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean, fmi2Boolean*, fmi2Boolean*) {
-  return unsupported(c, "model exchange (fmi2CompletedIntegratorStep)");
+  try {
+    return unsupported(c, "model exchange (fmi2CompletedIntegratorStep)");
+  } catch (...) {
+    return guard_failure(c, "fmi2CompletedIntegratorStep");
+  }
 }
-fmi2Status fmi2SetTime(fmi2Component c, fmi2Real) { return unsupported(c, "model exchange (fmi2SetTime)"); }
+fmi2Status fmi2SetTime(fmi2Component c, fmi2Real) {
+  try { return unsupported(c, "model exchange (fmi2SetTime)");
+  } catch (...) {
+    return guard_failure(c, "fmi2SetTime");
+  }
+}
 fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real[], size_t) {
-  return unsupported(c, "model exchange (fmi2SetContinuousStates)");
+  try {
+    return unsupported(c, "model exchange (fmi2SetContinuousStates)");
+  } catch (...) {
+    return guard_failure(c, "fmi2SetContinuousStates");
+  }
 }
 fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real[], size_t) {
-  return unsupported(c, "model exchange (fmi2GetDerivatives)");
+  try {
+    return unsupported(c, "model exchange (fmi2GetDerivatives)");
+  } catch (...) {
+    return guard_failure(c, "fmi2GetDerivatives");
+  }
 }
 fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real[], size_t) {
-  return unsupported(c, "model exchange (fmi2GetEventIndicators)");
+  try {
+    return unsupported(c, "model exchange (fmi2GetEventIndicators)");
+  } catch (...) {
+    return guard_failure(c, "fmi2GetEventIndicators");
+  }
 }
 fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real[], size_t) {
-  return unsupported(c, "model exchange (fmi2GetContinuousStates)");
+  try {
+    return unsupported(c, "model exchange (fmi2GetContinuousStates)");
+  } catch (...) {
+    return guard_failure(c, "fmi2GetContinuousStates");
+  }
 }
 fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real[], size_t) {
-  return unsupported(c, "model exchange (fmi2GetNominalsOfContinuousStates)");
+  try {
+    return unsupported(c, "model exchange (fmi2GetNominalsOfContinuousStates)");
+  } catch (...) {
+    return guard_failure(c, "fmi2GetNominalsOfContinuousStates");
+  }
 }
 
 }  // extern "C"
