@@ -64,9 +64,6 @@ class UKFSettings(Section):
     shared_q: bool = param(
         True, description="compute the accelerations of the sigma points that share the mean's q with one "
         "M⁻¹(q) and an RNEA each instead of an ABA each (exact; rounds differently; docs/theory.md)")
-    form: Literal["covariance", "square-root"] = param(
-        "covariance", description="propagate P itself (eq. 9), or its lower factor S (P = S Sᵀ) with Särkkä's "
-        "square-root rate and an orthogonal update, which cannot lose positive definiteness (docs/theory.md)")
 
 
 class ProcessNoise(Section):
@@ -216,7 +213,7 @@ class _InverseWishartBase(Component):
         """
         ukf = CDUKF(dynamics, m, kappa=self.ukf.kappa, mu=self.ukf.mu, varsigma=self.ukf.varsigma,
                     measure=self.ukf.measure, integrator=self.ukf.integrator, substeps=self.ukf.substeps,
-                    robot=robot, form=self.ukf.form)
+                    robot=robot)
         common = dict(p=self.p, prior_shape=self.prior_shape, floor=self.floor, **self._memory())
         noise_R = InverseWishart(prior_scale=self.prior_scale_for(ukf.p, nominal_noise),
                                  bias_correction=self.bias_correction, **common)
@@ -276,8 +273,7 @@ class EstimatorState:
     """Evolving estimator quantities for ``n`` agents.
 
     mean (n, L), cov (n, L, L): filter moments (posterior after ``update``,
-    prior after ``predict``); in the square-root form ``cov`` is the lower
-    factor S of P = S Sᵀ (``CDUKF.covariance`` gives P).  qdd_hat, qdd_var (n, m): predicted acceleration
+    prior after ``predict``).  qdd_hat, qdd_var (n, m): predicted acceleration
     and its variance over the last interval.  R (n, p): R̂ used by the next
     update.  V (n, L): V̂ density used by the next prediction.
 
@@ -344,7 +340,8 @@ class FollowerEstimator:
         mean[:, :p] = y0
         var = np.full((n, L), self.initial_velocity_variance)
         var[:, :p] = R
-        cov = self.ukf.initial(var)
+        cov = np.zeros((n, L, L))
+        cov[:, np.arange(L), np.arange(L)] = var
         nV = self.noise_V.init(n, L) if self.noise_V is not None else None
         V = self.noise_V.estimate(nV) / self.h if nV is not None else np.broadcast_to(self.V0, (n, L)).copy()
         return EstimatorState(t0, mean, cov, np.zeros((n, m)), np.zeros((n, m)), R, V, nR, nV)

@@ -29,8 +29,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["cholesky", "spd_solve", "minv_accelerations", "sigma_inputs", "sigma_points", "factor_product",
-           "sqrt_rate", "sqrt_update", "accel_moments", "linear_update", "ntsm_law"]
+__all__ = ["cholesky", "spd_solve", "minv_accelerations", "sigma_inputs", "accel_moments", "linear_update", "ntsm_law"]
 
 _OPTS = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
 
@@ -116,176 +115,18 @@ def sigma_inputs(mean, cov, c, S, Q, V):
             return a
         if not cholesky(P, S[a]):
             return a
-        _points(mean[a], S[a], c, Q[a], V[a])
-    return -1
-
-
-@njit(**_OPTS)
-def _points(mean, S, c, Q, V):
-    """One agent's sigma points ``mean + c [0, S, −S]``: positions Q and velocities V, (N, m)."""
-    L = mean.shape[0]
-    m = L // 2
-    for k in range(m):
-        Q[0, k] = mean[k]
-        V[0, k] = mean[m + k]
-    for j in range(L):
+        Sa = S[a]
         for k in range(m):
-            dq = c * S[k, j]
-            dv = c * S[m + k, j]
-            Q[1 + j, k] = mean[k] + dq
-            Q[1 + L + j, k] = mean[k] - dq
-            V[1 + j, k] = mean[m + k] + dv
-            V[1 + L + j, k] = mean[m + k] - dv
-
-
-@njit(**_OPTS)
-def sigma_points(mean, S, c, Q, V):
-    """The sigma points of the square-root form, from its factors ``S (n, L, L)`` (nothing to factorise).
-
-    Returns -1, or the first agent whose factor is not finite.
-    """
-    n, L = mean.shape
-    for a in range(n):
-        for i in range(L):
-            for j in range(L):
-                if not np.isfinite(S[a, i, j]):
-                    return a
-        _points(mean[a], S[a], c, Q[a], V[a])
-    return -1
-
-
-@njit(**_OPTS)
-def factor_product(S, P):
-    """``P = S Sᵀ`` for lower-triangular ``S (n, L, L)``, summed in index order (as core.cpp)."""
-    n, L, _ = S.shape
-    for a in range(n):
-        for i in range(L):
-            for j in range(i + 1):
-                s = 0.0
-                for k in range(j + 1):
-                    s += S[a, i, k] * S[a, j, k]
-                P[a, i, j] = s
-                P[a, j, i] = s
-
-
-@njit(**_OPTS)
-def sqrt_rate(S, dP, dS):
-    """Särkkä's square-root rate ``dS/dt = S Φ(S⁻¹ Ṗ S⁻ᵀ)`` (Φ: lower triangle, diagonal halved).
-
-    S (n, L, L) lower-triangular factors, dP (n, L, L) the symmetric mean-centred ``Ṗ`` of eq. (9)
-    (``accel_moments``), dS (n, L, L) written.  ``Ṗ = S Ṁ Sᵀ + S Ṁᵀ Sᵀ`` with ``Ṁ = Φ(…)`` lower
-    triangular keeps S lower triangular.
-    """
-    n, L, _ = S.shape
-    Y = np.empty((L, L))
-    M = np.empty((L, L))
-    for a in range(n):
-        # Y = S⁻¹ Ṗ (forward substitution, column by column)
-        for col in range(L):
-            for i in range(L):
-                s = dP[a, i, col]
-                for k in range(i):
-                    s -= S[a, i, k] * Y[k, col]
-                Y[i, col] = s / S[a, i, i]
-        # M = S⁻¹ Yᵀ = S⁻¹ Ṗ S⁻ᵀ (Ṗ symmetric)
-        for col in range(L):
-            for i in range(L):
-                s = Y[col, i]
-                for k in range(i):
-                    s -= S[a, i, k] * M[k, col]
-                M[i, col] = s / S[a, i, i]
-        # dS = S Φ(M): only M's lower triangle, its diagonal halved
-        for i in range(L):
-            for j in range(i + 1):
-                s = 0.0
-                for k in range(j, i + 1):
-                    phi = 0.5 * M[k, j] if k == j else M[k, j]
-                    s += S[a, i, k] * phi
-                dS[a, i, j] = s
-            for j in range(i + 1, L):
-                dS[a, i, j] = 0.0
-
-
-@njit(**_OPTS)
-def sqrt_update(mean, S, y, R, post_mean, post_S, innovation, correction, hph, dcov):
-    """The update of the square-root form for ``Y = H X + r`` (``H`` = the first p states), by one
-    orthogonal "array" step: the pre-array ``[[√R, H S], [0, S]]`` is brought to lower-triangular
-    form ``[[S_y, 0], [K̄, S⁺]]`` by Householder reflections applied from the right.  Then
-    ``S_y S_yᵀ = H P Hᵀ + R``, ``K̄ = P Hᵀ S_y⁻ᵀ``, ``S⁺ S⁺ᵀ = P⁺`` and ``X⁺ = X⁻ + K̄ S_y⁻¹ ν``: no
-    covariance is formed and nothing is subtracted, so P⁺ stays positive definite.
-
-    The outputs are those of :func:`linear_update`, with ``post_S`` in place of ``post_cov``
-    (diagonal positive).  Returns -1, or the first agent whose ``S_y`` is singular.
-    """
-    n, L = mean.shape
-    p = y.shape[1]
-    r = p + L
-    G = np.empty((r, r))
-    v = np.empty(r)
-    z = np.empty(p)
-    for a in range(n):
-        for i in range(r):
-            for j in range(r):
-                G[i, j] = 0.0
-        for i in range(p):
-            G[i, i] = np.sqrt(R[a, i])
-            s = 0.0
-            for j in range(L):
-                G[i, p + j] = S[a, i, j]
-                s += S[a, i, j] * S[a, i, j]
-            hph[a, i] = s
-        for i in range(L):
-            for j in range(i + 1):
-                G[p + i, p + j] = S[a, i, j]
-        # row i: a reflection of columns i..r-1 that zeroes G[i, i+1:]
-        for i in range(r):
-            nrm = 0.0
-            for j in range(i, r):
-                nrm += G[i, j] * G[i, j]
-            nrm = np.sqrt(nrm)
-            if nrm == 0.0:
-                continue
-            alpha = -nrm if G[i, i] > 0.0 else nrm
-            for j in range(i, r):
-                v[j] = G[i, j]
-            v[i] -= alpha
-            vv = 0.0
-            for j in range(i, r):
-                vv += v[j] * v[j]
-            if vv == 0.0:
-                continue
-            for k in range(i, r):
-                s = 0.0
-                for j in range(i, r):
-                    s += G[k, j] * v[j]
-                f = 2.0 * s / vv
-                for j in range(i, r):
-                    G[k, j] -= f * v[j]
-        for i in range(r):  # a positive diagonal: flip a column (the product is unchanged)
-            if G[i, i] < 0.0:
-                for k in range(i, r):
-                    G[k, i] = -G[k, i]
-        for i in range(p):
-            if not G[i, i] > 0.0:
-                return a
-        for i in range(p):
-            innovation[a, i] = y[a, i] - mean[a, i]
-        for i in range(p):  # S_y z = ν
-            s = innovation[a, i]
-            for k in range(i):
-                s -= G[i, k] * z[k]
-            z[i] = s / G[i, i]
-        for l in range(L):
-            s = 0.0
-            d = 0.0
-            for k in range(p):
-                s += G[p + l, k] * z[k]
-                d += G[p + l, k] * G[p + l, k]
-            correction[a, l] = s
-            post_mean[a, l] = mean[a, l] + s
-            dcov[a, l] = d
-            for j in range(L):
-                post_S[a, l, j] = G[p + l, p + j] if j <= l else 0.0
+            Q[a, 0, k] = mean[a, k]
+            V[a, 0, k] = mean[a, m + k]
+        for j in range(L):
+            for k in range(m):
+                dq = c * Sa[k, j]
+                dv = c * Sa[m + k, j]
+                Q[a, 1 + j, k] = mean[a, k] + dq
+                Q[a, 1 + L + j, k] = mean[a, k] - dq
+                V[a, 1 + j, k] = mean[a, m + k] + dv
+                V[a, 1 + L + j, k] = mean[a, m + k] - dv
     return -1
 
 
