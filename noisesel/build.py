@@ -65,15 +65,20 @@ def check_context(cfg: Config, robot, n: int, graph, noise_ok: bool = True) -> C
                         noise_times=times, noise_R=R, simulation=cfg.simulation)
 
 
+def build_context(cfg: Config, robot, receivers: Optional[Iterable[int]] = None) -> BuildContext:
+    """The :class:`~noisesel.base.BuildContext` of a config, with every agent's first-phase noise of [q, q̇]."""
+    n = len(cfg.graph.leader)
+    R0 = noise_variances(cfg, n, robot.nv)[1][0]
+    nominal = np.concatenate([R0, cfg.noise.velocity_factor * R0], axis=1)  # first phase, [q, q̇]
+    return BuildContext(robot, n, cfg.noise.sensor_period, receivers, nominal_noise=nominal)
+
+
 def build_follower(cfg: Config, robot, receivers: Optional[Iterable[int]] = None):
     """The :class:`~noisesel.follower.FollowerController` of a config for the given receivers (default: all)."""
     from .follower import FollowerController
     from .signals import MESSAGE, message_signals
 
-    n = len(cfg.graph.leader)
-    R0 = noise_variances(cfg, n, robot.nv)[1][0]
-    nominal = np.concatenate([R0, cfg.noise.velocity_factor * R0], axis=1)  # first phase, [q, q̇]
-    ctx = BuildContext(robot, n, cfg.noise.sensor_period, receivers, nominal_noise=nominal)
+    ctx = build_context(cfg, robot, receivers)
     extra = tuple(s.name for s in message_signals(cfg)[len(MESSAGE):])
     return FollowerController(cfg.estimator.build(ctx), cfg.selection.build(ctx), cfg.controller.build(ctx), ctx,
                               transmit=cfg.simulation.transmit, self_signal=cfg.simulation.self_signal,

@@ -108,20 +108,11 @@ def bundled_libraries(lib: Path) -> list[Path]:
 
 
 def unsupported(cfg, robot) -> Optional[str]:
-    """Why a config's controller cannot be a native FMU, or ``None`` when it can."""
-    from .base import BuildContext
-    from .native.engine import available
+    """Why a config's controller cannot be a native FMU, or ``None`` when it can (the native engine's rule)."""
+    from .build import build_context
+    from .native.engine import unsupported_config
 
-    if not available():
-        return "the compiled core is not built"
-    ctx = BuildContext(robot, len(cfg.graph.leader), cfg.noise.sensor_period)
-    for section in ("estimator", "selection", "controller"):
-        comp = getattr(cfg, section)
-        if comp.native_spec(ctx) is None:
-            return f"{section} kind {comp.kind!r} has no native implementation"
-    if len(S.message_signals(cfg)) != len(S.MESSAGE):
-        return "the estimator adds message signals, which the native FMU does not carry"
-    return None
+    return unsupported_config(cfg, build_context(cfg, robot))
 
 
 # ---------------------------------------------------------------- variables
@@ -200,14 +191,11 @@ def _num(x) -> str:
 
 def _settings(cfg, robot, agent: int, variables: list[_Var], neighbors: list[int], guid: str) -> str:
     """The agent's resolved settings as the library reads them (see read_settings in follower_fmu.cpp)."""
-    from .base import BuildContext
-    from .build import build_graph, noise_variances
+    from .build import build_context, build_graph
 
     n, m, i = len(cfg.graph.leader), robot.nv, agent - 1
     h = float(cfg.noise.sensor_period)
-    R0 = noise_variances(cfg, n, m)[1][0]
-    nominal = np.concatenate([R0, cfg.noise.velocity_factor * R0], axis=1)
-    ctx = BuildContext(robot, n, h, receivers=[i], nominal_noise=nominal)
+    ctx = build_context(cfg, robot, receivers=[i])
     est, sel, ctl = (getattr(cfg, s).native_spec(ctx) for s in ("estimator", "selection", "controller"))
     lines = [f"# noisesel {__version__}: follower {agent}'s native FMU settings (docs/fmu.md)"]
 
@@ -335,9 +323,9 @@ def export_native(cfg, agent: int, dest: Path) -> Path:
     ident = f"noisesel_follower{agent}"   # a C identifier, whatever the file is called
     m = robot.nv
     neighbors = neighbors_of(cfg, agent)
-    from .base import BuildContext
+    from .build import build_context
 
-    p = cfg.estimator.native_spec(BuildContext(robot, len(cfg.graph.leader), cfg.noise.sensor_period))["p"]
+    p = cfg.estimator.native_spec(build_context(cfg, robot))["p"]
     variables = _variables(cfg, agent, m, p, neighbors)
     _check_tunables(lib, variables)
     model_text = robot.model.saveToString()

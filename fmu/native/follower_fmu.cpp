@@ -474,7 +474,6 @@ struct Instance {
     }
     report_events();
     const auto& e = *eng;
-    const int L = 2 * m;
     for (int kk = 0; kk < m; ++kk) {
       msg[kk] = e.transmit_meas ? e.y[kk] : e.mean[kk];
       msg[m + kk] = e.transmit_meas ? e.y[m + kk] : e.mean[m + kk];
@@ -483,7 +482,6 @@ struct Instance {
       est[kk] = e.mean[kk];
       est[m + kk] = e.mean[m + kk];
     }
-    (void)L;
     observed = true;
     return true;
   }

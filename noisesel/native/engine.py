@@ -29,7 +29,7 @@ import numpy as np
 
 from ..errors import DivergenceError, NumericalWarning
 
-__all__ = ["available", "unsupported", "run_native", "CHUNK"]
+__all__ = ["available", "unsupported", "unsupported_config", "run_native", "CHUNK"]
 
 #: steps per call into the core (a progress report after each)
 CHUNK = 500
@@ -48,20 +48,27 @@ def available() -> bool:
     return _native is not None
 
 
-def unsupported(sc) -> Optional[str]:
-    """Why the scenario ``sc`` cannot run natively, or ``None`` when it can."""
+def unsupported_config(cfg, ctx) -> Optional[str]:
+    """Why the components of ``cfg`` (built in ``ctx``) have no native twin, or ``None`` when they all do.
+
+    The one rule for both the native engine and the native FMU.
+    """
+    from ..signals import MESSAGE, message_signals
+
     if _native is None:
         return f"the compiled core is not built ({_IMPORT_ERROR})"
-    from ..base import BuildContext
-
-    ctx = BuildContext(sc.robot, sc.n, sc.h, nominal_noise=sc.follower.ctx.nominal_noise)
     for section in ("estimator", "selection", "controller"):
-        comp = getattr(sc.cfg, section)
+        comp = getattr(cfg, section)
         if comp.native_spec(ctx) is None:
             return f"{section} kind {comp.kind!r} has no native implementation"
-    if sc.follower.extra_signals:
+    if len(message_signals(cfg)) != len(MESSAGE):
         return "the estimator adds message signals, which the compiled core does not carry"
     return None
+
+
+def unsupported(sc) -> Optional[str]:
+    """Why the scenario ``sc`` cannot run natively, or ``None`` when it can."""
+    return unsupported_config(sc.cfg, sc.follower.ctx)
 
 
 def _tableau(tab) -> tuple[list[list[float]], list[float]]:
@@ -71,11 +78,10 @@ def _tableau(tab) -> tuple[list[list[float]], list[float]]:
 
 def build_engine(sc, threads: int = 1):
     """A ``_native.Engine`` configured for scenario ``sc`` (its filter, estimators, policy, controller, plants)."""
-    from ..base import BuildContext
     from ..integrators import tableau
 
     cfg, n, m = sc.cfg, sc.n, sc.m
-    ctx = BuildContext(sc.robot, n, sc.h, nominal_noise=sc.follower.ctx.nominal_noise)
+    ctx = sc.follower.ctx
     est, sel, ctl = (getattr(cfg, s).native_spec(ctx) for s in ("estimator", "selection", "controller"))
     eng = _native.Engine(sc.robot.model.saveToString(), n, m, est["p"], threads)
     eng.shared_q = bool(est["shared_q"])
