@@ -117,6 +117,15 @@ class _InverseWishartBase(Component):
         problems = [p for p in (shape_problem("prior_scale", scale, [(), (pdim,)], "the prior scale"),
                                 shape_problem("process_noise.density", self.process_noise.density, [(), (2 * m,)],
                                               "the process-noise density")) if p]
+        L = 2 * m  # the filter's state [q, qd]
+        spread = self.ukf.mu**2 * (L + self.ukf.kappa)  # L + λ of eq. (5)
+        if L + self.ukf.kappa <= 0:
+            problems.append(Problem("ukf.kappa", f"L + ϰ = {L + self.ukf.kappa:g} (L = {L}, the filter's state "
+                                    "size) must be positive"))
+        elif not (L + (spread - L) > 0):  # as the weights compute it, λ = μ²(L + ϰ) − L, in double precision
+            problems.append(Problem("ukf.mu", f"μ²(L + ϰ) = {spread:.3g} (L = {L}, ϰ = {self.ukf.kappa:g}) leaves "
+                                    "no spread for the sigma points in double precision; it must be positive "
+                                    "and not below about 1e-14 L (e.g. μ = 1e-3, ϰ = 0)"))
         sim = ctx.simulation
         if self.ukf.measure == "position" and "measurement" in (sim.transmit, sim.self_signal):
             problems.append(Problem("ukf.measure", "raw velocity measurements do not exist when only positions "

@@ -54,13 +54,14 @@ def guarded(tmp_path, monkeypatch):
     """Working directory tmp_path with the user's notes.txt; the slow work fails the test."""
     from pythonfmu import FmuBuilder
 
-    from noisesel import benchmarks, cosim, estimation_figures, sim, study
+    from noisesel import benchmarks, cosim, estimation_figures, sim, sweep
 
     monkeypatch.chdir(tmp_path)
     (tmp_path / "notes.txt").write_text(NOTES)
     monkeypatch.setattr(sim, "simulate", _fail)
     monkeypatch.setattr(cosim, "cosimulate", _fail)
-    monkeypatch.setattr(study, "sweep", _fail)
+    monkeypatch.setattr(sweep, "run_plan", _fail)
+    monkeypatch.setattr(sweep, "open_client", _fail)
     monkeypatch.setattr(FmuBuilder, "build_FMU", staticmethod(_fail))
     monkeypatch.setattr(estimation_figures, "make_estimation_figures", _fail)
     monkeypatch.setattr(benchmarks, "run_all", _fail)
@@ -155,16 +156,32 @@ CASES = [
     ("sweep {C} --seeds 1-3,2", "seed 2 is listed twice", None),
     ("sweep {C} --seeds 1.5", "--seeds", None),
     ("sweep {C} --seeds 0-99999", "--seeds", None),
-    ("sweep {C} --jobs 0", "--jobs", None),
-    ("sweep {C} --seeds 1 --json notes.txt", "--json", None),
-    ("sweep {C} --seeds 1 --json .", "--json", None),
-    ("sweep {C} --seeds 1 --json out.json", "--json", "old_json_dir"),
-    ("sweep {C} --seeds 1 --json notes.txt/s.json", "--json", None),
+    ("sweep {C} --workers 0", "--workers", None),
+    ("sweep {C} --seeds 1 --out notes.txt", "--out", None),
+    ("sweep {C} --seeds 1 --out notes.txt/s", "--out", None),
+    ("sweep {C} --seeds 1 --out .", "holds no sweep", None),
+    ("sweep {C} --seeds 1 --grid controller.kapa=4,8", "controller.kapa", None),
+    ("sweep {C} --seeds 1 --grid controller.kappa=4,-1", "grid cell controller.kappa=-1", None),
+    ("sweep {C} --seeds 1 --grid controller.kappa", "--grid", None),
+    ("sweep {C} --seeds 1 --grid controller.kappa=", "--grid", None),
+    ("sweep {C} --seeds 1 --grid controller.kappa=4,4", "listed twice", None),
+    ("sweep {C} --seeds 1 --grid simulation.seed=1,2", "--seeds", None),
+    ("sweep {C} --seeds 1 --grid controller.kappa=4 --grid controller.kappa=5", "given twice", None),
+    ("sweep {C} --seeds 1 --grid controller.kappa=4 --set controller.kappa=5", "both", None),
+    ("sweep {C} --seeds 0-9999 --grid controller.kappa=1,2,3,4,5,6", "more than 100000", None),
+    ("sweep {C} --seeds 1 --scheduler somewhere", "--scheduler", None),
+    ("sweep {C} --seeds 1 --scheduler tcp://nohost", "--scheduler", None),
+    ("sweep {C} --seeds 1 --plots some", "--plots", None),
+    ("sweep {C} --seeds 1 --variant nope", "no variant", None),
+    ("sweep {C} --seeds 1 --tls-cert c.pem", "--tls", None),
+    ("sweep {C} --seeds 1 --scheduler tcp://127.0.0.1:1 --workers 2", "--workers", None),
     ("sweep {C} --seeds 1 --set simulation.duration=1e9", "simulation.duration", None),
     ("sweep {C} --seeds 1 --set noise.sensor_period=1e-9", "noise.sensor_period", None),
     ("sweep {C} --seeds 1 --set controller.kappa=-1", "controller.kappa", None),
     # validate
     ("validate {C} --set simulation.seed=-3", "simulation.seed", None),
+    ("validate {C} --set estimator.ukf.mu=1e-9", "estimator.ukf.mu", None),
+    ("validate {C} --set estimator.ukf.kappa=-7", "estimator.ukf.kappa", None),
     ("validate {C} --set simulation.duration=1e9", "simulation.duration", None),
     ("validate {C} --set noise.sensor_period=1e-9", "noise.sensor_period", None),
     ("validate {C} --set =3", "--set", None),
@@ -289,7 +306,7 @@ def test_python_api_refuses_a_seed_below_zero():
     ("3-3", [3]), ("007", [7]),
 ])
 def test_parse_seeds_accepts(text, seeds):
-    from noisesel.study import parse_seeds
+    from noisesel.sweep import parse_seeds
 
     assert parse_seeds(text) == seeds
 
@@ -302,7 +319,7 @@ def test_parse_seeds_accepts(text, seeds):
     ("0-10000000000", "more than"),
 ])
 def test_parse_seeds_refuses(text, match):
-    from noisesel.study import parse_seeds
+    from noisesel.sweep import parse_seeds
 
     with pytest.raises(ConfigError, match="--seeds") as info:
         parse_seeds(text)
