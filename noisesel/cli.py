@@ -710,13 +710,17 @@ def bench(
     repeats: int = typer.Option(5, min=1, help="Timed runs per figure (the median is reported)."),
     quick: bool = typer.Option(False, help="Tiny runs: checks that the harness works, numbers are meaningless."),
     memory: bool = typer.Option(True, "--memory/--no-memory", help="Measure peak memory of 64 agents over 15 s."),
+    only: Optional[str] = typer.Option(None, help="Run only this benchmark: native, aba, paper, components, "
+                                       "scaling, robots, memory, fmu or sweep."),
 ) -> None:
     """Run the performance benchmarks and print their numbers (medians after a warm-up)."""
     from . import benchmarks as b
 
     _check_json_out(json_out)
+    if only is not None and only not in b.NAMES:
+        raise ConfigError(Problem("--only", f"{only!r}: give one of {', '.join(b.NAMES)}"))
     with console.status("benchmarking (a few minutes)..."):
-        res = b.run_all(repeats=repeats, quick=quick, memory=memory)
+        res = b.run_all(repeats=repeats, quick=quick, memory=memory, only=only)
     titles = {
         "native": "engines: real-time factor of the Python engine and of the compiled core, and the core's bound",
         "aba": "ABA: µs per item, batched (abaInParallel) vs a loop of pinocchio.aba",
@@ -725,6 +729,7 @@ def bench(
         "scaling": "closed loop: µs per agent-step (batched vs one group per agent)",
         "robots": "Omni (m = 3) vs UR5 (m = 6), 4 agents on a ring",
         "fmu": "FMUs, native and pythonfmu: µs per communication step of one follower, and co-simulation RTF",
+        "sweep": "sweeps: paper scenario (15 s, one variant) runs per minute, bare loop vs Dask workers",
     }
     for key, title in titles.items():
         if key in res:

@@ -260,38 +260,54 @@ def test_an_unreachable_scheduler_is_a_clear_error(tmp_path):
 
 
 # ---------------------------------------------------------------- a tcp cluster
-@pytest.fixture(scope="module")
-def tcp_cluster(tmp_path_factory):
-    """A scheduler and two workers (no nannies, so a killed worker stays dead) on 127.0.0.1."""
-    d = tmp_path_factory.mktemp("cluster")
-    sched_file = d / "scheduler.json"
-    env = dict(os.environ, OMP_NUM_THREADS="1")
-    procs = [subprocess.Popen([sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1", "--port", "0",
-                               "--no-dashboard", "--scheduler-file", str(sched_file)], env=env,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
-    try:
+class _Cluster:
+    """A ``dask scheduler`` and ``dask worker`` processes (no nannies: a killed worker stays dead) on 127.0.0.1."""
+
+    def __init__(self, folder: Path, *extra: str):
+        self.extra = [str(e) for e in extra]
+        self.procs: list[subprocess.Popen] = []
+        sched_file = folder / "scheduler.json"
+        self._spawn("scheduler", "--host", "127.0.0.1", "--port", "0", "--scheduler-file", str(sched_file))
         deadline = time.monotonic() + 60
         while not sched_file.is_file() and time.monotonic() < deadline:
             time.sleep(0.1)
-        address = json.loads(sched_file.read_text())["address"]
-        for _ in range(2):
-            procs.append(subprocess.Popen([sys.executable, "-m", "dask", "worker", address, "--nthreads", "1",
-                                           "--no-nanny", "--no-dashboard", "--host", "127.0.0.1"], env=env,
-                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        from distributed import Client
+        self.address = json.loads(sched_file.read_text())["address"]
 
-        with Client(address, timeout=30) as c:
-            c.wait_for_workers(2, timeout=60)
-        yield address, procs
-    finally:
-        for p in procs:
+    def _spawn(self, *args: str) -> subprocess.Popen:
+        p = subprocess.Popen([sys.executable, "-m", "dask", *args, "--no-dashboard", *self.extra],
+                             env=dict(os.environ, OMP_NUM_THREADS="1"), stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
+        self.procs.append(p)
+        return p
+
+    def add_worker(self) -> subprocess.Popen:
+        return self._spawn("worker", self.address, "--nthreads", "1", "--no-nanny", "--host", "127.0.0.1")
+
+    def stop(self) -> None:
+        for p in self.procs:
             if p.poll() is None:
                 p.terminate()
-        for p in procs:
+        for p in self.procs:
             try:
                 p.wait(timeout=20)
             except subprocess.TimeoutExpired:
                 p.kill()
+
+
+@pytest.fixture(scope="module")
+def tcp_cluster(tmp_path_factory):
+    """A scheduler and two workers on 127.0.0.1: ``(address, [scheduler, worker, worker])``."""
+    cluster = _Cluster(tmp_path_factory.mktemp("cluster"))
+    try:
+        for _ in range(2):
+            cluster.add_worker()
+        from distributed import Client
+
+        with Client(cluster.address, timeout=30) as c:
+            c.wait_for_workers(2, timeout=60)
+        yield cluster.address, cluster.procs
+    finally:
+        cluster.stop()
 
 
 def _on(address: str, local_sweep, out: Path) -> list:
@@ -334,3 +350,45 @@ def test_a_worker_killed_mid_sweep_loses_nothing(tcp_cluster, local_sweep, tmp_p
     assert len(list((out / "runs").glob("*.json"))) == len(set(r["key"] for r in json.loads(
         (out / "sweep.json").read_text())["runs"]))
     assert _model_columns(out / "runs.csv") == _model_columns(local_sweep[0] / "runs.csv")
+
+
+# ---------------------------------------------------------------- TLS
+def _certificates(d: Path) -> dict[str, Path]:
+    """A CA and one certificate it signed (for the cluster and the client alike), made with openssl."""
+    openssl = shutil.which("openssl")
+    if openssl is None:
+        pytest.skip("openssl is not installed")
+
+    def run(*args):
+        subprocess.run([openssl, *args], cwd=d, check=True, capture_output=True)
+
+    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "2", "-subj", "/CN=test-ca",
+        "-keyout", "ca.key", "-out", "ca.pem")
+    run("req", "-newkey", "rsa:2048", "-nodes", "-subj", "/CN=party", "-keyout", "party.key", "-out", "party.csr")
+    run("x509", "-req", "-in", "party.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial", "-days", "2",
+        "-out", "party.pem")
+    return {"ca": d / "ca.pem", "cert": d / "party.pem", "key": d / "party.key"}
+
+
+@pytest.mark.slow
+def test_a_tls_cluster_takes_the_tls_options(tmp_path):
+    c = _certificates(tmp_path)
+    tls = ["--tls-ca-file", c["ca"], "--tls-cert", c["cert"], "--tls-key", c["key"]]
+    cluster = _Cluster(tmp_path, "--protocol", "tls", *tls)
+    try:
+        address = cluster.address
+        assert address.startswith("tls://")
+        cluster.add_worker()
+        common = ["sweep", PAPER, "--seeds", "1", "--variant", "with-selection", *SHORT]
+        res = _cli(*common, "--scheduler", address, *tls, "--connect-timeout", "60", "--out", tmp_path / "s")
+        assert res.returncode == 0, res.stderr + res.stdout
+        assert [r["status"] for r in _model_columns(tmp_path / "s" / "runs.csv")] == ["ok"]
+        # without the certificates the client does not even try
+        res = _cli(*common, "--scheduler", address, "--out", tmp_path / "t")
+        assert res.returncode == 2 and "needs --tls-ca-file" in res.stderr
+        # plain tcp to a TLS scheduler is refused by it
+        plain = address.replace("tls://", "tcp://")
+        res = _cli(*common, "--scheduler", plain, "--connect-timeout", "2", "--out", tmp_path / "u")
+        assert res.returncode == 2 and "--scheduler" in res.stderr and "Traceback" not in res.stderr
+    finally:
+        cluster.stop()

@@ -96,8 +96,12 @@ def open_client(scheduler: str = "local", workers: Optional[int] = None, tls: TL
     security = check_options(scheduler, workers, tls)
     if scheduler == "local":
         n = workers or os.cpu_count() or 1
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address=None, silence_logs=logging.ERROR, env=dict(PINNED_ENV))
+        import dask
+
+        # no dashboard; the scheduler's plain HTTP endpoints (health, metrics) on a free loopback port
+        with dask.config.set({"distributed.scheduler.dashboard.address": "127.0.0.1:0"}):
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                   dashboard_address=None, silence_logs=logging.ERROR, env=dict(PINNED_ENV))
         client = Client(cluster)
         try:
             yield client

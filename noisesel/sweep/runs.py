@@ -34,6 +34,7 @@ def metrics_of(summary) -> dict[str, float]:
       window (``all``, ``0-6s``, ...), every agent and joint;
     - ``torque_max_a<i>_j<j>`` (N m) and ``effort_exceeded`` (how many agent-joints went past the limit);
     - ``selection_flips`` (every change of a selection weight to or from 0) and ``flips_a<i>``;
+      ``first_drop_a<i>_j<j>``: when agent i's joint j was first dropped (only for those that change);
     - ``delay_a<i>_j<j>_<up|down>_<t>s``: how long ω took to cross ξ after the noise step at t
       (NaN when it never did), and ``missed_detections``.
     """
@@ -54,6 +55,7 @@ def metrics_of(summary) -> dict[str, float]:
     flips = [0] * n
     for c in vs.selection_changes:
         flips[c.agent - 1] += len(c.down) + len(c.up)
+        out[f"first_drop_a{c.agent}_j{c.joint}"] = c.down[0] if c.down else math.nan
     out["selection_flips"] = float(sum(flips))
     for a in range(n):
         out[f"flips_a{a + 1}"] = float(flips[a])

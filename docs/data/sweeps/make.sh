@@ -1,0 +1,20 @@
+#!/bin/sh
+# Regenerates every sweep under docs/data/sweeps/ (32 seeds of configs/paper.toml and one ablation each).
+# Run from the repository's top folder:  sh docs/data/sweeps/make.sh
+# A sweep whose folder already holds its runs (runs/, not committed) is only re-tabulated.
+set -e
+S="noisesel sweep configs/paper.toml --seeds 1-32"
+D=docs/data/sweeps
+$S --out $D/baseline
+$S --out $D/V_fixed --set estimator.process_noise.estimate=false
+$S --out $D/bae_zero --set controller.bae=zero
+$S --out $D/bias_corrected --set estimator.bias_correction=true
+$S --out $D/cumulative --set 'estimator={kind = "inverse-wishart", prior_scale = 0.03, ukf = {integrator = "heun"}, process_noise = {density = 1e-6, estimate = true}}'
+$S --out $D/forgetting --set 'estimator={kind = "inverse-wishart-forgetting", forgetting = 0.99, prior_scale = 0.03, ukf = {integrator = "heun"}, process_noise = {density = 1e-6, estimate = true}}'
+$S --out $D/rk4 --set estimator.ukf.integrator=rk4
+$S --out $D/self_measurement --set simulation.self_signal=measurement
+$S --out $D/sensor2ms --set noise.sensor_period=0.002 --set estimator.window=50
+$S --out $D/transmit_estimate --set simulation.transmit=estimate
+$S --out $D/window200 --set estimator.window=200
+$S --out $D/window50 --set estimator.window=50
+$S --out $D/xi --grid 'selection.xi=[0.05,0.05,0.05],[0.1,0.1,0.1],[0.2,0.2,0.2],[0.4,0.4,0.4],[0.8,0.8,0.8]'
