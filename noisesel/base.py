@@ -251,15 +251,23 @@ class BuildContext:
     nominal_noise : (n, 2m) every agent's measurement-noise variances of ``[q, q̇]``
         in the first noise phase (rad², (rad/s)²), or ``None`` when no scenario is
         known; components derive defaults the config leaves unset from it
+    graph : the scenario's :class:`~noisesel.graph.Graph` (every topology phase and
+        the leader links), or ``None`` when no scenario is known
+    noise_schedule : ``(times (P,), variances (P, n, 2m))``, the true measurement-noise
+        variances of ``[q, q̇]`` in every phase, or ``None``; only oracles (baselines)
+        may look at it
     """
 
-    def __init__(self, robot, n: int, sensor_period: float, receivers=None, nominal_noise=None) -> None:
+    def __init__(self, robot, n: int, sensor_period: float, receivers=None, nominal_noise=None,
+                 graph=None, noise_schedule=None) -> None:
         self.robot = robot
         self.n = int(n)
         self.m = int(robot.nv)
         self.sensor_period = float(sensor_period)
         self.receivers = tuple(range(self.n)) if receivers is None else tuple(int(r) for r in receivers)
         self.nominal_noise = None if nominal_noise is None else np.asarray(nominal_noise, dtype=float)
+        self.graph = graph
+        self.noise_schedule = noise_schedule
 
     @property
     def agents(self) -> tuple[int, ...]:

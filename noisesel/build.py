@@ -66,11 +66,13 @@ def check_context(cfg: Config, robot, n: int, graph, noise_ok: bool = True) -> C
 
 
 def build_context(cfg: Config, robot, receivers: Optional[Iterable[int]] = None) -> BuildContext:
-    """The :class:`~noisesel.base.BuildContext` of a config, with every agent's first-phase noise of [q, q̇]."""
+    """The :class:`~noisesel.base.BuildContext` of a config: every agent's first-phase noise of [q, q̇],
+    the graph and the noise schedule."""
     n = len(cfg.graph.leader)
-    R0 = noise_variances(cfg, n, robot.nv)[1][0]
-    nominal = np.concatenate([R0, cfg.noise.velocity_factor * R0], axis=1)  # first phase, [q, q̇]
-    return BuildContext(robot, n, cfg.noise.sensor_period, receivers, nominal_noise=nominal)
+    times, R = noise_variances(cfg, n, robot.nv)
+    var = np.concatenate([R, cfg.noise.velocity_factor * R], axis=2)   # every phase, [q, q̇]
+    return BuildContext(robot, n, cfg.noise.sensor_period, receivers, nominal_noise=var[0],
+                        graph=build_graph(cfg), noise_schedule=(times, var))
 
 
 def build_follower(cfg: Config, robot, receivers: Optional[Iterable[int]] = None):

@@ -268,12 +268,13 @@ def _simulate_write_report(cfg, config: Path, out_dir: Path, figures: bool, simu
 
     import warnings
 
-    from .errors import NumericalWarning
+    from .errors import NumericalWarning, SelectionWarning
 
     T = cfg.simulation.duration
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", NumericalWarning)
+            warnings.simplefilter("always", SelectionWarning)
             with Progress(TextColumn("[bold]{task.description:>20}"), BarColumn(),
                           TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console) as bar:
                 tasks: dict = {}
@@ -312,7 +313,7 @@ def _simulate_write_report(cfg, config: Path, out_dir: Path, figures: bool, simu
 
 def _print_warnings(caught) -> None:
     """One line per warning (the simulator already grouped its numerical ones), then a count; no source lines."""
-    from .errors import NumericalWarning
+    from .errors import NumericalWarning, SelectionWarning
 
     numerical = [w for w in caught if issubclass(w.category, NumericalWarning)]
     for w in caught:
@@ -336,6 +337,11 @@ def _divergence_advice(cfg, exc) -> str:
         lines.append(f"  first symptom: {first.first()}" + (f" (then {more} more numerical warning(s))" if more else ""))
     else:
         lines.append("  first symptom: the divergence itself (no numerical warning before it)")
+    cut = next((c for c in getattr(exc, "selection_cuts", ()) if c.agents), None)
+    if cut is not None:
+        lines.append(f"  before it, the selection cut follower(s) {list(cut.agents)} of joint {cut.joint} off from "
+                     f"the leader at t = {cut.t:g} s (Assumption 2 on the selected graph); "
+                     "selection.kind = \"connectivity-preserving\" never drops such a link")
     try:
         items = advice(cfg)
     except Exception:  # the advice must never hide the divergence being reported

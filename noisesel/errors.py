@@ -65,6 +65,18 @@ class DivergenceError(RuntimeError):
     events: tuple = ()
 
 
+class SelectionWarning(UserWarning):
+    """The selection left followers of a joint without a path from the leader (Assumption 2 broken).
+
+    ``joint`` is 1-based, ``t`` the first time (s), ``agents`` the followers cut off then and
+    ``count`` how often, over the run, the cut-off set changed to a non-empty one.
+    """
+
+    def __init__(self, message: str, *, joint: int, t: float, agents: tuple[int, ...], count: int = 1) -> None:
+        super().__init__(message)
+        self.joint, self.t, self.agents, self.count = joint, t, tuple(agents), int(count)
+
+
 class NumericalWarning(UserWarning):
     """A numerical fallback was taken (e.g. a covariance was repaired).
 

@@ -224,17 +224,27 @@ class _InverseWishartBase(Component):
                     measure=self.ukf.measure, integrator=self.ukf.integrator, substeps=self.ukf.substeps,
                     robot=robot)
         common = dict(p=self.p, prior_shape=self.prior_shape, floor=self.floor, **self._memory())
-        noise_R = InverseWishart(prior_scale=self.prior_scale_for(ukf.p, nominal_noise),
-                                 bias_correction=self.bias_correction, **common)
+        noise_R = self._noise_R(ukf.p, nominal_noise, common)
         V0 = _channels(self.process_noise.density, ukf.L, "process_noise.density")
         noise_V = None
         if self.process_noise.estimate:
             # prior mode = V0 h, so that V̂ starts at V0
             scale_V = np.maximum(V0 * sensor_period, self.floor) * (self.prior_shape + 1.0 + self.p)
             noise_V = InverseWishart(prior_scale=scale_V, **common)
-        return FollowerEstimator(ukf, noise_R, noise_V, V0, sensor_period,
-                                 initial_velocity_variance=self.ukf.initial_velocity_variance,
-                                 agents=agents)
+        return self._runtime()(ukf, noise_R, noise_V, V0, sensor_period,
+                               initial_velocity_variance=self.ukf.initial_velocity_variance, agents=agents)
+
+    def initial_R(self, p: int, nominal_noise: np.ndarray | None = None) -> np.ndarray:
+        """R̂₀, the mode (15) of the prior: ``(p,)`` or ``(r, p)``."""
+        return np.maximum(self.prior_scale_for(p, nominal_noise) / (self.prior_shape + 1.0 + self.p), self.floor)
+
+    # how R is estimated, and the runtime class: overridden by the baseline estimators (noisesel.baselines)
+    def _noise_R(self, p: int, nominal_noise, common: dict):
+        return InverseWishart(prior_scale=self.prior_scale_for(p, nominal_noise),
+                              bias_correction=self.bias_correction, **common)
+
+    def _runtime(self) -> type:
+        return FollowerEstimator
 
 
 def _channels(v: ScalarOrList, d: int, what: str) -> np.ndarray:

@@ -228,7 +228,11 @@ def _settings(cfg, robot, agent: int, variables: list[_Var], neighbors: list[int
     put("ctl.alpha", ctl["alpha"][0]); put("ctl.beta", ctl["beta"][0]); put("ctl.kappa", ctl["kappa"][0])
     for key in ("bae_mode", "bae_scale", "phi", "fallback_all", "ff_gain"):
         put(f"ctl.{key}", ctl[key])
-    put("sig.transmit_meas", cfg.simulation.transmit == "measurement")
+    from .native.engine import transmitted_measurements
+
+    tq, tqd = transmitted_measurements(cfg.simulation.transmit)
+    put("sig.transmit_q_meas", tq)
+    put("sig.transmit_qd_meas", tqd)
     put("sig.self_meas", cfg.simulation.self_signal == "measurement")
     put("b", cfg.graph.leader[i])
     g = build_graph(cfg)

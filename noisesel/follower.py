@@ -101,14 +101,15 @@ class FollowerController:
     selection : runtime selection policy
     controller : runtime controller
     ctx : the build context (robot, n, sensor period, receivers)
-    transmit : send the filter ``estimate`` of q, q̇, or the raw ``measurement``
+    transmit : send the filter ``estimate`` of q, q̇, the raw ``measurement``, or ``measured-position``
+        (the measured q with the filter's q̇)
     self_signal : which q, q̇ the agent uses for itself in (18)-(21)
     extra_signals : names of the estimator's own message signals; the runtime
         estimator provides each as ``signal(state, name) -> (r, m)``
     """
 
     def __init__(self, estimator, selection, controller, ctx: BuildContext, *,
-                 transmit: Signal = "estimate", self_signal: Signal = "estimate",
+                 transmit: str = "estimate", self_signal: Signal = "estimate",
                  extra_signals: Sequence[str] = ()) -> None:
         self.estimator = estimator
         self.selection = selection
@@ -120,6 +121,9 @@ class FollowerController:
         h = ctx.sensor_period
         period = getattr(selection, "period", None)
         self.selection_every = 1 if period is None else max(1, int(round(period / h)))
+        from .selection import policy_inputs
+
+        self._selection_inputs = policy_inputs(selection)
 
     @property
     def receivers(self) -> tuple[int, ...]:
@@ -145,7 +149,10 @@ class FollowerController:
 
     def message(self, state: FollowerState) -> Message:
         """What the receivers transmit at the current instant (step 2), shape ``(r, m)`` each."""
-        q, qd = self._own(state, self.transmit)
+        if self.transmit == "measured-position":  # the encoder's q, the filter's q̇
+            q, qd = self._own(state, "measurement")[0], self._own(state, "estimate")[1]
+        else:
+            q, qd = self._own(state, self.transmit)
         extra = {name: np.array(self.estimator.signal(state.est, name), dtype=float) for name in self.extra_signals}
         return Message(q, qd, state.est.qdd_hat.copy(), self.estimator.noise_level(state.est).copy(), extra)
 
@@ -165,9 +172,12 @@ class FollowerController:
         the new state (filter propagated to ``t + h``) and ``tau (r, m)`` (N m)
         """
         omega = state.omega
-        if state.k % self.selection_every == 0:
-            omega = np.array(self.selection.weights(inbox.noise_level, adjacency, self.receivers), dtype=float)
         q, qd = self._own(state, self.self_signal)
+        if state.k % self.selection_every == 0:
+            offered = {"t": t, "previous": state.omega, "positions": inbox.q, "own": q}
+            extra = {k: offered[k] for k in self._selection_inputs}
+            omega = np.array(self.selection.weights(inbox.noise_level, adjacency, self.receivers, **extra),
+                             dtype=float)
         q0, qd0, qdd0 = leader
         inp = ControlInputs(q=q, qd=qd, qdd_var=state.est.qdd_var, nbr_q=inbox.q, nbr_qd=inbox.qd,
                             nbr_qdd=inbox.qdd_hat, weights=adjacency[:, :, None] * omega,

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse.csgraph import breadth_first_order, connected_components
 
-__all__ = ["named_topology", "assumption2_problems", "Graph"]
+__all__ = ["named_topology", "assumption2_problems", "unreached", "Graph", "SelectionCut", "CutLog"]
 
 
 def named_topology(name: str, n: int) -> np.ndarray:
@@ -71,6 +71,61 @@ def assumption2_problems(A: np.ndarray, b: np.ndarray) -> list[str]:
         if missing:
             out.append(f"follower(s) {missing} cannot receive the leader's information through the graph")
     return out
+
+
+def unreached(A: np.ndarray, b: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Assumption 2 on the graph a selection leaves: ``(m, n)``, True where follower i's joint k
+    receives no information from the leader.
+
+    On joint k, information flows j -> i when ``A[i, j] * weights[i, j, k] > 0`` and leader -> i when
+    ``b[i] > 0``; a follower is reached when some path leads to it from the leader.
+    """
+    n, m = A.shape[0], weights.shape[2]
+    out = np.zeros((m, n), dtype=bool)
+    live = (A[:, :, None] * weights) > 0                       # (i, j, k): i hears j on joint k
+    for k in range(m):
+        flow = np.zeros((n + 1, n + 1))
+        flow[:n, :n] = live[:, :, k].T
+        flow[n, :n] = b > 0
+        reached = breadth_first_order(flow, n, directed=True, return_predecessors=False)
+        out[k] = True
+        out[k, reached[reached < n]] = False
+    return out
+
+
+@dataclass(frozen=True)
+class SelectionCut:
+    """From ``t`` (s) on, the selection leaves followers ``agents`` (1-based) of ``joint`` (1-based)
+    without a path from the leader; an empty ``agents`` means every follower is reached again."""
+
+    t: float
+    joint: int
+    agents: tuple[int, ...]
+
+
+class CutLog:
+    """The changes of :func:`unreached` over a run, checked whenever the selection or the topology changes."""
+
+    def __init__(self, b: np.ndarray, m: int) -> None:
+        self.b = np.asarray(b, dtype=float)
+        self.events: list[SelectionCut] = []
+        self._last = np.zeros((m, self.b.shape[0]), dtype=bool)
+        self._key: tuple | None = None
+
+    def add(self, t: float, joint: int, agents: tuple[int, ...]) -> None:
+        """Log a change found elsewhere (the compiled core runs the same check)."""
+        self.events.append(SelectionCut(float(t), int(joint), tuple(int(a) for a in agents)))
+
+    def check(self, t: float, phase: int, A: np.ndarray, weights: np.ndarray) -> None:
+        """At time ``t``, topology ``phase`` with adjacency ``A``, the held weights ``(n, n, m)``."""
+        key = (phase, weights.tobytes())
+        if key == self._key:
+            return
+        self._key = key
+        cut = unreached(A, self.b, weights)
+        for k in np.flatnonzero((cut != self._last).any(axis=1)):
+            self.events.append(SelectionCut(float(t), int(k) + 1, tuple(int(i) + 1 for i in np.flatnonzero(cut[k]))))
+        self._last = cut
 
 
 @dataclass(frozen=True)

@@ -209,13 +209,40 @@ def load_config(path: str | Path, *, check: bool = True) -> Config:
         raise ConfigError(Problem(str(p), "is a folder; give a scenario .toml file (e.g. configs/paper.toml)"))
     if not p.is_file():
         raise ConfigError(Problem(str(p), "config file not found"))
+    return parse_config(_with_base(_read_toml(p), p), source=p, check=check)
+
+
+def _read_toml(p: Path) -> dict:
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        return tomllib.loads(p.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(Problem(str(p), f"malformed TOML: {exc}")) from None
     except UnicodeDecodeError as exc:
         raise ConfigError(Problem(str(p), f"not a UTF-8 text file ({exc})")) from None
-    return parse_config(data, source=p, check=check)
+
+
+def _with_base(data: dict, p: Path, seen: tuple = ()) -> dict:
+    """``extends = "../paper.toml"``: the base scenario (itself possibly extending another) with this
+    file's tables merged over it, as ``--set`` would merge them.  The base's relative URDF path is
+    rewritten so that it still points at the same file."""
+    import os
+
+    base = data.pop("extends", None)
+    if base is None:
+        return data
+    if not isinstance(base, str) or not base.strip():
+        raise ConfigError(Problem(f"{p}: extends", "must be the path of a scenario TOML, relative to this file"))
+    bp = (p.parent / base).resolve()
+    if bp == p.resolve() or bp in seen:
+        raise ConfigError(Problem(f"{p}: extends", f"{base!r} leads back to this file (a cycle)"))
+    if not bp.is_file():
+        raise ConfigError(Problem(f"{p}: extends", f"{base!r}: no such file (relative to {p.parent})"))
+    merged = _with_base(_read_toml(bp), bp, seen + (p.resolve(),))
+    urdf = merged.get("robot", {}).get("urdf") if isinstance(merged.get("robot"), dict) else None
+    if isinstance(urdf, str) and not Path(urdf).is_absolute():
+        merged["robot"]["urdf"] = Path(os.path.relpath(bp.parent / urdf, p.parent.resolve())).as_posix()
+    apply_overrides(merged, data, f"{p.name} over {bp.name}")
+    return merged
 
 
 # ---------------------------------------------------------------- overrides
@@ -227,6 +254,9 @@ def apply_overrides(data: dict, overrides: dict, where: str) -> None:
     """
     for key, value in overrides.items():
         parts = key.split(".")
+        if any("[" in part for part in parts):
+            _set_indexed(data, key, value, where)
+            continue
         node = data
         for i, part in enumerate(parts[:-1]):
             if not isinstance(node, dict):
@@ -244,6 +274,35 @@ def apply_overrides(data: dict, overrides: dict, where: str) -> None:
             data[parts[0]] = {"kind": value}
         else:
             node[last] = copy.deepcopy(value)
+
+
+def _set_indexed(data: dict, key: str, value: Any, where: str) -> None:
+    """``noise.schedule[1].R = value``: a key whose parts may index an existing array (0-based)."""
+    import re
+
+    node: Any = data
+    steps: list = []
+    for part in key.split("."):
+        m = re.fullmatch(r"([^\[\]]+)((?:\[\d+\])*)", part)
+        if m is None:
+            raise ConfigError(Problem(f"{where}.{key}", f"{part!r}: write an array index as name[0]"))
+        steps.append(m.group(1))
+        steps += [int(i) for i in re.findall(r"\[(\d+)\]", m.group(2))]
+    for i, step in enumerate(steps):
+        last = i == len(steps) - 1
+        shown = key if last else "".join(f"[{s}]" if isinstance(s, int) else f".{s}" for s in steps[:i + 1])[1:]
+        if isinstance(step, int):
+            if not isinstance(node, list):
+                raise ConfigError(Problem(f"{where}.{key}", f"'{shown}' indexes something that is not an array"))
+            if step >= len(node):
+                raise ConfigError(Problem(f"{where}.{key}", f"index {step} is out of range: the array has "
+                                          f"{len(node)} item(s) (indices start at 0)"))
+        elif not isinstance(node, dict):
+            raise ConfigError(Problem(f"{where}.{key}", f"'{shown}' is inside something that is not a table"))
+        if last:
+            node[step] = copy.deepcopy(value)
+        else:
+            node = node[step] if isinstance(step, int) else node.setdefault(step, {})
 
 
 def with_overrides(config: Config, overrides: dict[str, Any]) -> Config:

@@ -48,7 +48,10 @@ def kind_of(cls: type) -> str:
 
 def _builtins(section: str) -> tuple[type[Component], ...]:
     if section == "estimator":
-        from .estimator import BUILTIN_ESTIMATORS as b
+        from .baselines import BASELINE_ESTIMATORS
+        from .estimator import BUILTIN_ESTIMATORS
+
+        b = BUILTIN_ESTIMATORS + BASELINE_ESTIMATORS
     elif section == "selection":
         from .selection import BUILTIN_SELECTION as b
     elif section == "controller":

@@ -79,6 +79,15 @@ class Detection(_Model):
     delay: Optional[float]
 
 
+class Cut(_Model):
+    """From ``t`` on, the selection left followers ``agents`` of ``joint`` without a path from the leader
+    (Assumption 2 broken on the selected graph); an empty list: all reached again."""
+
+    t: float
+    joint: int
+    agents: list[int]
+
+
 class VariantSummary(_Model):
     selection_kind: str
     engine: str = "python"
@@ -91,6 +100,17 @@ class VariantSummary(_Model):
     noise_step_detection: list[Detection]
     torque_max: list[list[float]]
     effort_exceeded: list[list[bool]]
+    #: every change of the followers the selection cut off from the leader, per joint
+    assumption2: list[Cut] = []
+    #: sign reversals of the torque per second, ``[agent][joint]``, a measure of chattering (from the
+    #: recorded samples: with output.decimation > 1 it counts fewer)
+    torque_reversals_per_s: list[list[float]] = []
+    #: times ω rose above ξ while the true variance was below it (a false detection), over agents and joints
+    false_alarms: int = 0
+    #: how often a joint went from every follower reached to some cut off
+    assumption2_violations: int = 0
+    #: the time (s), summed over joints, during which some follower was cut off
+    cut_off_s: float = 0.0
 
 
 class Summary(_Model):
@@ -176,6 +196,48 @@ def detection_delays(r: SimulationResult, xi) -> list[Detection]:
     return out
 
 
+def _reversals(r: SimulationResult) -> np.ndarray:
+    """Sign changes of τ per second of run, ``(n, m)`` (exact zeros skipped)."""
+    sgn = np.sign(r.tau)
+    flips = np.zeros(r.tau.shape[1:])
+    for a in range(sgn.shape[1]):
+        for j in range(sgn.shape[2]):
+            s = sgn[:, a, j][sgn[:, a, j] != 0]
+            flips[a, j] = np.count_nonzero(s[1:] != s[:-1])
+    span = float(r.t[-1] - r.t[0])
+    return flips / span if span > 0 else flips
+
+
+def _false_alarms(r: SimulationResult, crossings: list[Crossings], xi) -> int:
+    """Up-crossings of ξ by ω at which the agent-joint's true variance was below ξ."""
+    if xi is None:
+        return 0
+    count = 0
+    for c in crossings:
+        for t in c.up:
+            i = min(int(np.searchsorted(r.t, t - 1e-12)), len(r.t) - 1)
+            count += bool(r.R_true[i, c.agent - 1, c.joint - 1] < xi[c.joint - 1])
+    return count
+
+
+def _cut_summary(events, end: float) -> dict:
+    """``assumption2``, ``assumption2_violations`` and ``cut_off_s`` of a run's selection cuts."""
+    cuts = [Cut(t=e.t, joint=e.joint, agents=list(e.agents)) for e in events]
+    violations, cut_time = 0, 0.0
+    for joint in {c.joint for c in cuts}:
+        since = None
+        for c in (c for c in cuts if c.joint == joint):
+            if c.agents and since is None:
+                violations += 1
+                since = c.t
+            elif not c.agents and since is not None:
+                cut_time += c.t - since
+                since = None
+        if since is not None:
+            cut_time += end - since
+    return {"assumption2": cuts, "assumption2_violations": violations, "cut_off_s": round(cut_time, 9)}
+
+
 def summarize(results: Results, *, config_path: Optional[str] = None) -> Summary:
     """The :class:`Summary` of a set of variant results."""
     from . import __version__
@@ -198,13 +260,17 @@ def summarize(results: Results, *, config_path: Optional[str] = None) -> Summary
             te[wname] = _stats(err[mask])
         lim = r.effort_limit if r.effort_limit.size else np.full(m, np.inf)
         tmax = np.abs(r.tau).max(axis=0)
+        crossings = [] if xi_vec is None else threshold_crossings(r.t, r.noise_level, xi_vec)
         variants[name] = VariantSummary(
             selection_kind=r.config.selection.kind, engine=r.engine, engine_note=r.engine_note,
             wall_time_s=r.wall_time, real_time_factor=r.real_time_factor,
             tracking_error=te, selection_changes=threshold_crossings(r.t, r.selection, 0.0, strict_zero=True),
-            noise_level_crossings=[] if xi_vec is None else threshold_crossings(r.t, r.noise_level, xi_vec),
+            noise_level_crossings=crossings,
+            false_alarms=_false_alarms(r, crossings, xi_vec),
+            torque_reversals_per_s=_reversals(r).tolist(),
             noise_step_detection=detection_delays(r, xi_vec),
-            torque_max=tmax.tolist(), effort_exceeded=(tmax > lim).tolist())
+            torque_max=tmax.tolist(), effort_exceeded=(tmax > lim).tolist(),
+            **_cut_summary(r.selection_cuts, float(r.t[-1])))
     return Summary(
         name=cfg.name, config=config_path, created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         noisesel_version=__version__, agents=list(range(1, n + 1)), joints=list(first.joint_names),

@@ -137,8 +137,9 @@ class SimulationSection(Section):
     plant_integrator: Literal["euler", "heun", "rk4"] = param("rk4", description="explicit Runge-Kutta scheme "
                                                               "of the true plants")
     plant_substeps: PositiveInt = param(1, description="integrator steps per sensor period for the plants")
-    transmit: Literal["estimate", "measurement"] = param(
-        "estimate", description="q, q̇ in each message: the filter estimate or the raw measurement")
+    transmit: Literal["estimate", "measurement", "measured-position"] = param(
+        "estimate", description="q, q̇ in each message: the filter 'estimate', the raw 'measurement', or "
+        "'measured-position' (the measured q with the filter's q̇)")
     self_signal: Literal["estimate", "measurement"] = param(
         "estimate", description="q, q̇ an agent uses for itself in the control law")
     variants: dict[str, dict[str, Any]] = param(

@@ -7,16 +7,29 @@ puts on each sender's joint signal:
     weights(noise_level, adjacency, receivers) -> Ω  of shape (r, n, m)
 
 ``noise_level (n, m)`` is every sender's transmitted ω (positions),
-``adjacency (n, n)`` the current A, ``receivers`` the 0-based indices of the
-receiving agents.  The controller multiplies Ω by ``a_ij``, so a policy
-need not zero non-neighbours.  ``period`` (s) says how often the selection is
-refreshed (``None``: at every sensor step); between refreshes the last Ω is
-held.
+``adjacency (r, n)`` the receivers' rows of the current A, ``receivers`` the
+0-based indices of the receiving agents.  The controller multiplies Ω by
+``a_ij``, so a policy need not zero non-neighbours.  ``period`` (s) says how
+often the selection is refreshed (``None``: at every sensor step); between
+refreshes the last Ω is held.
+
+A policy that needs more declares keyword-only parameters of ``weights``, and
+receives exactly those (:data:`OPTIONAL_INPUTS`):
+
+- ``t``: the time (s), e.g. to look up the topology phase in the build
+  context's graph;
+- ``previous``: the weights held until now, ``(r, n, m)`` (ones at the start),
+  for a policy with memory such as hysteresis;
+- ``positions``: every sender's transmitted q, ``(n, m)``;
+- ``own``: the receivers' own q (as they use it in the law), ``(r, m)``.
+
+The weights each receiver computes must follow from what it receives, so that
+a follower exported alone as an FMU selects as it does in the simulator.
 """
 
 from __future__ import annotations
 
-from typing import Literal, Protocol, Sequence, Union
+from typing import Literal, Optional, Protocol, Sequence, Union
 
 import numpy as np
 from pydantic import PositiveFloat, field_validator
@@ -24,8 +37,20 @@ from pydantic import PositiveFloat, field_validator
 from .base import BuildContext, CheckContext, Component, param
 from .errors import Problem
 
-__all__ = ["SelectionPolicy", "NoiseThresholdConfig", "AllNeighborsConfig", "noise_threshold_weights",
-           "BUILTIN_SELECTION"]
+__all__ = ["SelectionPolicy", "OPTIONAL_INPUTS", "policy_inputs", "NoiseThresholdConfig", "AllNeighborsConfig",
+           "ConnectivityPreservingConfig", "OracleSelectionConfig", "InverseVarianceConfig", "HuberConfig",
+           "noise_threshold_weights", "connectivity_preserving_weights", "BUILTIN_SELECTION"]
+
+#: the keyword-only inputs a policy's ``weights`` may declare
+OPTIONAL_INPUTS = ("t", "previous", "positions", "own")
+
+
+def policy_inputs(policy) -> frozenset[str]:
+    """The optional inputs (:data:`OPTIONAL_INPUTS`) that ``policy.weights`` declares."""
+    import inspect
+
+    params = inspect.signature(policy.weights).parameters
+    return frozenset(k for k in OPTIONAL_INPUTS if k in params)
 
 
 class SelectionPolicy(Protocol):
@@ -70,6 +95,19 @@ class _ThresholdPolicy:
         return np.broadcast_to(om, (len(receivers),) + om.shape)
 
 
+class _HysteresisPolicy(_ThresholdPolicy):
+    """Eq. (16), except that a sender's joint once dropped stays dropped until ω < readmit (≤ ξ)."""
+
+    def __init__(self, xi: np.ndarray, period: float, readmit: np.ndarray) -> None:
+        super().__init__(xi, period)
+        self.readmit = np.asarray(readmit, dtype=float)
+
+    def weights(self, noise_level, adjacency, receivers, *, previous):
+        om = np.broadcast_to(noise_threshold_weights(noise_level, self.xi), np.shape(previous))
+        stay_out = (np.asarray(previous) == 0) & (noise_level >= self.readmit)[None]
+        return np.where(stay_out, 0.0, om)
+
+
 class _AllPolicy:
     period = None
 
@@ -77,10 +115,9 @@ class _AllPolicy:
         return np.ones((len(receivers),) + noise_level.shape)
 
 
-class NoiseThresholdConfig(Component):
-    """The paper's policy: drop a neighbour's joint when its noise level exceeds ξ."""
+class _Threshold(Component):
+    """What every policy with a threshold ξ and an update period T_ns shares."""
 
-    kind: Literal["noise-threshold"] = "noise-threshold"
     xi: Union[float, list[float]] = param(0.2, description="ξ, the noise-level threshold per joint, in [0, 1)",
                                           unit="rad2", fmu="joint")
     period: PositiveFloat = param(0.1, description="T_ns, the time between selection updates; a multiple "
@@ -107,12 +144,174 @@ class NoiseThresholdConfig(Component):
     def noise_threshold(self, m: int) -> np.ndarray:
         return np.array(np.broadcast_to(np.asarray(self.xi, dtype=float), (m,)))
 
-    def native_spec(self, ctx: BuildContext) -> dict:
+
+class NoiseThresholdConfig(_Threshold):
+    """The paper's policy: drop a neighbour's joint when its noise level exceeds ξ (optionally with hysteresis)."""
+
+    kind: Literal["noise-threshold"] = "noise-threshold"
+    readmit: Optional[Union[float, list[float]]] = param(
+        None, description="hysteresis: a joint once dropped is readmitted only when its ω falls below this "
+        "level (≤ ξ); unset: readmitted below ξ, as eq. (16)", unit="rad2")
+
+    def check(self, ctx: CheckContext) -> list[Problem]:
+        problems = super().check(ctx)
+        if self.readmit is not None:
+            problems += ctx.per_joint("readmit", self.readmit, "the readmission level")
+            if not problems:
+                r = np.broadcast_to(np.asarray(self.readmit, dtype=float), (ctx.m,))
+                if not np.all(np.isfinite(r)) or np.any(r < 0) or np.any(r > self.noise_threshold(ctx.m)):
+                    problems.append(Problem("readmit", f"must lie in [0, ξ] per joint; got {self.readmit} "
+                                            f"with ξ = {self.xi}"))
+        return problems
+
+    def native_spec(self, ctx: BuildContext) -> Optional[dict]:
+        if self.readmit is not None:
+            return None  # hysteresis runs in the Python engine
         return {"kind": 1, "every": max(1, int(round(self.period / ctx.sensor_period))),
                 "xi": self.noise_threshold(ctx.m)}
 
     def build(self, ctx: BuildContext) -> _ThresholdPolicy:
-        return _ThresholdPolicy(self.noise_threshold(ctx.m), self.period)
+        xi = self.noise_threshold(ctx.m)
+        if self.readmit is None:
+            return _ThresholdPolicy(xi, self.period)
+        return _HysteresisPolicy(xi, self.period, np.broadcast_to(np.asarray(self.readmit, float), (ctx.m,)))
+
+
+def _all_reached(live: np.ndarray, b: np.ndarray) -> bool:
+    """Every follower has a path from the leader in ``live (n, n)`` (i hears j where ``live[i, j]``)."""
+    from .graph import unreached
+
+    return not unreached(live.astype(float), b, np.ones(live.shape + (1,))).any()
+
+
+def connectivity_preserving_weights(noise_level: np.ndarray, xi: np.ndarray, A: np.ndarray,
+                                    b: np.ndarray) -> np.ndarray:
+    """Eq. (16), except that no link is dropped whose loss would cut a follower off from the leader.
+
+    Per joint k, the links from senders that (16) drops (weight 0: ω > ξ) are considered noisiest
+    sender first (ties: the lower index), and each sender's links in the order of their receivers;
+    a link is dropped when every follower is still reached from the leader without it, and is
+    otherwise kept with the weight 1 − ξ_k that (16) gives just below the threshold.
+
+    Returns ``(n, n, m)``: ``[i, j, k]`` the weight receiver i gives sender j's joint k.
+    """
+    n, m = noise_level.shape
+    base = noise_threshold_weights(noise_level, xi)                   # (n, m) per sender
+    W = np.repeat(base[None], n, axis=0)                              # (i, j, k)
+    for k in range(m):
+        live = A > 0
+        dropped = np.flatnonzero(base[:, k] <= 0)
+        for j in dropped[np.argsort(-noise_level[dropped, k], kind="stable")]:
+            for i in np.flatnonzero(A[:, j] > 0):
+                live[i, j] = False
+                if not _all_reached(live, b):
+                    live[i, j] = True
+                    W[i, j, k] = 1.0 - xi[k]
+    return W
+
+
+class _ConnectivityPolicy(_ThresholdPolicy):
+    def __init__(self, xi: np.ndarray, period: float, graph) -> None:
+        super().__init__(xi, period)
+        self.graph = graph
+
+    def weights(self, noise_level, adjacency, receivers, *, t):
+        W = connectivity_preserving_weights(np.asarray(noise_level, float), self.xi, self.graph.at(t), self.graph.b)
+        return W[list(receivers)]
+
+
+class ConnectivityPreservingConfig(_Threshold):
+    """Eq. (16) that never cuts a follower off from the leader (Assumption 2 on the selected graph).
+
+    The noisiest links above ξ are dropped first, and a link whose loss would
+    break Assumption 2 on that joint is kept, with weight 1 − ξ.
+    """
+
+    kind: Literal["connectivity-preserving"] = "connectivity-preserving"
+
+    def build(self, ctx: BuildContext) -> _ConnectivityPolicy:
+        if ctx.graph is None:
+            raise ValueError("connectivity-preserving selection needs the scenario's graph (BuildContext.graph)")
+        return _ConnectivityPolicy(self.noise_threshold(ctx.m), self.period, ctx.graph)
+
+
+class _OraclePolicy(_ThresholdPolicy):
+    def __init__(self, xi: np.ndarray, period: float, schedule) -> None:
+        super().__init__(xi, period)
+        self.times, self.R = schedule
+
+    def weights(self, noise_level, adjacency, receivers, *, t):
+        R = self.R[int(np.searchsorted(self.times, t, side="right") - 1)][:, : self.xi.shape[0]]  # positions
+        om = noise_threshold_weights(R, self.xi)
+        return np.broadcast_to(om, (len(receivers),) + om.shape)
+
+
+class OracleSelectionConfig(_Threshold):
+    """Baseline: eq. (16) on the true R of the noise schedule instead of the estimate ω.
+
+    The rule's effect can so be told from the estimator's errors; no real
+    follower could do this.
+    """
+
+    kind: Literal["oracle"] = "oracle"
+
+    def build(self, ctx: BuildContext) -> _OraclePolicy:
+        if ctx.noise_schedule is None:
+            raise ValueError("oracle selection needs the scenario's noise schedule (BuildContext.noise_schedule)")
+        return _OraclePolicy(self.noise_threshold(ctx.m), self.period, ctx.noise_schedule)
+
+
+class _InverseVariancePolicy(_ThresholdPolicy):
+    def weights(self, noise_level, adjacency, receivers):
+        om = self.xi / (self.xi + np.maximum(noise_level, 0.0))
+        return np.broadcast_to(om, (len(receivers),) + om.shape)
+
+
+class InverseVarianceConfig(_Threshold):
+    """Baseline without a hard cut: the weight ξ / (ξ + ω).
+
+    It is 1 for a perfect sensor, 1/2 at ω = ξ (where (16) halves it too) and
+    proportional to 1/ω for ω ≫ ξ.
+    """
+
+    kind: Literal["inverse-variance"] = "inverse-variance"
+
+    def build(self, ctx: BuildContext) -> _InverseVariancePolicy:
+        return _InverseVariancePolicy(self.noise_threshold(ctx.m), self.period)
+
+
+class _HuberPolicy:
+    period = None
+
+    def __init__(self, c: float) -> None:
+        self.c = float(c)
+
+    def weights(self, noise_level, adjacency, receivers, *, positions, own):
+        rows = list(receivers)
+        nl = np.maximum(np.asarray(noise_level, float), 0.0)
+        scale = np.sqrt(nl[None, :, :] + nl[rows][:, None, :])               # (r, n, m)
+        resid = np.abs(np.asarray(positions)[None, :, :] - np.asarray(own)[:, None, :])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            w = np.where(resid > self.c * scale, self.c * scale / resid, 1.0)
+        return w
+
+
+class HuberConfig(Component):
+    """Robust consensus baseline: Huber weights of the standardised disagreement, at every step.
+
+    Receiver i weighs sender j's joint k by ``min(1, c σ / |q_j − q_i|)`` with
+    ``σ = sqrt(ω_j + ω_i)``, the disagreement's standard deviation if both were
+    measurements of the same angle: an M-estimate of the consensus term that
+    lets a sender far outside its own noise count as c σ rather than its full
+    distance.  No threshold, no estimate of who is noisy beyond ω.
+    """
+
+    kind: Literal["huber"] = "huber"
+    c: PositiveFloat = param(1.345, description="Huber's constant, in standard deviations (1.345: 95 % "
+                             "efficiency for Gaussian residuals)", unit="1")
+
+    def build(self, ctx: BuildContext) -> _HuberPolicy:
+        return _HuberPolicy(self.c)
 
 
 class AllNeighborsConfig(Component):
@@ -127,4 +326,5 @@ class AllNeighborsConfig(Component):
         return {"kind": 0, "every": 1, "xi": np.zeros(ctx.m)}
 
 
-BUILTIN_SELECTION = (NoiseThresholdConfig, AllNeighborsConfig)
+BUILTIN_SELECTION = (NoiseThresholdConfig, AllNeighborsConfig, ConnectivityPreservingConfig, OracleSelectionConfig,
+                     InverseVarianceConfig, HuberConfig)

@@ -23,8 +23,9 @@ import numpy as np
 
 from .base import BuildContext
 from .build import build_follower, build_graph, load_robot, noise_variances
-from .errors import DivergenceError, NumericalWarning
+from .errors import DivergenceError, NumericalWarning, SelectionWarning
 from .follower import Message
+from .graph import CutLog
 from .plant import Plant
 from .schema import Config
 
@@ -83,6 +84,8 @@ class SimulationResult:
     effort_limit: np.ndarray = field(default_factory=lambda: np.array([]))
     #: the run's numerical warnings, one :class:`noisesel.diagnostics.NumericalEvent` per agent and kind
     numerical_events: tuple = ()
+    #: when the selection cut followers of a joint off from the leader, and when they were reached again
+    selection_cuts: tuple = ()
     #: the engine that ran it ("native" or "python"), and why it is not native
     engine: str = "python"
     engine_note: str = ""
@@ -219,26 +222,32 @@ class Scenario:
 
         cap = capture_numerical()
         engine, reason = self.engine() if groups is None else ("python", "external controller groups")
+        cuts = CutLog(self.graph.b, self.m)
         try:
             with cap:
                 if engine == "native":
                     from .native.engine import run_native
 
-                    res = run_native(self, variant, progress, decimation, threads=self.robot.threads)
+                    res = run_native(self, variant, progress, decimation, threads=self.robot.threads, cuts=cuts)
                 else:
-                    res = self._run(variant, progress, decimation, groups)
+                    res = self._run(variant, progress, decimation, groups, cuts=cuts)
         except DivergenceError as exc:
             exc.events = cap.events
+            exc.selection_cuts = tuple(cuts.events)
+            _warn_cuts(variant, cuts.events)
             raise
         res.numerical_events = cap.events
+        res.selection_cuts = tuple(cuts.events)
         res.engine, res.engine_note = engine, reason
+        _warn_cuts(variant, cuts.events)
         for ev in cap.events:
             warnings.warn(NumericalWarning(f"{variant}: {ev.line()}", agent=ev.agent, event=ev.event,
                                            t=ev.first_t, count=ev.count), stacklevel=2)
         return res
 
     def _run(self, variant: str = "base", progress: Optional[Callable[[float, float], None]] = None,
-             decimation: Optional[int] = None, groups: Optional[list] = None) -> SimulationResult:
+             decimation: Optional[int] = None, groups: Optional[list] = None,
+             cuts: Optional[CutLog] = None) -> SimulationResult:
         """Simulate the scenario.
 
         Parameters
@@ -249,6 +258,7 @@ class Scenario:
             (default: one in-process group serving every follower).  The
             co-simulation passes one FMU-backed group per follower; the
             benchmark's baseline passes one in-process group per follower.
+        cuts : where to log the selected graph's Assumption 2 (:class:`~noisesel.graph.CutLog`)
         """
         cfg, n, m, h = self.cfg, self.n, self.m, self.h
         dec = decimation or cfg.output.decimation
@@ -291,6 +301,8 @@ class Scenario:
         last_report = wall0
         r = 0
         last_omega, sel = None, None
+        every = self.follower.selection_every
+        cuts = cuts if cuts is not None else CutLog(b, m)
         for k in range(K + 1):
             t = t_all[k]
             # 1-2: every agent updates its filter with y_k and publishes its message
@@ -314,6 +326,14 @@ class Scenario:
             else:
                 for g, rw in zip(groups, rows):
                     tau[rw] = g.act(inbox, A[rw], b[rw], lead, t)
+            if k % every == 0 or graph_phase[k] != graph_phase[k - 1]:  # Assumption 2 on the selected graph
+                if single:
+                    held = groups[0].selection()
+                else:
+                    held = np.empty((n, n, m))
+                    for g, rw in zip(groups, rows):
+                        held[rw] = g.selection()
+                cuts.check(t, int(graph_phase[k]), A, held)
             if k % dec == 0:
                 t_rec[r] = t
                 rec["q"][r], rec["qd"][r] = q, v
@@ -355,6 +375,22 @@ class Scenario:
                                 effort_limit=self.robot.limits.effort.copy())
 
 
+def _warn_cuts(variant: str, events) -> None:
+    """One :class:`SelectionWarning` per joint on which the selection broke Assumption 2."""
+    for joint in sorted({e.joint for e in events}):
+        mine = [e for e in events if e.joint == joint]
+        onsets = [e for e in mine if e.agents]
+        if not onsets:
+            continue
+        first = onsets[0]
+        again = next((e.t for e in mine if e.t > first.t and not e.agents), None)
+        until = f", reached again at {again:g} s" if again is not None else ", never reached again"
+        warnings.warn(SelectionWarning(
+            f"{variant}: the selection cut follower(s) {list(first.agents)} of joint {joint} off from the leader "
+            f"at t = {first.t:g} s{until} (Assumption 2 on the selected graph; {len(onsets)} time(s) in the run)",
+            joint=joint, t=first.t, agents=first.agents, count=len(onsets)), stacklevel=3)
+
+
 def _divergence(q, v, tau, t, joints) -> None:
     for name, arr in (("position", q), ("velocity", v), ("torque", tau)):
         bad = np.argwhere(~np.isfinite(arr))
@@ -381,7 +417,8 @@ def _worker(toml_text: str, source: Optional[str], name: str, queue) -> dict:
     res = Scenario(vcfg).run(variant=name, progress=cb)
     return {f: getattr(res, f) for f in SimulationResult.ARRAYS} | {
         "wall_time": res.wall_time, "sensor_period": res.sensor_period, "joint_names": res.joint_names,
-        "effort_limit": res.effort_limit, "numerical_events": res.numerical_events}
+        "effort_limit": res.effort_limit, "numerical_events": res.numerical_events,
+        "selection_cuts": res.selection_cuts}
 
 
 def simulate(config: Config, *, variants: Optional[Iterable[str]] = None, jobs: int = 1,

@@ -139,15 +139,3 @@ def test_bad_config_exits_2_without_traceback(tmp_path):
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and "graph.n" in proc.stderr
     assert not (tmp_path / "o").exists()
-
-
-def test_sweep_aggregates_seeds(tmp_path):
-    """`noisesel sweep`: two seeds, a table on screen and the per-seed summaries in JSON."""
-    out = tmp_path / "sweep.json"
-    res = runner.invoke(app, ["sweep", PAPER, "--seeds", "1-2", "--jobs", "1", "--set", "simulation.duration=0.3",
-                              "--json", str(out)])
-    assert res.exit_code == 0, res.output
-    assert "over seeds 1-2" in res.output
-    data = json.loads(out.read_text())
-    assert data["aggregate"]["seeds"] == [1, 2] and len(data["summaries"]) == 2
-    assert set(data["aggregate"]["variants"]) == {"with-selection", "without-selection"}

@@ -63,7 +63,8 @@ def test_unknown_kind_lists_known_kinds_and_suggests():
     data = _paper_data()
     data["selection"]["kind"] = "noise-treshold"
     with pytest.raises(ConfigError, match=r"selection\.kind: unknown kind 'noise-treshold'; did you mean "
-                                          r"'noise-threshold'\? Known kinds: all-neighbors, noise-threshold"):
+                                          r"'noise-threshold'\? Known kinds: all-neighbors, connectivity-preserving, "
+                                          r"huber, inverse-variance, noise-threshold, oracle"):
         _parse(data)
 
 

@@ -82,9 +82,10 @@ OPTIONS = [
      "controller.alpha": ["7/5", "9/7", "7/5", "5/3"], "controller.kappa": [8.0, 6.0, 8.0, 7.0]},
     {"controller.bae": "zero", "controller.no_reference": "coast", "simulation.self_signal": "measurement"},
     {"noise.process": 1e-5, "estimator.process_noise.estimate": True},
+    {"simulation.transmit": "measurement"},
 ]
 OPTION_IDS = ["rk4-substeps-euler-plant", "forgetting-bias", "position-only", "ntsm-options", "coast-self-measured",
-              "process-noise"]
+              "process-noise", "transmit-measurement"]
 
 
 @pytest.mark.parametrize("overrides", OPTIONS, ids=OPTION_IDS)

@@ -13,7 +13,6 @@ import pytest
 import tomli_w
 
 from noisesel import registry
-from noisesel.base import BuildContext
 from noisesel.build import build_graph, check_context
 from noisesel.config import load_config, with_overrides
 from noisesel.control import ControlInputs
@@ -66,7 +65,7 @@ def test_unknown_kind_lists_plugin_kinds_too(plugins):
     data["selection"] = {"kind": "k-least-nosy"}
     from noisesel.config import parse_config
 
-    with pytest.raises(ConfigError, match="did you mean 'k-least-noisy'.*all-neighbors, k-least-noisy, noise-threshold"):
+    with pytest.raises(ConfigError, match="did you mean 'k-least-noisy'.*all-neighbors, .*k-least-noisy, noise-threshold"):
         parse_config(data, source=CONFIGS / "paper.toml")
 
 
@@ -126,9 +125,12 @@ def _contract(comp, check_ctx, n, m):
 
 def test_every_kind_conforms(plugins, omni_model, rng):
     """Every registered kind: build -> one step -> finite outputs of the right shapes -> TOML round trip."""
+    from noisesel.build import build_context
+    from noisesel.selection import policy_inputs
+
     n, m = 4, 3
-    ctx = BuildContext(omni_model, n, 1e-3)
     paper = load_config(CONFIGS / "paper.toml")
+    ctx = build_context(paper, omni_model)  # with the graph and the noise schedule (the oracles need them)
     check_ctx = check_context(paper, omni_model, n, build_graph(paper))
     A = 1.0 - np.eye(n)
     q = np.column_stack([rng.uniform(-0.5, 0.5, n), rng.uniform(0.5, 1.5, n), rng.uniform(-2.0, -1.0, n)])
@@ -146,7 +148,9 @@ def test_every_kind_conforms(plugins, omni_model, rng):
             w = rt.noise_level(s)
             assert w.shape == (n, m) and np.all(np.isfinite(w)) and np.all(w > 0)
         elif section == "selection":
-            W = rt.weights(rng.uniform(0, 0.5, (n, m)), A, ctx.receivers)
+            offered = {"t": 0.3, "previous": np.ones((n, n, m)), "positions": q, "own": q}
+            W = rt.weights(rng.uniform(0, 0.5, (n, m)), A, ctx.receivers,
+                           **{k: offered[k] for k in policy_inputs(rt)})
             assert np.shape(W) == (n, n, m) and np.all(np.isfinite(W)) and np.all(np.asarray(W) >= 0)
             assert rt.period is None or rt.period > 0
         elif section == "controller":

@@ -20,7 +20,9 @@ def test_paper_run_matches_the_pre_optimisation_reference(variant):
     cfg = noisesel.with_overrides(noisesel.load_config(CONFIGS / "paper.toml"),
                                   {"simulation.duration": 2.0, "output.decimation": 10,
                                    # the reference was computed with RK4 and a fixed V
-                                   "estimator.ukf.integrator": "rk4", "estimator.process_noise.estimate": False})
+                                   "estimator.ukf.integrator": "rk4", "estimator.process_noise.estimate": False,
+                                   # and with the raw measured q and q̇ transmitted
+                                   "simulation.transmit": "measurement"})
     r = Scenario(cfg.variant(variant)).run()
     assert np.allclose(r.t, ref[f"{variant}/t"], rtol=0, atol=1e-12)
     assert np.abs(r.q - ref[f"{variant}/q"]).max() <= 1e-9

@@ -60,7 +60,7 @@ def _model_columns(path: Path) -> list[dict]:
 @pytest.mark.parametrize("item,values", [
     ("controller.kappa=4,8", [4, 8]),
     ("selection.xi=[0.1,0.1,0.1],[0.2, 0.2, 0.2]", [[0.1, 0.1, 0.1], [0.2, 0.2, 0.2]]),
-    ("selection.kind=noise-threshold,all-neighbours", ["noise-threshold", "all-neighbours"]),
+    ("selection.kind=noise-threshold,all-neighbors", ["noise-threshold", "all-neighbors"]),
     ('output.dir="a,b","c"', ["a,b", "c"]),
     ("estimator.ukf.integrator=heun, rk4", ["heun", "rk4"]),
 ])
@@ -392,3 +392,12 @@ def test_a_tls_cluster_takes_the_tls_options(tmp_path):
         assert res.returncode == 2 and "--scheduler" in res.stderr and "Traceback" not in res.stderr
     finally:
         cluster.stop()
+
+
+def test_a_failed_record_is_run_again_but_a_divergence_is_kept(tmp_path):
+    from noisesel.sweep.runs import RunStore
+
+    store = RunStore(tmp_path)
+    for key, status in (("a", "ok"), ("b", "diverged"), ("c", "failed")):
+        store.save(key, {"status": status, "error": "", "metrics": {}})
+    assert [store.done(k) for k in "abcd"] == [True, True, False, False]

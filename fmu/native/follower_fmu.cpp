@@ -262,7 +262,8 @@ std::unique_ptr<Engine> make_engine(const pinocchio::Model& model, const Setting
   e->phi = s.num("ctl.phi");
   e->fallback_all = s.num("ctl.fallback_all") > 0;
   e->ff_gain = s.num("ctl.ff_gain");
-  e->transmit_meas = s.num("sig.transmit_meas") > 0;
+  e->transmit_q_meas = s.num("sig.transmit_q_meas") > 0;
+  e->transmit_qd_meas = s.num("sig.transmit_qd_meas") > 0;
   e->self_meas = s.num("sig.self_meas") > 0;
   e->b_lead = {s.num("b")};
   return e;
@@ -475,8 +476,8 @@ struct Instance {
     report_events();
     const auto& e = *eng;
     for (int kk = 0; kk < m; ++kk) {
-      msg[kk] = e.transmit_meas ? e.y[kk] : e.mean[kk];
-      msg[m + kk] = e.transmit_meas ? e.y[m + kk] : e.mean[m + kk];
+      msg[kk] = e.transmit_q_meas ? e.y[kk] : e.mean[kk];
+      msg[m + kk] = e.transmit_qd_meas ? e.y[m + kk] : e.mean[m + kk];
       msg[2 * m + kk] = e.qdd_hat[kk];
       msg[3 * m + kk] = e.R[kk];
       est[kk] = e.mean[kk];

@@ -66,9 +66,10 @@ NB_MODULE(_native, mod) {
              e.bae_scale = bae_scale; e.phi = phi; e.fallback_all = fallback_all; e.ff_gain = ff_gain;
            })
       .def("set_plant", [](Engine& e, std::vector<std::vector<double>> a, std::vector<double> b, int substeps,
-                           bool transmit_meas, bool self_meas, Arr b_lead) {
+                           bool transmit_q_meas, bool transmit_qd_meas, bool self_meas, Arr b_lead) {
              e.pa_tab = a; e.pb_tab = b; e.p_stages = int(b.size()); e.p_substeps = substeps;
-             e.transmit_meas = transmit_meas; e.self_meas = self_meas; e.b_lead = vec(b_lead);
+             e.transmit_q_meas = transmit_q_meas; e.transmit_qd_meas = transmit_qd_meas; e.self_meas = self_meas;
+             e.b_lead = vec(b_lead);
            })
       .def("start", [](Engine& e, Arr q0, Arr y0) { e.start(q0.data(), y0.data()); })
       .def("run",
@@ -93,6 +94,12 @@ NB_MODULE(_native, mod) {
              return out;
            })
       .def("clear_events", [](Engine& e) { e.events.clear(); })
+      .def("cuts", [](Engine& e) {
+             std::vector<std::tuple<long, int, std::vector<int>>> out;
+             for (auto& c : e.cuts) out.emplace_back(c.k, c.joint, c.agents);
+             e.cuts.clear();
+             return out;
+           }, "the selection's Assumption 2 changes since the last call: (step, joint, cut-off agents)")
       .def_prop_ro("k", [](Engine& e) { return e.k; })
       .def_rw("shared_q", &Engine::shared_q);
   mod.def("bench_dynamics", [](const std::string& model_text, long iters) {

@@ -234,7 +234,7 @@ class Engine {
   double bae_scale = 1.0, phi = 0.0, ff_gain = 1.0;
   bool fallback_all = true;
   // signals and plant
-  bool transmit_meas = false, self_meas = false;
+  bool transmit_q_meas = false, transmit_qd_meas = false, self_meas = false;  // simulation.transmit, self_signal
   int p_stages = 4, p_substeps = 1;
   std::vector<std::vector<double>> pa_tab;
   std::vector<double> pb_tab;
@@ -623,6 +623,51 @@ class Engine {
       }
   }
 
+  // ------------------------------------------------------------ Assumption 2 on the selected graph (graph.CutLog)
+  // Whenever the held weights or the topology phase change: per joint, the followers that no path from
+  // the leader reaches (j -> i when A_ij Omega_ij > 0, leader -> i when b_i > 0).  A change of that set
+  // is logged as (step, joint, the followers cut off (1-based), empty when all are reached again).
+  struct Cut { long k; int joint; std::vector<int> agents; };
+  std::vector<Cut> cuts;
+  std::vector<double> omega_checked;
+  int phase_checked = -1;
+  std::vector<char> cut_state;  // (m, n): 1 where cut off at the last check
+
+  void check_cuts(long k_now, int ph, const double* A) {
+    if (ph == phase_checked && omega_checked == omega) return;
+    phase_checked = ph;
+    omega_checked = omega;
+    if (cut_state.empty()) cut_state.assign(size_t(m) * n, 0);
+    std::vector<char> reached(n);
+    std::vector<int> queue(n);
+    for (int kk = 0; kk < m; ++kk) {
+      std::fill(reached.begin(), reached.end(), 0);
+      int head = 0, tail = 0;
+      for (int i = 0; i < n; ++i)
+        if (b_lead[i] > 0.0) { reached[i] = 1; queue[tail++] = i; }
+      while (head < tail) {
+        const int j = queue[head++];
+        for (int i : rows[ph][j])
+          if (!reached[i] && A[size_t(i) * n + j] * omega[(size_t(i) * n_net + j) * m + kk] > 0.0) {
+            reached[i] = 1;
+            queue[tail++] = i;
+          }
+      }
+      bool changed = false;
+      for (int i = 0; i < n; ++i) {
+        const char c = reached[i] ? 0 : 1;
+        changed = changed || c != cut_state[size_t(kk) * n + i];
+        cut_state[size_t(kk) * n + i] = c;
+      }
+      if (changed) {
+        Cut c{k_now, kk + 1, {}};
+        for (int i = 0; i < n; ++i)
+          if (cut_state[size_t(kk) * n + i]) c.agents.push_back(i + 1);
+        cuts.push_back(std::move(c));
+      }
+    }
+  }
+
   // ------------------------------------------------------------ step 3b: the law, eqs. (18)-(21) (kernels.ntsm_law)
   // Local agent i's commanded acceleration D^-1 u from the inbox of every agent's message
   // (msg_q, msg_qd, nb_qdd (n_net, m)), its adjacency row Arow (n_net), its own signals sq, sqd,
@@ -735,8 +780,8 @@ class Engine {
       // 2: the message (FollowerController.message)
       for (int a = 0; a < n; ++a)
         for (int kk = 0; kk < m; ++kk) {
-          msg_q[a * m + kk] = transmit_meas ? y[a * p + kk] : mean[a * L + kk];
-          msg_qd[a * m + kk] = transmit_meas ? y[a * p + m + kk] : mean[a * L + m + kk];
+          msg_q[a * m + kk] = transmit_q_meas ? y[a * p + kk] : mean[a * L + kk];
+          msg_qd[a * m + kk] = transmit_qd_meas ? y[a * p + m + kk] : mean[a * L + m + kk];
           self_q[a * m + kk] = self_meas ? y[a * p + kk] : mean[a * L + kk];
           self_qd[a * m + kk] = self_meas ? y[a * p + m + kk] : mean[a * L + m + kk];
         }
@@ -745,6 +790,7 @@ class Engine {
       const double* A = adj + size_t(ph) * n * n;
       if (k % sel_every == 0)
         for (int i = 0; i < n; ++i) reselect(i, R.data(), p, cols_any[i].data(), int(cols_any[i].size()));
+      if (k % sel_every == 0 || k == 0 || gphase[k] != gphase[k - 1]) check_cuts(k, ph, A);
       const double* ld = lead + size_t(k) * 3 * m;
       for (int i = 0; i < n; ++i)
         law(i, A + size_t(i) * n, cols[ph][i].data(), int(cols[ph][i].size()), msg_q.data(), msg_qd.data(),

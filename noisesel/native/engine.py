@@ -71,6 +71,12 @@ def unsupported(sc) -> Optional[str]:
     return unsupported_config(sc.cfg, sc.follower.ctx)
 
 
+def transmitted_measurements(transmit: str) -> tuple[bool, bool]:
+    """Whether the message carries the measured q, and the measured q̇ (else the filter's), for a
+    ``simulation.transmit`` reading."""
+    return {"estimate": (False, False), "measurement": (True, True), "measured-position": (True, False)}[transmit]
+
+
 def _tableau(tab) -> tuple[list[list[float]], list[float]]:
     """Row ``s`` of ``a`` holds the coefficients of stages ``0 .. s-1``; ``b`` the weights (integrators.Tableau)."""
     return [list(row) for row in tab.a], list(tab.b)
@@ -97,8 +103,9 @@ def build_engine(sc, threads: int = 1):
     eng.set_controller(*(_own(ctl[k]) for k in ("alpha", "beta", "kappa")),
                        ctl["bae_mode"], ctl["bae_scale"], ctl["phi"], ctl["fallback_all"], ctl["ff_gain"])
     pa, pb = _tableau(tableau(cfg.simulation.plant_integrator))
-    eng.set_plant(pa, pb, cfg.simulation.plant_substeps, cfg.simulation.transmit == "measurement",
-                  cfg.simulation.self_signal == "measurement", _own(sc.graph.b))
+    tq, tqd = transmitted_measurements(cfg.simulation.transmit)
+    eng.set_plant(pa, pb, cfg.simulation.plant_substeps, tq, tqd, cfg.simulation.self_signal == "measurement",
+                  _own(sc.graph.b))
     return eng
 
 
@@ -122,13 +129,14 @@ def _raise(sc, eng, status: int) -> None:
 
 
 def run_native(sc, variant: str, progress: Optional[Callable[[float, float], None]], decimation: Optional[int],
-               threads: int = 1, shared_q: bool = False):
+               threads: int = 1, shared_q: bool = False, cuts=None):
     """Simulate scenario ``sc`` in the compiled core; the same :class:`SimulationResult` as the Python engine.
 
     ``shared_q``: compute the accelerations of the sigma points that share the mean's q (the central one
     and those along the velocity columns of the factor) with one M⁻¹(q) and an RNEA each, instead of an
     ABA each.  Exact in arithmetic, cheaper, but rounded differently from the Python engine, so off by
     default (``docs/performance.md`` gives the measured gain and deviation).
+    ``cuts``: a :class:`~noisesel.graph.CutLog` that receives the core's Assumption 2 changes.
     """
     from ..sim import STREAM_MEASUREMENT, STREAM_PROCESS, SimulationResult, _Stream
 
@@ -166,6 +174,9 @@ def run_native(sc, variant: str, progress: Optional[Callable[[float, float], Non
         status, _ = eng.run(k1, k1 == K, dec, zs, w, lead, gphase, adj, t_all, rec["q"], rec["qd"], rec["q_hat"],
                             rec["qd_hat"], rec["tau"], rec["noise_level"], rec["selection"])
         _warn(eng, status)
+        for step, joint, agents in eng.cuts():
+            if cuts is not None:
+                cuts.add(float(t_all[step]), joint, tuple(agents))
         if status:
             _raise(sc, eng, status)
         k = k1 + 1

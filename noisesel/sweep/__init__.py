@@ -76,7 +76,7 @@ def run_plan(plan: Plan, out_dir: str | Path, client, *,
     unique = plan.unique()
     for key, run in unique.items():
         store.save_config(key, run.toml)
-    todo = [r for k, r in unique.items() if not store.has(k)]
+    todo = [r for k, r in unique.items() if not store.done(k)]
     outcome = Outcome(runs=len(unique), skipped=len(unique) - len(todo))
     if on_start:
         on_start(len(todo), len(unique))

@@ -4,7 +4,8 @@ A record is plain JSON: the run's status, its error if it failed, the
 engine, its wall time and one flat ``metrics`` mapping (every agent and
 joint, not only the focus).  The store writes each record atomically, as
 ``runs/<key>.json`` next to the run's resolved config ``runs/<key>.toml``,
-the moment it arrives: what is on disk is always whole, and a rerun skips it.
+the moment it arrives: what is on disk is always whole, and a rerun skips it
+(unless it failed with an unexpected error: that run is tried again).
 """
 
 from __future__ import annotations
@@ -33,10 +34,14 @@ def metrics_of(summary) -> dict[str, float]:
     - ``rms_<window>_a<i>_j<j>``, ``max_<window>_a<i>_j<j>``: |q_i - q_0| (rad) per noise phase
       window (``all``, ``0-6s``, ...), every agent and joint;
     - ``torque_max_a<i>_j<j>`` (N m) and ``effort_exceeded`` (how many agent-joints went past the limit);
+    - ``reversals_per_s_a<i>_j<j>``: sign reversals of the torque per second (chattering);
     - ``selection_flips`` (every change of a selection weight to or from 0) and ``flips_a<i>``;
       ``first_drop_a<i>_j<j>``: when agent i's joint j was first dropped (only for those that change);
     - ``delay_a<i>_j<j>_<up|down>_<t>s``: how long ω took to cross ξ after the noise step at t
-      (NaN when it never did), and ``missed_detections``.
+      (NaN when it never did), ``missed_detections``, and ``false_alarms`` (ω rising above ξ while the
+      true variance is below it);
+    - ``assumption2_violations`` (how often the selection cut a follower of a joint off from the leader)
+      and ``cut_off_s`` (for how long, summed over joints).
     """
     (vs,) = summary.variants.values()
     out: dict[str, float] = {}
@@ -52,6 +57,9 @@ def metrics_of(summary) -> dict[str, float]:
         for j in range(m):
             out[f"torque_max_a{a + 1}_j{j + 1}"] = vs.torque_max[a][j]
     out["effort_exceeded"] = float(sum(map(sum, vs.effort_exceeded)))
+    for a in range(n):
+        for j in range(m):
+            out[f"reversals_per_s_a{a + 1}_j{j + 1}"] = vs.torque_reversals_per_s[a][j]
     flips = [0] * n
     for c in vs.selection_changes:
         flips[c.agent - 1] += len(c.down) + len(c.up)
@@ -64,6 +72,9 @@ def metrics_of(summary) -> dict[str, float]:
         out[f"delay_a{d.agent}_j{d.joint}_{d.direction}_{d.t_step:g}s"] = math.nan if d.delay is None else d.delay
         missed += d.delay is None
     out["missed_detections"] = float(missed)
+    out["false_alarms"] = float(vs.false_alarms)
+    out["assumption2_violations"] = float(vs.assumption2_violations)
+    out["cut_off_s"] = vs.cut_off_s
     return out
 
 
@@ -103,7 +114,18 @@ class RunStore:
         self.dir.mkdir(parents=True, exist_ok=True)
 
     def has(self, key: str) -> bool:
+        """A record is on disk (whatever its status)."""
         return (self.dir / f"{key}.json").is_file()
+
+    def done(self, key: str) -> bool:
+        """A record is on disk and final: ``ok`` or ``diverged``.  A ``failed`` run (an unexpected
+        exception, perhaps of an environment since fixed) is run again by the next sweep."""
+        if not self.has(key):
+            return False
+        try:
+            return self.load(key).get("status") in ("ok", "diverged")
+        except (OSError, ValueError):
+            return False
 
     def load(self, key: str) -> dict:
         return json.loads((self.dir / f"{key}.json").read_text())

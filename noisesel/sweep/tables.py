@@ -189,4 +189,4 @@ def focus_metrics(metrics: Iterable[str], agents: list[int], joints: list[int]) 
     """The RMS errors of the focus agents and joints in every window, then the selection flips."""
     want = {f"_a{a}_j{j}" for a in agents for j in joints}
     out = [m for m in metrics if m.startswith("rms_") and any(m.endswith(w) for w in want)]
-    return out + [m for m in ("selection_flips", "missed_detections") if m in metrics]
+    return out + [m for m in ("selection_flips", "missed_detections", "false_alarms", "assumption2_violations") if m in metrics]
