@@ -163,3 +163,46 @@ def test_docs_config_lists_every_field_with_its_unit():
     block = text.split("<!-- field-reference:start -->\n", 1)[1].split("<!-- field-reference:end -->", 1)[0]
     assert block == field_reference(include_plugins=False), "regenerate the table with `noisesel schema --markdown`"
     assert "`leader.frequency` | `1.0` | rad/s" in block and "`selection.xi` | `0.2` | rad2 | joint" in block
+
+
+# ---------------------------------------------------------------- extends, indexed keys
+def test_a_config_extends_another_and_keeps_its_urdf(tmp_path):
+    sub = tmp_path / "studies"
+    sub.mkdir()
+    base = tmp_path / "base.toml"
+    base.write_text((CONFIGS / "paper.toml").read_text().replace('"../urdf/phantom_omni.urdf"', '"urdf/omni.urdf"'))
+    (tmp_path / "urdf").mkdir()
+    (tmp_path / "urdf" / "omni.urdf").write_bytes((ROOT / "urdf" / "phantom_omni.urdf").read_bytes())
+    (sub / "child.toml").write_text('extends = "../base.toml"\n[selection]\nxi = 0.1\n'
+                                    '[simulation.variants.extra]\ncontroller = { kappa = 6.0 }\n')
+    cfg = load_config(sub / "child.toml")
+    ref = load_config(base)
+    assert cfg.selection.xi == 0.1 and cfg.controller.kappa == ref.controller.kappa
+    assert (cfg.base_dir / cfg.robot.urdf).resolve() == (tmp_path / "urdf" / "omni.urdf").resolve()
+    assert cfg.variant_names() == ["with-selection", "without-selection", "extra"]
+    assert cfg.variant("extra").controller.kappa == 6.0
+
+
+@pytest.mark.parametrize("text,match", [
+    ('extends = "nowhere.toml"\n', "no such file"),
+    ('extends = "child.toml"\n', "cycle"),
+    ("extends = 3\n", "must be the path"),
+])
+def test_bad_extends(tmp_path, text, match):
+    (tmp_path / "child.toml").write_text(text)
+    with pytest.raises(ConfigError, match=match):
+        load_config(tmp_path / "child.toml")
+
+
+def test_an_override_may_index_an_array():
+    cfg = with_overrides(load_config(CONFIGS / "paper.toml"), {"noise.schedule[1].R[2][0]": 0.5})
+    assert cfg.noise.schedule[1].R[2] == [0.5, 0.08, 0.08] and cfg.noise.schedule[2].R[2][0] == 0.01
+
+
+@pytest.mark.parametrize("key,match", [
+    ("noise.schedule[5].R", "out of range"), ("noise.sensor_period[0]", "not an array"),
+    ("noise.schedule[x].R", "name\\[0\\]"),
+])
+def test_bad_indexed_overrides(key, match):
+    with pytest.raises(ConfigError, match=match):
+        with_overrides(load_config(CONFIGS / "paper.toml"), {key: 0.5})

@@ -42,3 +42,15 @@ def test_example_converges_without_noise(name, duration, settle):
     late = r.t >= settle
     assert np.abs(r.tracking_error[late]).max() < BOUND
     assert np.all(np.abs(r.tau).max(axis=(0, 1)) <= r.effort_limit)  # torques stay within the URDF limits
+
+
+@pytest.mark.parametrize("path", sorted((CONFIGS / "studies").glob("*.toml")), ids=lambda p: p.stem)
+def test_every_study_config_validates_and_names_its_sweep(path):
+    """`noisesel validate` accepts it, and its header gives the `noisesel sweep` command that uses it."""
+    from typer.testing import CliRunner
+
+    from noisesel.cli import app
+
+    res = CliRunner().invoke(app, ["validate", str(path)])
+    assert res.exit_code == 0, res.output
+    assert f"noisesel sweep configs/studies/{path.name}" in path.read_text()

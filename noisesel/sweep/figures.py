@@ -8,6 +8,7 @@ metric's mean and CI per variant.
 from __future__ import annotations
 
 import itertools
+import re
 from pathlib import Path
 
 __all__ = ["plot_cells"]
@@ -66,7 +67,7 @@ def plot_cells(manifest: dict, stats: list[dict], metrics: list[str], out_dir: P
         others = [k for k in grid if k != key]
         numeric = _numeric(values)
         x = list(values) if numeric else list(range(len(values)))
-        sub = plots / key
+        sub = plots / re.sub(r"[^A-Za-z0-9_.-]+", "_", key).strip("_")  # noise.schedule[1].R[2][0] -> noise.schedule_1_.R_2_0
         sub.mkdir(exist_ok=True)
         for m in metrics:
             fig, ax = plt.subplots(figsize=(5.5, 3.6))

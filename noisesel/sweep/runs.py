@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import math
 import time
+import warnings
 from pathlib import Path
 from typing import Optional
 
@@ -91,8 +92,11 @@ def execute(toml_text: str, source: Optional[str]) -> dict:
     cfg = parse_config(tomllib.loads(toml_text), source=source, check=False)
     rec: dict = {"status": "ok", "error": "", "engine": "", "seed": cfg.simulation.seed, "metrics": {},
                  "focus_agents": [], "focus_joints": []}
+    caught: list = []
     try:
-        summary = summarize(simulate(cfg))
+        with warnings.catch_warnings(record=True) as caught:  # kept in the record, not printed by the worker
+            warnings.simplefilter("always")
+            summary = summarize(simulate(cfg))
     except DivergenceError as exc:
         rec.update(status="diverged", error=str(exc))
     except Exception as exc:  # noqa: BLE001 - one bad run must not end a sweep of hundreds; it is recorded
@@ -101,6 +105,7 @@ def execute(toml_text: str, source: Optional[str]) -> dict:
         (vs,) = summary.variants.values()
         rec.update(engine=vs.engine, metrics=metrics_of(summary), focus_agents=summary.focus_agents,
                    focus_joints=summary.focus_joints, real_time_factor=vs.real_time_factor)
+    rec["warnings"] = sorted({str(w.message) for w in caught})
     rec["wall_time_s"] = time.perf_counter() - t0
     rec.setdefault("real_time_factor", math.nan)
     return rec
