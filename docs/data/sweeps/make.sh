@@ -15,6 +15,6 @@ $S --out $D/rk4 --set estimator.ukf.integrator=rk4
 $S --out $D/self_measurement --set simulation.self_signal=measurement
 $S --out $D/sensor2ms --set noise.sensor_period=0.002 --set estimator.window=50
 $S --out $D/transmit_estimate --set simulation.transmit=estimate
+$S --out $D/transmit_measurement --set simulation.transmit=measurement
 $S --out $D/window200 --set estimator.window=200
 $S --out $D/window50 --set estimator.window=50
-$S --out $D/xi --grid 'selection.xi=[0.05,0.05,0.05],[0.1,0.1,0.1],[0.2,0.2,0.2],[0.4,0.4,0.4],[0.8,0.8,0.8]'

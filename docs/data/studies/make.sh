@@ -1,0 +1,23 @@
+#!/bin/sh
+# Regenerates every study under docs/data/studies/ (docs/study.md); each command is the one in its
+# config's header.  Run from the repository's top folder:  sh docs/data/studies/make.sh
+# (about an hour on two cores; a sweep whose folder already holds its runs is resumed).
+set -e
+S="noisesel sweep --seeds 1-32"
+D=docs/data/studies
+C=configs/studies
+$S $C/xi.toml --grid 'selection.kind=noise-threshold,connectivity-preserving' \
+   --grid 'selection.xi=0.02,0.05,0.1,0.2,0.4,0.8' --out $D/xi
+$S $C/noise_ratio.toml --grid 'noise.schedule[1].R[2][0]=0.1,0.2,0.3,0.4,0.6,1.0' --out $D/noise_ratio
+$S $C/detection.toml --variant with-selection --grid 'estimator.window=25,50,100,200,400' \
+   --grid 'noise.schedule[1].R[2][0]=0.25,0.3,0.4,1.0' --out $D/detection
+$S $C/robustness.toml --grid 'controller.boundary_layer=0.0,0.001,0.01,0.05,0.1' --out $D/boundary_layer
+$S $C/estimators.toml --set simulation.duration=10 \
+   --grid 'estimator.kind=inverse-wishart-window,fixed,oracle,sage-husa,variational-bayes' --out $D/estimators
+$S $C/policies.toml --set simulation.duration=10 --variant policy \
+   --grid 'selection.kind=noise-threshold,connectivity-preserving,oracle,inverse-variance,huber,all-neighbors' \
+   --out $D/policies
+$S $C/omni_ring8.toml --out $D/omni_ring8
+$S $C/ur5_ring6.toml --out $D/ur5_ring6
+$S $C/robustness.toml --grid 'noise.process=0.0,1e-6,1e-5,1e-4' --out $D/process_noise
+$S $C/robustness.toml --grid 'noise.sensor_period=0.0005,0.001,0.002,0.005' --out $D/sensor_period
