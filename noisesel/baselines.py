@@ -132,10 +132,7 @@ class VBFollowerEstimator(FollowerEstimator):
             hph = np.diagonal(upd.cov[:, :p, :p], axis1=1, axis2=2)
             beta = beta_pred + 0.5 * resid**2 + 0.5 * hph
             R = np.maximum(beta / alpha, vb.floor)
-        nV, V = state.noise_V, state.V
-        if self.noise_V is not None:
-            nV = self.noise_V.step(nV, upd.correction)
-            V = self.noise_V.estimate(nV) / self.h
+        nV, V = self._process_noise(state, upd)
         return EstimatorState(t, upd.mean, upd.cov, state.qdd_hat, state.qdd_var, R, V, VBState(alpha, beta), nV)
 
 
@@ -152,10 +149,7 @@ class OracleFollowerEstimator(FollowerEstimator):
     def update(self, state: EstimatorState, y: np.ndarray, t: float) -> EstimatorState:
         R = self._true_R(t)
         upd = self.ukf.update(state.mean, state.cov, y, R, t=t, agents=self.agents)
-        nV, V = state.noise_V, state.V
-        if self.noise_V is not None:
-            nV = self.noise_V.step(nV, upd.correction)
-            V = self.noise_V.estimate(nV) / self.h
+        nV, V = self._process_noise(state, upd)
         return EstimatorState(t, upd.mean, upd.cov, state.qdd_hat, state.qdd_var, R, V, R, nV)
 
 

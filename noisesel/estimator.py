@@ -370,14 +370,18 @@ class FollowerEstimator:
         upd = self.ukf.update(state.mean, state.cov, y, state.R, t=t, agents=self.agents)
         nR = self.noise_R.step(state.noise_R, upd.innovation, upd.hph)      # eq. (14)
         R = self.noise_R.estimate(nR)
-        nV, V = state.noise_V, state.V
-        if self.noise_V is not None:
-            # eq. (13): X+ - F(X+ prev) = K * innovation.  No bias correction here: the
-            # Sage-Husa correction of this sample (subtract P- - P+ - V h) diverged in our
-            # trials on the Omni (docs/theory.md), so bias_correction applies to R only.
-            nV = self.noise_V.step(nV, upd.correction)
-            V = self.noise_V.estimate(nV) / self.h
+        nV, V = self._process_noise(state, upd)
         return EstimatorState(t, upd.mean, upd.cov, state.qdd_hat, state.qdd_var, R, V, nR, nV)
+
+    def _process_noise(self, state: EstimatorState, upd) -> tuple:
+        """V̂ after an update: eq. (13)'s correction sample absorbed, over h (a density); unchanged when fixed."""
+        if self.noise_V is None:
+            return state.noise_V, state.V
+        # eq. (13): X+ - F(X+ prev) = K * innovation.  No bias correction here: the
+        # Sage-Husa correction of this sample (subtract P- - P+ - V h) diverged in our
+        # trials on the Omni (docs/theory.md), so bias_correction applies to R only.
+        nV = self.noise_V.step(state.noise_V, upd.correction)
+        return nV, self.noise_V.estimate(nV) / self.h
 
     def predict(self, state: EstimatorState, tau: np.ndarray, h: float | None = None) -> EstimatorState:
         """Propagate over one interval with ``tau (n, m)`` held (eqs. 8-9)."""
