@@ -15,7 +15,7 @@ from .base import BuildContext, CheckContext
 from .errors import ConfigError, Problem
 from .schema import Config
 
-__all__ = ["load_robot", "build_graph", "build_follower", "noise_variances", "check_context"]
+__all__ = ["load_robot", "follower_model", "build_graph", "build_follower", "noise_variances", "check_context"]
 
 
 def load_robot(cfg: Config):
@@ -75,12 +75,20 @@ def build_context(cfg: Config, robot, receivers: Optional[Iterable[int]] = None)
                         graph=build_graph(cfg), noise_schedule=(times, var))
 
 
+def follower_model(cfg: Config, robot):
+    """The followers' own model of ``robot`` (the plants'): its inertias times ``robot.model_mass_scale``."""
+    return robot.with_scaled_inertias(float(cfg.robot.model_mass_scale))
+
+
 def build_follower(cfg: Config, robot, receivers: Optional[Iterable[int]] = None):
-    """The :class:`~noisesel.follower.FollowerController` of a config for the given receivers (default: all)."""
+    """The :class:`~noisesel.follower.FollowerController` of a config for the given receivers (default: all).
+
+    ``robot`` is the plants' model; the follower's filter and controller use :func:`follower_model` of it.
+    """
     from .follower import FollowerController
     from .signals import MESSAGE, message_signals
 
-    ctx = build_context(cfg, robot, receivers)
+    ctx = build_context(cfg, follower_model(cfg, robot), receivers)
     extra = tuple(s.name for s in message_signals(cfg)[len(MESSAGE):])
     return FollowerController(cfg.estimator.build(ctx), cfg.selection.build(ctx), cfg.controller.build(ctx), ctx,
                               transmit=cfg.simulation.transmit, self_signal=cfg.simulation.self_signal,

@@ -314,11 +314,11 @@ def export_native(cfg, agent: int, dest: Path) -> Path:
     """Write follower ``agent``'s (1-based) native FMU to ``dest`` (a ``.fmu`` path); returns it."""
     import tomli_w
 
-    from .build import load_robot
+    from .build import follower_model, load_robot
     from .fmu_export import neighbors_of
     from .schema import toml_safe
 
-    robot = load_robot(cfg)
+    robot = follower_model(cfg, load_robot(cfg))  # a follower carries its own (possibly mismatched) model
     why = unsupported(cfg, robot)
     if why is not None:
         raise ConfigError(Problem("--backend", f"a native FMU cannot run this config: {why}; export with "

@@ -62,6 +62,11 @@ class Message:
     def get(self, name: str) -> np.ndarray:
         return getattr(self, name) if name in MESSAGE_FIELDS else self.extra[name]
 
+    def copy(self) -> "Message":
+        """A copy that later changes of this message's arrays do not reach."""
+        return Message(*(np.array(getattr(self, f)) for f in MESSAGE_FIELDS),
+                       extra={k: np.array(v) for k, v in self.extra.items()})
+
     def assign(self, rows, other: "Message") -> None:
         """Write ``other``'s signals into rows ``rows`` of this (inbox) message, in place."""
         for name in self.names():

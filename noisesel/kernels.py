@@ -136,7 +136,7 @@ def minv_accelerations(Minv, tau, nle, out):
 
     Minv : (n, m, m) the symmetric inverse mass matrix at each agent's mean q
     tau : (n, m); nle : (n, R, m) C(q, v) v + g(q) at the R points; out : (n, R, m), written.
-    The sums run in index order, as in ``noisesel/native/core.cpp``.
+    The sums run in index order, as in ``noisesel/native/engine.hpp``.
     """
     n, R, m = nle.shape
     for a in range(n):
@@ -189,7 +189,7 @@ def accel_moments(mean, cov, S, A, c, w, wc0, Vdiag, dm, dP, acc_mean, acc_var):
             for k in range(m):
                 cross[l, k] = cov[a, l, m + k]
                 s = 0.0
-                for j in range(L):
+                for j in range(l + 1):  # S is lower triangular: the terms j > l are exact zeros
                     s += S[a, l, j] * (A[a, 1 + j, k] - A[a, 1 + L + j, k])
                 cross[l, m + k] = inv2c * s
         for i in range(L):

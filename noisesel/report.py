@@ -105,6 +105,9 @@ class VariantSummary(_Model):
     #: sign reversals of the torque per second, ``[agent][joint]``, a measure of chattering (from the
     #: recorded samples: with output.decimation > 1 it counts fewer)
     torque_reversals_per_s: list[list[float]] = []
+    #: sign changes of the sliding variable s (eq. 20) per second, ``[agent][joint]``: how often sgn(s) in
+    #: eq. (21) switches, from the recorded samples like the torque reversals (0 where s is not reported)
+    s_sign_flips_per_s: list[list[float]] = []
     #: times ω rose above ξ while the true variance was below it (a false detection), over agents and joints
     false_alarms: int = 0
     #: how often a joint went from every follower reached to some cut off
@@ -196,10 +199,12 @@ def detection_delays(r: SimulationResult, xi) -> list[Detection]:
     return out
 
 
-def _reversals(r: SimulationResult) -> np.ndarray:
-    """Sign changes of τ per second of run, ``(n, m)`` (exact zeros skipped)."""
-    sgn = np.sign(r.tau)
-    flips = np.zeros(r.tau.shape[1:])
+def _reversals(r: SimulationResult, signal: str = "tau") -> np.ndarray:
+    """Sign changes of τ (or of another recorded signal, e.g. the sliding variable ``s``) per second of
+    run, ``(n, m)``; exact zeros and NaN (a signal the controller does not report) are skipped."""
+    x = getattr(r, signal)
+    sgn = np.where(np.isnan(x), 0.0, np.sign(x))
+    flips = np.zeros(x.shape[1:])
     for a in range(sgn.shape[1]):
         for j in range(sgn.shape[2]):
             s = sgn[:, a, j][sgn[:, a, j] != 0]
@@ -268,6 +273,7 @@ def summarize(results: Results, *, config_path: Optional[str] = None) -> Summary
             noise_level_crossings=crossings,
             false_alarms=_false_alarms(r, crossings, xi_vec),
             torque_reversals_per_s=_reversals(r).tolist(),
+            s_sign_flips_per_s=_reversals(r, "s").tolist(),
             noise_step_detection=detection_delays(r, xi_vec),
             torque_max=tmax.tolist(), effort_exceeded=(tmax > lim).tolist(),
             **_cut_summary(r.selection_cuts, float(r.t[-1])))

@@ -15,6 +15,7 @@ The URDF is read three times, each for what it does best:
 
 from __future__ import annotations
 
+import copy
 import difflib
 import functools
 import importlib.metadata
@@ -296,6 +297,28 @@ class RobotModel:
         self._check_inertia(ydf, where)
 
     # ----------------------------------------------------------- builders
+    def with_scaled_inertias(self, factor: float) -> "RobotModel":
+        """The same robot with every link's spatial inertia times ``factor``.
+
+        Mass and rotational inertia scale together and the centres of mass stay:
+        the model of a robot whose links are all ``factor`` times as dense.  Used
+        for model mismatch (``robot.model_mass_scale``); ``factor = 1`` returns
+        ``self``.
+        """
+        if factor == 1.0:
+            return self
+        twin = copy.copy(self)
+        model = pin.Model(self.model)
+        for j in range(1, model.njoints):
+            inertia = model.inertias[j]
+            model.inertias[j] = pin.Inertia(factor * inertia.mass, inertia.lever, factor * inertia.inertia)
+        twin.model = model
+        twin._data = model.createData()
+        twin._pool = pin.ModelPool(model, self.threads)
+        twin._zeros = {}
+        twin.name = f"{self.name} (inertias x{factor:g})"
+        return twin
+
     @classmethod
     def from_urdf(cls, path: str | Path, **kwargs) -> "RobotModel":
         """Build from a URDF file (same keywords as the constructor)."""

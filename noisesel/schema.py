@@ -58,6 +58,10 @@ class RobotSection(Section):
                                                  "base frame", unit="m/s2")
     threads: Optional[PositiveInt] = param(None, description="threads for the batched ABA (default 1; more "
                                            "only helps on an idle machine, see docs/performance.md)")
+    model_mass_scale: PositiveFloat = param(
+        1.0, le=100.0, description="model mismatch: the followers' own model of their robot (filter and "
+        "controller) has every link's inertia, mass and rotational inertia alike, times this factor; the "
+        "plants keep the URDF's (1.2 = a model 20 % too heavy)", unit="1")
 
     @model_validator(mode="after")
     def _one_source(self):
@@ -142,6 +146,10 @@ class SimulationSection(Section):
         "'measured-position' (the measured q with the filter's q̇)")
     self_signal: Literal["estimate", "measurement"] = param(
         "estimate", description="q, q̇ an agent uses for itself in the control law")
+    message_delay: int = param(
+        0, ge=0, le=10_000, description="communication delay in sensor periods: the neighbours use a message "
+        "this many steps after it is sent (the first message until then); 0 = the paper's same-instant "
+        "exchange", unit=None)
     variants: dict[str, dict[str, Any]] = param(
         default_factory=dict, description="named variants: overrides applied to this scenario, sharing its noise")
     engine: Literal["auto", "native", "python"] = param(

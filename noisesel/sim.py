@@ -14,6 +14,7 @@ and the variants of a scenario share their noise realisations.
 
 from __future__ import annotations
 
+import collections
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -63,6 +64,8 @@ class SimulationResult:
     ``q, qd, q_hat, qd_hat, tau, noise_level, selection, R_true`` of shape
     ``(T, n, m)``; ``q_leader, qd_leader (T, m)``.  Units: rad, rad/s, N m, rad².
     ``selection`` is diag Ω_j: the weight receivers give to agent j's joints.
+    ``s`` is the controller's sliding variable (eq. 20) at each sample, NaN for a
+    controller (or a co-simulated group) that does not report one.
     """
 
     variant: str
@@ -75,6 +78,7 @@ class SimulationResult:
     noise_level: np.ndarray
     selection: np.ndarray
     R_true: np.ndarray
+    s: np.ndarray
     q_leader: np.ndarray
     qd_leader: np.ndarray
     config: Config
@@ -104,7 +108,7 @@ class SimulationResult:
         """``q_i − q_0``, shape ``(T, n, m)`` (rad)."""
         return self.q - self.q_leader[:, None, :]
 
-    ARRAYS = ("t", "q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection", "R_true", "q_leader",
+    ARRAYS = ("t", "q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection", "R_true", "s", "q_leader",
               "qd_leader")
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -147,6 +151,10 @@ class LocalGroup:
     def selection(self) -> np.ndarray:
         """The selection weights Ω held by the receivers, ``(r, n, m)``."""
         return self.state.omega
+
+    def sliding(self) -> Optional[np.ndarray]:
+        """The receivers' sliding variable s of the last control step ``(r, m)``, if the controller reports it."""
+        return self.state.diagnostics.get("s")
 
 
 class Scenario:
@@ -265,7 +273,7 @@ class Scenario:
         K = self.steps
         T = K // dec + 1
         rec = {k: np.empty((T, n, m)) for k in ("q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection",
-                                                 "R_true")}
+                                                 "R_true", "s")}
         t_rec = np.empty(T)
         ql, qdl = np.empty((T, m)), np.empty((T, m))
         meas = _Stream(cfg.simulation.seed, STREAM_MEASUREMENT, n, 2 * m)
@@ -303,6 +311,9 @@ class Scenario:
         last_omega, sel = None, None
         every = self.follower.selection_every
         cuts = cuts if cuts is not None else CutLog(b, m)
+        # a communication delay of d steps: the neighbours act on the message of step max(k - d, 0)
+        delay = cfg.simulation.message_delay
+        sent = collections.deque(maxlen=delay + 1)
         for k in range(K + 1):
             t = t_all[k]
             # 1-2: every agent updates its filter with y_k and publishes its message
@@ -318,14 +329,18 @@ class Scenario:
                         g.observe(y[rw], t)
                     inbox.assign(rw, g.message())
                     posterior[rw] = g.estimate()
-            # 3: every agent acts on its neighbours' messages of the same instant
+            # 3: every agent acts on its neighbours' messages of the same instant (or of `delay` steps ago)
+            heard = inbox
+            if delay:
+                sent.append(inbox.copy())
+                heard = sent[0]
             A = self.graph.adjacency[graph_phase[k]]
             lead = (Q0[k], QD0[k], QDD0[k])
             if single:
-                tau = groups[0].act(inbox, A, b, lead, t)
+                tau = groups[0].act(heard, A, b, lead, t)
             else:
                 for g, rw in zip(groups, rows):
-                    tau[rw] = g.act(inbox, A[rw], b[rw], lead, t)
+                    tau[rw] = g.act(heard, A[rw], b[rw], lead, t)
             if k % every == 0 or graph_phase[k] != graph_phase[k - 1]:  # Assumption 2 on the selected graph
                 if single:
                     held = groups[0].selection()
@@ -340,6 +355,9 @@ class Scenario:
                 rec["q_hat"][r], rec["qd_hat"][r] = posterior[:, :m], posterior[:, m:]
                 rec["tau"][r] = tau
                 rec["noise_level"][r] = inbox.noise_level
+                for g, rw in zip(groups, rows):
+                    sl = getattr(g, "sliding", lambda: None)()
+                    rec["s"][r, rw] = sl if sl is not None else np.nan
                 om = groups[0].selection() if single else None
                 if om is None:
                     for g, rw in zip(groups, rows):

@@ -24,7 +24,7 @@ from .conftest import CONFIGS
 
 pytestmark = pytest.mark.skipif(not available(), reason="the compiled core is not built")
 
-FIELDS = ("q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection")
+FIELDS = ("q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection", "s")
 
 
 def _both(cfg):
@@ -83,9 +83,11 @@ OPTIONS = [
     {"controller.bae": "zero", "controller.no_reference": "coast", "simulation.self_signal": "measurement"},
     {"noise.process": 1e-5, "estimator.process_noise.estimate": True},
     {"simulation.transmit": "measurement"},
+    {"robot.model_mass_scale": 1.2},
+    {"simulation.message_delay": 2, "selection.period": 0.002},
 ]
 OPTION_IDS = ["rk4-substeps-euler-plant", "forgetting-bias", "position-only", "ntsm-options", "coast-self-measured",
-              "process-noise", "transmit-measurement"]
+              "process-noise", "transmit-measurement", "model-mismatch", "message-delay"]
 
 
 @pytest.mark.parametrize("overrides", OPTIONS, ids=OPTION_IDS)

@@ -192,7 +192,9 @@ def bench_native(duration: float = 3.0, repeats: int = 3) -> list[dict]:
     saving (``estimator.ukf.shared_q``, the default) one ``computeMinverse``,
     ``2m + 1`` RNEAs and ``2m`` ABAs, else ``4m + 1`` ABAs; plus one ABA per
     plant stage and one RNEA for the torque.  ``share_of_bound`` is the bound's
-    time per step over the measured time per step.
+    time per step over the measured time per step; both sides are the best of
+    ``repeats`` timings, so that a disturbance of this shared machine during
+    either one does not move the share.
     """
     from ..config import with_overrides
     from ..integrators import tableau
@@ -209,7 +211,10 @@ def bench_native(duration: float = 3.0, repeats: int = 3) -> list[dict]:
             cfg = with_overrides(cfg, {"simulation.duration": min(duration, 1.0)})
         sc = Scenario(cfg)
         n, m, steps = sc.n, sc.m, sc.steps
-        us_aba, us_rnea, us_minv = _native.bench_dynamics(sc.robot.model.saveToString(), 200_000)
+        model_text = sc.robot.model.saveToString()
+        # the bound and the step each take their best of `repeats` timings (the least disturbed)
+        us_aba, us_rnea, us_minv = np.min([_native.bench_dynamics(model_text, 100_000)
+                                           for _ in range(max(repeats, 3))], axis=0)
         f_stages = tableau(cfg.estimator.ukf.integrator).stages * cfg.estimator.ukf.substeps
         p_stages = tableau(cfg.simulation.plant_integrator).stages * cfg.simulation.plant_substeps
         if cfg.estimator.ukf.shared_q:
@@ -229,4 +234,7 @@ def bench_native(duration: float = 3.0, repeats: int = 3) -> list[dict]:
                      "abas_per_step": abas, "rneas_per_step": rneas, "minvs_per_step": minvs, "rtf_bound": 1e6 * cfg.noise.sensor_period / bound_us,
                      "share_of_bound": bound_us / step_us, "rtf_native_2_threads": rtf2,
                      "two_threads_over_one": rtf2 / rtf1})
+    per4 = next(r["us_per_agent_step"] for r in rows if r["scenario"] == "4 Omnis, ring")
+    for r in rows:  # the scaling target: the cost per agent-step at n = 64 against n = 4, same ring
+        r["per_agent_relative_to_4_ring"] = r["us_per_agent_step"] / per4
     return rows

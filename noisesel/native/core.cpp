@@ -71,12 +71,15 @@ NB_MODULE(_native, mod) {
              e.transmit_q_meas = transmit_q_meas; e.transmit_qd_meas = transmit_qd_meas; e.self_meas = self_meas;
              e.b_lead = vec(b_lead);
            })
+      .def("set_plant_model", &Engine::set_plant_model, nb::arg("model"),
+           "the plants' model (Pinocchio's serialization), when it is not the followers' (model mismatch)")
+      .def_rw("message_delay", &Engine::message_delay, "simulation.message_delay, in steps")
       .def("start", [](Engine& e, Arr q0, Arr y0) { e.start(q0.data(), y0.data()); })
       .def("run",
            [](Engine& e, long k1, bool last, int dec, Arr zs, Arr w, Arr lead, IArr gphase, Arr adj, Arr t_all,
-              Arr rq, Arr rqd, Arr rqh, Arr rqdh, Arr rtau, Arr rnl, Arr rsel) {
+              Arr rq, Arr rqd, Arr rqh, Arr rqdh, Arr rtau, Arr rnl, Arr rsel, Arr rs) {
              const Engine::Record rec{rq.data(), rqd.data(), rqh.data(), rqdh.data(), rtau.data(), rnl.data(),
-                                      rsel.data()};
+                                      rsel.data(), rs.data()};
              nb::gil_scoped_release release;
              if (adj.ndim() != 3 || adj.shape(1) != size_t(e.n) || adj.shape(2) != size_t(e.n))
                throw std::invalid_argument("adj must have the shape (phases, n, n)");

@@ -81,17 +81,28 @@ inline bool cholesky(const double* P, double* S, int L) {
 // X = A^-1 B for SPD A (p, p) and B (p, L), as kernels.spd_solve
 inline bool spd_solve(const double* A, const double* B, double* G, double* X, int p, int L) {
   if (!cholesky(A, G, p)) return false;
-  for (int col = 0; col < L; ++col) {
-    for (int i = 0; i < p; ++i) {
-      double s = B[i * L + col];
-      for (int k = 0; k < i; ++k) s -= G[i * p + k] * X[k * L + col];
-      X[i * L + col] = s / G[i * p + i];
+  // Every column of X gets exactly kernels.spd_solve's operations in its order; the columns are
+  // independent, so the innermost loop runs over them (contiguous rows, vectorizable).
+  for (int i = 0; i < p; ++i) {  // forward substitution, G y = b
+    double* xi = X + i * L;
+    for (int col = 0; col < L; ++col) xi[col] = B[i * L + col];
+    for (int k = 0; k < i; ++k) {
+      const double g = G[i * p + k];
+      const double* xk = X + k * L;
+      for (int col = 0; col < L; ++col) xi[col] -= g * xk[col];
     }
-    for (int i = p - 1; i >= 0; --i) {
-      double s = X[i * L + col];
-      for (int k = i + 1; k < p; ++k) s -= G[k * p + i] * X[k * L + col];
-      X[i * L + col] = s / G[i * p + i];
+    const double gi = G[i * p + i];
+    for (int col = 0; col < L; ++col) xi[col] /= gi;
+  }
+  for (int i = p - 1; i >= 0; --i) {  // back substitution, G^T x = y
+    double* xi = X + i * L;
+    for (int k = i + 1; k < p; ++k) {
+      const double g = G[k * p + i];
+      const double* xk = X + k * L;
+      for (int col = 0; col < L; ++col) xi[col] -= g * xk[col];
     }
+    const double gi = G[i * p + i];
+    for (int col = 0; col < L; ++col) xi[col] /= gi;
   }
   return true;
 }
@@ -100,6 +111,7 @@ struct Scratch {  // per-thread work arrays: nothing is allocated in the hot loo
   std::vector<double> S, A, cross, ms, Ps, newm, newP, am, av, acc_hat, acc_var;
   std::vector<std::vector<double>> km, kP, KQ, KV;  // filter stages; plant stages
   std::vector<double> Py, PxyT, G, Kt, post;        // the update
+  std::vector<double> D, rowsum, rowsum2;            // opposite-point differences; row sums
   Vec qs, vs, ts, zero, rhs, acc;
   Mat Minv;
   void resize(int m, int L, int N, int stages, int p_stages) {
@@ -109,6 +121,7 @@ struct Scratch {  // per-thread work arrays: nothing is allocated in the hot loo
     km.assign(stages, std::vector<double>(L, 0.0)); kP.assign(stages, std::vector<double>(L * L, 0.0));
     KQ.assign(p_stages, std::vector<double>(m, 0.0)); KV.assign(p_stages, std::vector<double>(m, 0.0));
     Py.assign(L * L, 0.0); PxyT.assign(L * L, 0.0); G.assign(L * L, 0.0); Kt.assign(L * L, 0.0); post.assign(L * L, 0.0);
+    D.assign(L * m, 0.0); rowsum.assign(L, 0.0); rowsum2.assign(L, 0.0);
     qs.setZero(m); vs.setZero(m); ts.setZero(m); zero.setZero(m); rhs.setZero(m); acc.setZero(m); Minv.setZero(m, m);
   }
 };
@@ -239,6 +252,14 @@ class Engine {
   std::vector<std::vector<double>> pa_tab;
   std::vector<double> pb_tab;
   std::vector<double> b_lead;          // (n,) leader links
+  // model mismatch (robot.model_mass_scale): the plants' own model, when it differs from the followers'
+  bool own_plant = false;
+  pinocchio::Model plant_model;
+  std::vector<pinocchio::Data> plant_datas;
+  // communication delay (simulation.message_delay): the neighbours use the message of step max(k - d, 0);
+  // the last d + 1 messages (q, qd, qdd_hat (n, m) and the noise levels R (n, p)) in slots k mod (d + 1)
+  int message_delay = 0;
+  std::vector<double> sent_q, sent_qd, sent_qdd, sent_R;
 
   int n_net = 0;                       // agents in the network (the inbox rows)
   // the topology's sparsity (index_topology): per phase s and agent i the agents it hears,
@@ -249,6 +270,7 @@ class Engine {
 
   // ---- evolving state
   std::vector<double> q, v, mean, cov, qdd_hat, qdd_var, R, V, omega, tau, y;
+  std::vector<double> s_now;           // (n, m) the sliding variable of the last law, eq. (20) (recorded only)
   long k = 0;
   std::vector<Event> events;
   // work arrays of the update and the control law (sized once)
@@ -276,7 +298,16 @@ class Engine {
     qdd_hat.assign(n * m, 0.0); qdd_var.assign(n * m, 0.0); R.assign(n * p, 0.0); V.assign(n * L, 0.0);
     omega.assign(size_t(n) * n_net * m, 1.0); tau.assign(n * m, 0.0); y.assign(n * p, 0.0);
     innovation.assign(n * p, 0.0); correction.assign(n * L, 0.0); hph.assign(n * p, 0.0);
-    zeros_L.assign(n * L, 0.0); ok.assign(n, 1);
+    zeros_L.assign(n * L, 0.0); ok.assign(n, 1); s_now.assign(n * m, 0.0);
+  }
+
+  // the plants' model, when it is not the followers' (model mismatch)
+  void set_plant_model(const std::string& model_text) {
+    plant_model.loadFromString(model_text);
+    if (plant_model.nv != m) throw std::invalid_argument("the plant model's nv differs from m");
+    plant_datas.clear();
+    for (int i = 0; i < threads; ++i) plant_datas.emplace_back(plant_model);
+    own_plant = true;
   }
 
   // the evolving state of the local agents, for save and restore: f(name, vector | long | int)
@@ -365,11 +396,15 @@ class Engine {
       }
       if (same_q) {
         pinocchio::rnea(model, d, qs, vs, sc.zero);
-        // M^-1 (tau - nle), summed in index order as kernels.minv_accelerations
-        for (int kk = 0; kk < m; ++kk) {
-          double sum = 0.0;
-          for (int jj = 0; jj < m; ++jj) sum += sc.Minv(kk, jj) * (ts[jj] - d.tau[jj]);
-          A[i * m + kk] = sum;
+        // M^-1 (tau - nle), each row summed in index order as kernels.minv_accelerations; sc.Minv is
+        // exactly symmetric (mirrored above), so the innermost loop reads its row jj contiguously
+        double* ai = &A[i * m];
+        const double* minv = sc.Minv.data();
+        for (int kk = 0; kk < m; ++kk) ai[kk] = 0.0;
+        for (int jj = 0; jj < m; ++jj) {
+          const double rj = ts[jj] - d.tau[jj];
+          const double* row = minv + jj * m;
+          for (int kk = 0; kk < m; ++kk) ai[kk] += row[kk] * rj;
         }
       } else {
         pinocchio::aba(model, d, qs, vs, ts, pinocchio::Convention::WORLD);  // as abaInParallel
@@ -393,13 +428,23 @@ class Engine {
       dm[kk] = ma[m + kk];
       dm[m + kk] = abar;
     }
-    for (int l = 0; l < L; ++l)
+    // the differences of opposite sigma points, once; then each sum in j order as kernels.accel_moments
+    std::vector<double>& D = sc.D;
+    for (int j = 0; j < L; ++j)
+      for (int kk = 0; kk < m; ++kk) D[j * m + kk] = A[(1 + j) * m + kk] - A[(1 + L + j) * m + kk];
+    double* acc = sc.rowsum.data();
+    for (int l = 0; l < L; ++l) {
       for (int kk = 0; kk < m; ++kk) {
         cross[l * L + kk] = Pa[l * L + m + kk];
-        double s = 0.0;
-        for (int j = 0; j < L; ++j) s += S[l * L + j] * (A[(1 + j) * m + kk] - A[(1 + L + j) * m + kk]);
-        cross[l * L + m + kk] = inv2c * s;
+        acc[kk] = 0.0;
       }
+      for (int j = 0; j <= l; ++j) {  // S is lower triangular: the terms j > l are exact zeros
+        const double slj = S[l * L + j];
+        const double* dj = &D[j * m];
+        for (int kk = 0; kk < m; ++kk) acc[kk] += slj * dj[kk];
+      }
+      for (int kk = 0; kk < m; ++kk) cross[l * L + m + kk] = inv2c * acc[kk];
+    }
     for (int i = 0; i < L; ++i) {
       for (int j = 0; j < L; ++j) dP[i * L + j] = cross[i * L + j] + cross[j * L + i];
       dP[i * L + i] += Va[i];
@@ -493,16 +538,28 @@ class Engine {
       correction[a * L + l] = s;
       ma[l] = ma[l] + s;
     }
+    // P+[i, j] = P-[i, j] - (sum_k Kt[k, i] P-[j, k] + sum_k Kt[k, j] P-[i, k]) / 2 for j >= i, each sum
+    // in k order as kernels.linear_update; the innermost loop runs over j (PxyT holds P-[:, :p]^T).
     double* post = sc.post.data();
-    for (int i = 0; i < L; ++i)
+    double* s1 = sc.rowsum.data();
+    double* s2 = sc.rowsum2.data();
+    for (int i = 0; i < L; ++i) {
+      for (int j = i; j < L; ++j) s1[j] = s2[j] = 0.0;
+      for (int kk = 0; kk < p; ++kk) {
+        const double ki = Kt[kk * L + i], pik = Pa[i * L + kk];
+        const double* pk = PxyT + kk * L;  // P-[j, kk] for every j
+        const double* kk_row = Kt + kk * L;
+        for (int j = i; j < L; ++j) {
+          s1[j] += ki * pk[j];
+          s2[j] += kk_row[j] * pik;
+        }
+      }
       for (int j = i; j < L; ++j) {
-        double s = 0.0, s2 = 0.0;
-        for (int kk = 0; kk < p; ++kk) s += Kt[kk * L + i] * Pa[j * L + kk];
-        for (int kk = 0; kk < p; ++kk) s2 += Kt[kk * L + j] * Pa[i * L + kk];
-        const double val = Pa[i * L + j] - 0.5 * (s + s2);
+        const double val = Pa[i * L + j] - 0.5 * (s1[j] + s2[j]);
         post[i * L + j] = val;
         post[j * L + i] = val;
       }
+    }
     std::copy(post, post + L * L, Pa);
     return true;
   }
@@ -521,7 +578,8 @@ class Engine {
   // ------------------------------------------------------------ one plant over [t, t + h], tau held (Plant.step)
   void plant_agent(int a) {
     const double pdt = h / p_substeps;
-      pinocchio::Data& d = data();
+      const pinocchio::Model& pm = own_plant ? plant_model : model;
+      pinocchio::Data& d = own_plant ? plant_datas[tid()] : data();
       Scratch& sc = work();
       double yq[64], yv[64], nq[64], nv[64];
       std::vector<std::vector<double>>& KQ = sc.KQ;
@@ -540,7 +598,7 @@ class Engine {
             combine(yv, m, pdt, pa_tab[s], KV, vs.data());
           }
           for (int kk = 0; kk < m; ++kk) KQ[s][kk] = vs[kk];
-          pinocchio::aba(model, d, qs, vs, ta, pinocchio::Convention::WORLD);  // as abaInParallel
+          pinocchio::aba(pm, d, qs, vs, ta, pinocchio::Convention::WORLD);  // as abaInParallel
           for (int kk = 0; kk < m; ++kk) KV[s][kk] = d.ddq[kk];
         }
         combine(yq, m, pdt, pb_tab, KQ, nq);
@@ -676,7 +734,7 @@ class Engine {
   // is the dense sum of kernels.ntsm_law, without the O(n) scan per agent.
   void law(int i, const double* Arow, const int* cols, int ncols, const double* msg_q, const double* msg_qd,
            const double* nb_qdd, const double* sq, const double* sqd, double b, const double* lead,
-           double* acc_i) const {
+           double* acc_i) {  // writes acc_i and the recorded s_now[i]
     const double *q0 = lead, *qd0 = lead + m, *qdd0 = lead + 2 * m;
     double Dk[64], ek[64], edk[64], ffk[64], nbk[64];
     bool dead[64];
@@ -720,6 +778,7 @@ class Engine {
     const double bae_i = bae_scale * bae;
     for (int kk = 0; kk < m; ++kk) {
       const double s = ek[kk] + beta[i] * spow(edk[kk], alpha[i]);       // eq. (20)
+      s_now[i * m + kk] = s;
       const double sw = phi > 0.0 ? std::min(1.0, std::max(-1.0, s / phi)) : sgn(s);
       const double u = -spow(edk[kk], 2.0 - alpha[i]) / (alpha[i] * beta[i]) + ffk[kk] - (bae_i + kappa[i]) * sw;
       acc_i[kk] = dead[kk] ? 0.0 : u / Dk[kk];
@@ -759,9 +818,9 @@ class Engine {
   // Inputs, for the global steps k .. k1 (inclusive; the last step records but does not advance when last):
   //   zs (K+1, n, p) scaled measurement noise; w (K, n, 2m) process-noise increments or null;
   //   lead (K+1, 3, m) q0, qd0, qdd0; gphase (K+1,) topology phase; adj (S, n, n); t_all (K+1,)
-  // Outputs (recorded every dec steps, at row r = k / dec): rq, rqd, rqh, rqdh, rtau, rnl, rsel (T, n, m)
+  // Outputs (recorded every dec steps, at row r = k / dec): rq, rqd, rqh, rqdh, rtau, rnl, rsel, rs (T, n, m)
   // Returns (status, steps done); status 0 ok, else an event kind (see Event) in events.back().
-  struct Record { double *q, *qd, *q_hat, *qd_hat, *tau, *noise_level, *selection; };
+  struct Record { double *q, *qd, *q_hat, *qd_hat, *tau, *noise_level, *selection, *s; };
   std::pair<int, long> run(long k1, bool last, int dec, const double* Z, const double* w, const double* lead,
                            const int64_t* gphase, const double* adj, int n_phases, const double* t_all,
                            const Record& rec) {
@@ -785,16 +844,33 @@ class Engine {
           self_q[a * m + kk] = self_meas ? y[a * p + kk] : mean[a * L + kk];
           self_qd[a * m + kk] = self_meas ? y[a * p + m + kk] : mean[a * L + m + kk];
         }
+      // the messages the neighbours act on: these, or those of step max(k - d, 0) (Scenario._run's `sent`)
+      const double *heard_q = msg_q.data(), *heard_qd = msg_qd.data(), *heard_qdd = qdd_hat.data(),
+                   *heard_R = R.data();
+      if (message_delay > 0) {
+        const int slots = message_delay + 1;
+        if (int(sent_q.size()) != slots * n * m) {
+          sent_q.assign(size_t(slots) * n * m, 0.0); sent_qd = sent_q; sent_qdd = sent_q;
+          sent_R.assign(size_t(slots) * n * p, 0.0);
+        }
+        const size_t put = size_t(k % slots), get = size_t((k >= message_delay ? k - message_delay : 0) % slots);
+        std::copy(msg_q.begin(), msg_q.end(), sent_q.begin() + put * n * m);
+        std::copy(msg_qd.begin(), msg_qd.end(), sent_qd.begin() + put * n * m);
+        std::copy(qdd_hat.begin(), qdd_hat.end(), sent_qdd.begin() + put * n * m);
+        std::copy(R.begin(), R.end(), sent_R.begin() + put * n * p);
+        heard_q = &sent_q[get * n * m]; heard_qd = &sent_qd[get * n * m]; heard_qdd = &sent_qdd[get * n * m];
+        heard_R = &sent_R[get * n * p];
+      }
       // 3: selection (held for sel_every steps), control law, torque (FollowerController.act)
       const int ph = int(gphase[k]);
       const double* A = adj + size_t(ph) * n * n;
       if (k % sel_every == 0)
-        for (int i = 0; i < n; ++i) reselect(i, R.data(), p, cols_any[i].data(), int(cols_any[i].size()));
+        for (int i = 0; i < n; ++i) reselect(i, heard_R, p, cols_any[i].data(), int(cols_any[i].size()));
       if (k % sel_every == 0 || k == 0 || gphase[k] != gphase[k - 1]) check_cuts(k, ph, A);
       const double* ld = lead + size_t(k) * 3 * m;
       for (int i = 0; i < n; ++i)
-        law(i, A + size_t(i) * n, cols[ph][i].data(), int(cols[ph][i].size()), msg_q.data(), msg_qd.data(),
-            qdd_hat.data(), &self_q[i * m], &self_qd[i * m], b_lead[i], ld, &acc[i * m]);
+        law(i, A + size_t(i) * n, cols[ph][i].data(), int(cols[ph][i].size()), heard_q, heard_qd,
+            heard_qdd, &self_q[i * m], &self_qd[i * m], b_lead[i], ld, &acc[i * m]);
       // Per agent, in one parallel region: tau = RNEA(q, qd, D^-1 u) (NTSM.torque), the filter prediction
       // to t + h (eqs. 8-9) and the plant over [t, t + h]; q, qd are recorded before the plants move.
       const bool record = k % dec == 0;
@@ -822,6 +898,7 @@ class Engine {
             rec.noise_level[off + a * m + kk] = R[a * p + kk];
             rec.q_hat[off + a * m + kk] = posterior[a * L + kk];
             rec.qd_hat[off + a * m + kk] = posterior[a * L + m + kk];
+            rec.s[off + a * m + kk] = s_now[a * m + kk];
           }
         // diag Omega_j as received: sum_i A_ij Omega_ij / sum_i A_ij (1 where nobody listens)
         for (int j = 0; j < n; ++j) {

@@ -11,8 +11,8 @@ once per chunk of :data:`CHUNK` steps, so that the progress bar moves.
 
 Arrays handed to the core (C order, float64): ``zs (K+1, n, p)``,
 ``w (K, n, 2m)`` (or empty), ``lead (K+1, 3, m)``, ``gphase (K+1,)`` int64,
-``adj (S, n, n)``, ``t_all (K+1,)``; recorded ``(T, n, m)`` arrays are
-written in place.
+``adj (S, n, n)``, ``t_all (K+1,)``; recorded ``(T, n, m)`` arrays (q, q̇,
+their estimates, τ, ω, diag Ω, s) are written in place.
 
 A component says whether it has a native twin through
 :meth:`noisesel.base.Component.native_spec`; :func:`unsupported` gives the
@@ -89,8 +89,11 @@ def build_engine(sc, threads: int = 1):
     cfg, n, m = sc.cfg, sc.n, sc.m
     ctx = sc.follower.ctx
     est, sel, ctl = (getattr(cfg, s).native_spec(ctx) for s in ("estimator", "selection", "controller"))
-    eng = _native.Engine(sc.robot.model.saveToString(), n, m, est["p"], threads)
+    eng = _native.Engine(ctx.robot.model.saveToString(), n, m, est["p"], threads)  # the followers' model
+    if ctx.robot is not sc.robot:  # model mismatch (robot.model_mass_scale): the plants keep the URDF's
+        eng.set_plant_model(sc.robot.model.saveToString())
     eng.shared_q = bool(est["shared_q"])
+    eng.message_delay = int(cfg.simulation.message_delay)
     a, b = _tableau(est["tableau"])
     eng.set_filter(est["c"], est["w"], est["wc0"], a, b, est["substeps"], est["h"], est["ivv"], _own(est["V0"]))
     for which, spec in ((False, est["R"]), (True, est["V"])):
@@ -161,7 +164,7 @@ def run_native(sc, variant: str, progress: Optional[Callable[[float, float], Non
         w = np.ascontiguousarray(np.stack([proc.next() * proc_std for _ in range(K)]))
     else:
         w = np.zeros((0,))
-    rec = {k: np.zeros((T, n, m)) for k in ("q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection")}
+    rec = {k: np.zeros((T, n, m)) for k in ("q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection", "s")}
     eng = build_engine(sc, threads)
     eng.shared_q = bool(shared_q) or eng.shared_q
     q0 = sc.initial_positions()
@@ -172,7 +175,7 @@ def run_native(sc, variant: str, progress: Optional[Callable[[float, float], Non
     while k <= K:
         k1 = min(k + CHUNK - 1, K)
         status, _ = eng.run(k1, k1 == K, dec, zs, w, lead, gphase, adj, t_all, rec["q"], rec["qd"], rec["q_hat"],
-                            rec["qd_hat"], rec["tau"], rec["noise_level"], rec["selection"])
+                            rec["qd_hat"], rec["tau"], rec["noise_level"], rec["selection"], rec["s"])
         _warn(eng, status)
         for step, joint, agents in eng.cuts():
             if cuts is not None:

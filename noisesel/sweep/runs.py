@@ -35,7 +35,8 @@ def metrics_of(summary) -> dict[str, float]:
     - ``rms_<window>_a<i>_j<j>``, ``max_<window>_a<i>_j<j>``: |q_i - q_0| (rad) per noise phase
       window (``all``, ``0-6s``, ...), every agent and joint;
     - ``torque_max_a<i>_j<j>`` (N m) and ``effort_exceeded`` (how many agent-joints went past the limit);
-    - ``reversals_per_s_a<i>_j<j>``: sign reversals of the torque per second (chattering);
+    - ``reversals_per_s_a<i>_j<j>``: sign reversals of the torque per second (chattering), and
+      ``s_flips_per_s_a<i>_j<j>``: sign changes of the sliding variable s per second;
     - ``selection_flips`` (every change of a selection weight to or from 0) and ``flips_a<i>``;
       ``first_drop_a<i>_j<j>``: when agent i's joint j was first dropped (only for those that change);
     - ``delay_a<i>_j<j>_<up|down>_<t>s``: how long ω took to cross ξ after the noise step at t
@@ -61,6 +62,8 @@ def metrics_of(summary) -> dict[str, float]:
     for a in range(n):
         for j in range(m):
             out[f"reversals_per_s_a{a + 1}_j{j + 1}"] = vs.torque_reversals_per_s[a][j]
+            if vs.s_sign_flips_per_s:
+                out[f"s_flips_per_s_a{a + 1}_j{j + 1}"] = vs.s_sign_flips_per_s[a][j]
     flips = [0] * n
     for c in vs.selection_changes:
         flips[c.agent - 1] += len(c.down) + len(c.up)

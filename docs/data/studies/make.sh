@@ -14,6 +14,10 @@ $S $C/detection.toml --variant with-selection --grid 'estimator.window=25,50,100
 $S $C/robustness.toml --grid 'controller.boundary_layer=0.0,0.001,0.01,0.05,0.1' --out $D/boundary_layer
 $S $C/estimators.toml --set simulation.duration=10 \
    --grid 'estimator.kind=inverse-wishart-window,fixed,oracle,sage-husa,variational-bayes' --out $D/estimators
+# every estimator x every policy (reuses the runs of the two sweeps around it when they are there)
+$S $C/estimators.toml --set simulation.duration=10 \
+   --grid 'estimator.kind=inverse-wishart-window,fixed,oracle,sage-husa,variational-bayes' \
+   --grid 'selection.kind=noise-threshold,connectivity-preserving,oracle,inverse-variance,huber' --out $D/cross
 $S $C/policies.toml --set simulation.duration=10 --variant policy \
    --grid 'selection.kind=noise-threshold,connectivity-preserving,oracle,inverse-variance,huber,all-neighbors' \
    --out $D/policies
@@ -21,3 +25,5 @@ $S $C/omni_ring8.toml --out $D/omni_ring8
 $S $C/ur5_ring6.toml --out $D/ur5_ring6
 $S $C/robustness.toml --grid 'noise.process=0.0,1e-6,1e-5,1e-4' --out $D/process_noise
 $S $C/robustness.toml --grid 'noise.sensor_period=0.0005,0.001,0.002,0.005' --out $D/sensor_period
+$S $C/robustness.toml --grid 'robot.model_mass_scale=0.8,1.0,1.1,1.2,1.4' --out $D/model_mismatch
+$S $C/robustness.toml --grid 'simulation.message_delay=0,1,2,5' --out $D/message_delay
