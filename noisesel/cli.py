@@ -750,6 +750,16 @@ def bench(
 
 
 def _print_rows(title: str, rows: list[dict]) -> None:
+    if len(rows[0]) > 8 and len(rows) <= 8:  # many figures per row: one column per row, figures down the side
+        table = Table(title=title)
+        table.add_column("", no_wrap=True)
+        for i in range(len(rows)):
+            table.add_column(str(i + 1), justify="right")
+        for key in rows[0]:
+            table.add_row(key, *(f"{r.get(key):.3g}" if isinstance(r.get(key), float) else str(r.get(key, ""))
+                                 for r in rows))
+        console.print(table)
+        return
     table = Table(title=title)
     for key in rows[0]:
         table.add_column(key, justify="right")

@@ -247,10 +247,7 @@ class Scenario:
         res.numerical_events = cap.events
         res.selection_cuts = tuple(cuts.events)
         res.engine, res.engine_note = engine, reason
-        _warn_cuts(variant, cuts.events)
-        for ev in cap.events:
-            warnings.warn(NumericalWarning(f"{variant}: {ev.line()}", agent=ev.agent, event=ev.event,
-                                           t=ev.first_t, count=ev.count), stacklevel=2)
+        _warn_run(variant, res.selection_cuts, res.numerical_events)
         return res
 
     def _run(self, variant: str = "base", progress: Optional[Callable[[float, float], None]] = None,
@@ -393,6 +390,14 @@ class Scenario:
                                 effort_limit=self.robot.limits.effort.copy())
 
 
+def _warn_run(variant: str, cuts, numerical) -> None:
+    """The warnings of a finished run: its selection's Assumption 2 cuts, then its numerical events."""
+    _warn_cuts(variant, cuts)
+    for ev in numerical:
+        warnings.warn(NumericalWarning(f"{variant}: {ev.line()}", agent=ev.agent, event=ev.event,
+                                       t=ev.first_t, count=ev.count), stacklevel=3)
+
+
 def _warn_cuts(variant: str, events) -> None:
     """One :class:`SelectionWarning` per joint on which the selection broke Assumption 2."""
     for joint in sorted({e.joint for e in events}):
@@ -432,11 +437,13 @@ def _worker(toml_text: str, source: Optional[str], name: str, queue) -> dict:
     # one ABA thread per process: the processes already use the cores (results are bit-identical)
     vcfg = with_overrides(_variant_config(cfg, name), {"robot.threads": 1})
     cb = (lambda ts, tw: queue.put((name, ts, tw))) if queue is not None else None
-    res = Scenario(vcfg).run(variant=name, progress=cb)
+    with warnings.catch_warnings():  # the parent issues them (simulate), not this process's stderr
+        warnings.simplefilter("ignore")
+        res = Scenario(vcfg).run(variant=name, progress=cb)
     return {f: getattr(res, f) for f in SimulationResult.ARRAYS} | {
         "wall_time": res.wall_time, "sensor_period": res.sensor_period, "joint_names": res.joint_names,
         "effort_limit": res.effort_limit, "numerical_events": res.numerical_events,
-        "selection_cuts": res.selection_cuts}
+        "selection_cuts": res.selection_cuts, "engine": res.engine, "engine_note": res.engine_note}
 
 
 def simulate(config: Config, *, variants: Optional[Iterable[str]] = None, jobs: int = 1,
@@ -486,7 +493,8 @@ def simulate(config: Config, *, variants: Optional[Iterable[str]] = None, jobs: 
                     f.exception()
         for name, f in futs.items():
             data = f.result()
-            out[name] = SimulationResult(variant=name, config=vcfgs[name], **data)
+            out[name] = res = SimulationResult(variant=name, config=vcfgs[name], **data)
+            _warn_run(name, res.selection_cuts, res.numerical_events)
         while q is not None:
             try:
                 progress(*q.get_nowait())

@@ -67,6 +67,17 @@ def test_a_cut_is_warned_counted_and_summarised():
     assert [(round(c.t, 6), c.joint, c.agents) for c in v.assumption2] == [(6.1, 2, [2, 3])]
 
 
+def test_runs_in_worker_processes_warn_in_the_parent_and_keep_their_engine():
+    """simulate(jobs=2) runs each variant in its own process; the cut is still warned here, once."""
+    cfg = noisesel.with_overrides(noisesel.load_config(PAPER), {"selection.xi": 0.02, "simulation.duration": 6.3})
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = noisesel.simulate(cfg, jobs=2)
+    sel = [w.message for w in caught if isinstance(w.message, SelectionWarning)]
+    assert len(sel) == 1 and sel[0].joint == 2 and sel[0].agents == (2, 3) and "with-selection" in str(sel[0])
+    assert {r.engine for r in res.values()} == {Scenario(res["with-selection"].config).engine()[0]}
+
+
 def test_the_paper_scenario_never_cuts():
     res = noisesel.simulate(_paper(**{"simulation.duration": 9.0}))
     assert res["base"].selection_cuts == ()
