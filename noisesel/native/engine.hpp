@@ -453,20 +453,26 @@ class Engine {
   }
 
   // ------------------------------------------------------------ rk: y + dt sum_s c_s k_s (integrators.combine)
+  // Per element, the operations of integrators.combine in its order: acc = k_s0 c_s0, then acc + k_s c_s
+  // over the nonzero coefficients, then y + dt acc.  The stages are the outer loop, the elements the inner
+  // one (contiguous, vectorizable), with out as the accumulator (out never aliases y or a stage here).
   static void combine(const double* y, int size, double dt, const std::vector<double>& coeffs,
                       const std::vector<std::vector<double>>& ks, double* out) {
-    for (int i = 0; i < size; ++i) {
-      bool any = false;
-      double acc = 0.0;
-      for (size_t s = 0; s < coeffs.size(); ++s) {
-        const double cf = coeffs[s];
-        if (cf != 0.0) {
-          acc = any ? acc + ks[s][i] * cf : ks[s][i] * cf;
-          any = true;
-        }
-      }
-      out[i] = any ? y[i] + dt * acc : y[i];
+    bool any = false;
+    for (size_t s = 0; s < coeffs.size(); ++s) {
+      const double cf = coeffs[s];
+      if (cf == 0.0) continue;
+      const double* k = ks[s].data();
+      if (!any)
+        for (int i = 0; i < size; ++i) out[i] = k[i] * cf;
+      else
+        for (int i = 0; i < size; ++i) out[i] = out[i] + k[i] * cf;
+      any = true;
     }
+    if (any)
+      for (int i = 0; i < size; ++i) out[i] = y[i] + dt * out[i];
+    else
+      std::copy(y, y + size, out);
   }
 
   // ------------------------------------------------------------ ukf: predict one agent over h (CDUKF.predict)
