@@ -118,7 +118,9 @@ class CutLog:
 
     def check(self, t: float, phase: int, A: np.ndarray, weights: np.ndarray) -> None:
         """At time ``t``, topology ``phase`` with adjacency ``A``, the held weights ``(n, n, m)``."""
-        key = (phase, weights.tobytes())
+        # reachability depends only on which links carry weight: a soft policy that reweighs every step
+        # (huber, all-neighbors) costs a comparison, not a search per step
+        key = (phase, (weights > 0).tobytes())
         if key == self._key:
             return
         self._key = key
