@@ -61,4 +61,10 @@ target_link_libraries(noisesel_follower PRIVATE pinocchio::pinocchio_default)
 set_target_properties(noisesel_follower PROPERTIES PREFIX "lib" CXX_VISIBILITY_PRESET hidden
                       VISIBILITY_INLINES_HIDDEN ON INSTALL_RPATH "$ORIGIN:$ORIGIN/../../cmeel.prefix/lib")
 target_compile_options(noisesel_follower PRIVATE -Wno-unknown-pragmas)
+# No fused multiply-adds: the core must round as the Python engine does (tests/test_native.py), whatever
+# -march a user adds (on baseline x86-64 there are none to fuse, elsewhere GCC would fuse by default).
+if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+  target_compile_options(_native PRIVATE -ffp-contract=off)
+  target_compile_options(noisesel_follower PRIVATE -ffp-contract=off)
+endif()
 install(TARGETS noisesel_follower LIBRARY DESTINATION noisesel/native)

@@ -203,6 +203,8 @@ def _reversals(r: SimulationResult, signal: str = "tau") -> np.ndarray:
     """Sign changes of τ (or of another recorded signal, e.g. the sliding variable ``s``) per second of
     run, ``(n, m)``; exact zeros and NaN (a signal the controller does not report) are skipped."""
     x = getattr(r, signal)
+    if x is None or np.isnan(x).all():  # not recorded, or not reported by the controller
+        return np.full(r.tau.shape[1:], np.nan)
     sgn = np.where(np.isnan(x), 0.0, np.sign(x))
     flips = np.zeros(x.shape[1:])
     for a in range(sgn.shape[1]):
@@ -211,6 +213,12 @@ def _reversals(r: SimulationResult, signal: str = "tau") -> np.ndarray:
             flips[a, j] = np.count_nonzero(s[1:] != s[:-1])
     span = float(r.t[-1] - r.t[0])
     return flips / span if span > 0 else flips
+
+
+def _s_flips(r: SimulationResult) -> list[list[float]]:
+    """Sign flips of s per second, ``[agent][joint]``; empty when the run has no s at all."""
+    flips = _reversals(r, "s")
+    return [] if np.isnan(flips).all() else flips.tolist()
 
 
 def _false_alarms(r: SimulationResult, crossings: list[Crossings], xi) -> int:
@@ -273,7 +281,7 @@ def summarize(results: Results, *, config_path: Optional[str] = None) -> Summary
             noise_level_crossings=crossings,
             false_alarms=_false_alarms(r, crossings, xi_vec),
             torque_reversals_per_s=_reversals(r).tolist(),
-            s_sign_flips_per_s=_reversals(r, "s").tolist(),
+            s_sign_flips_per_s=_s_flips(r),
             noise_step_detection=detection_delays(r, xi_vec),
             torque_max=tmax.tolist(), effort_exceeded=(tmax > lim).tolist(),
             **_cut_summary(r.selection_cuts, float(r.t[-1])))
@@ -322,6 +330,7 @@ timeseries_<variant>.npz NumPy .npz (zip of .npy arrays), read with numpy.load(p
     noise_level  (T, n, m)  transmitted noise levels omega (eq. 15), rad^2
     selection    (T, n, m)  selection weights diag(Omega_j) (eq. 16), 1
     R_true       (T, n, m)  true position-noise variances, rad^2
+    s            (T, n, m)  the controller's sliding variable (eq. 20), rad (NaN if not reported)
     q_leader, qd_leader (T, m) leader reference (rad, rad/s)
   axes: T samples every {dec} sensor period(s) of {h} s; n = {n} agents; m = {m} joints ({joints})
 """

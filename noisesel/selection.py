@@ -21,7 +21,11 @@ receives exactly those (:data:`OPTIONAL_INPUTS`):
 - ``previous``: the weights held until now, ``(r, n, m)`` (ones at the start),
   for a policy with memory such as hysteresis;
 - ``positions``: every sender's transmitted q, ``(n, m)``;
-- ``own``: the receivers' own q (as they use it in the law), ``(r, m)``.
+- ``own``: the receivers' own q (as they use it in the law), ``(r, m)``;
+- ``own_noise_level``: the receivers' own current ω, ``(r, m)``.  Read it
+  rather than the receivers' rows of ``noise_level``: with a communication
+  delay (``simulation.message_delay``) the inbox holds every sender's message
+  as it arrives, the receiver's own included.
 
 The weights each receiver computes must follow from what it receives, so that
 a follower exported alone as an FMU selects as it does in the simulator.
@@ -42,7 +46,7 @@ __all__ = ["SelectionPolicy", "OPTIONAL_INPUTS", "policy_inputs", "NoiseThreshol
            "noise_threshold_weights", "connectivity_preserving_weights", "BUILTIN_SELECTION"]
 
 #: the keyword-only inputs a policy's ``weights`` may declare
-OPTIONAL_INPUTS = ("t", "previous", "positions", "own")
+OPTIONAL_INPUTS = ("t", "previous", "positions", "own", "own_noise_level")
 
 
 def policy_inputs(policy) -> frozenset[str]:
@@ -286,10 +290,10 @@ class _HuberPolicy:
     def __init__(self, c: float) -> None:
         self.c = float(c)
 
-    def weights(self, noise_level, adjacency, receivers, *, positions, own):
-        rows = list(receivers)
+    def weights(self, noise_level, adjacency, receivers, *, positions, own, own_noise_level):
         nl = np.maximum(np.asarray(noise_level, float), 0.0)
-        scale = np.sqrt(nl[None, :, :] + nl[rows][:, None, :])               # (r, n, m)
+        mine = np.maximum(np.asarray(own_noise_level, float), 0.0)
+        scale = np.sqrt(nl[None, :, :] + mine[:, None, :])                    # (r, n, m)
         resid = np.abs(np.asarray(positions)[None, :, :] - np.asarray(own)[:, None, :])
         with np.errstate(divide="ignore", invalid="ignore"):
             w = np.where(resid > self.c * scale, self.c * scale / resid, 1.0)

@@ -14,6 +14,7 @@ and the variants of a scenario share their noise realisations.
 
 from __future__ import annotations
 
+import builtins
 import collections
 import time
 import warnings
@@ -65,7 +66,8 @@ class SimulationResult:
     ``(T, n, m)``; ``q_leader, qd_leader (T, m)``.  Units: rad, rad/s, N m, rad².
     ``selection`` is diag Ω_j: the weight receivers give to agent j's joints.
     ``s`` is the controller's sliding variable (eq. 20) at each sample, NaN for a
-    controller (or a co-simulated group) that does not report one.
+    controller (or a co-simulated group) that does not report one, ``None`` for a
+    result built without it.
     """
 
     variant: str
@@ -78,7 +80,6 @@ class SimulationResult:
     noise_level: np.ndarray
     selection: np.ndarray
     R_true: np.ndarray
-    s: np.ndarray
     q_leader: np.ndarray
     qd_leader: np.ndarray
     config: Config
@@ -86,6 +87,8 @@ class SimulationResult:
     sensor_period: float
     joint_names: tuple[str, ...] = ()
     effort_limit: np.ndarray = field(default_factory=lambda: np.array([]))
+    #: the sliding variable s (eq. 20), ``(T, n, m)``; ``None`` when the run did not record it
+    s: Optional[np.ndarray] = None
     #: the run's numerical warnings, one :class:`noisesel.diagnostics.NumericalEvent` per agent and kind
     numerical_events: tuple = ()
     #: when the selection cut followers of a joint off from the leader, and when they were reached again
@@ -112,7 +115,7 @@ class SimulationResult:
               "qd_leader")
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {k: getattr(self, k) for k in self.ARRAYS}
+        return {k: getattr(self, k) for k in self.ARRAYS if getattr(self, k) is not None}
 
 
 class Results(dict):
@@ -391,14 +394,15 @@ class Scenario:
 
 
 def _warn_run(variant: str, cuts, numerical) -> None:
-    """The warnings of a finished run: its selection's Assumption 2 cuts, then its numerical events."""
-    _warn_cuts(variant, cuts)
+    """The warnings of a finished run: its selection's Assumption 2 cuts, then its numerical events
+    (attributed to the caller of ``Scenario.run`` or ``simulate``, whichever called this)."""
+    _warn_cuts(variant, cuts, stacklevel=4)
     for ev in numerical:
         warnings.warn(NumericalWarning(f"{variant}: {ev.line()}", agent=ev.agent, event=ev.event,
                                        t=ev.first_t, count=ev.count), stacklevel=3)
 
 
-def _warn_cuts(variant: str, events) -> None:
+def _warn_cuts(variant: str, events, stacklevel: int = 3) -> None:
     """One :class:`SelectionWarning` per joint on which the selection broke Assumption 2."""
     for joint in sorted({e.joint for e in events}):
         mine = [e for e in events if e.joint == joint]
@@ -411,7 +415,7 @@ def _warn_cuts(variant: str, events) -> None:
         warnings.warn(SelectionWarning(
             f"{variant}: the selection cut follower(s) {list(first.agents)} of joint {joint} off from the leader "
             f"at t = {first.t:g} s{until} (Assumption 2 on the selected graph; {len(onsets)} time(s) in the run)",
-            joint=joint, t=first.t, agents=first.agents, count=len(onsets)), stacklevel=3)
+            joint=joint, t=first.t, agents=first.agents, count=len(onsets)), stacklevel=stacklevel)
 
 
 def _divergence(q, v, tau, t, joints) -> None:
@@ -437,10 +441,13 @@ def _worker(toml_text: str, source: Optional[str], name: str, queue) -> dict:
     # one ABA thread per process: the processes already use the cores (results are bit-identical)
     vcfg = with_overrides(_variant_config(cfg, name), {"robot.threads": 1})
     cb = (lambda ts, tw: queue.put((name, ts, tw))) if queue is not None else None
-    with warnings.catch_warnings():  # the parent issues them (simulate), not this process's stderr
-        warnings.simplefilter("ignore")
+    with warnings.catch_warnings(record=True) as caught:  # the parent issues them (simulate), not this stderr
+        warnings.simplefilter("always")
         res = Scenario(vcfg).run(variant=name, progress=cb)
-    return {f: getattr(res, f) for f in SimulationResult.ARRAYS} | {
+    # numerical and selection warnings travel as events; any other is passed on as (category, text)
+    others = [(w.category.__name__, str(w.message)) for w in caught
+              if not issubclass(w.category, (NumericalWarning, SelectionWarning))]
+    return {f: getattr(res, f) for f in SimulationResult.ARRAYS} | {"other_warnings": others} | {
         "wall_time": res.wall_time, "sensor_period": res.sensor_period, "joint_names": res.joint_names,
         "effort_limit": res.effort_limit, "numerical_events": res.numerical_events,
         "selection_cuts": res.selection_cuts, "engine": res.engine, "engine_note": res.engine_note}
@@ -493,8 +500,13 @@ def simulate(config: Config, *, variants: Optional[Iterable[str]] = None, jobs: 
                     f.exception()
         for name, f in futs.items():
             data = f.result()
+            others = data.pop("other_warnings")
             out[name] = res = SimulationResult(variant=name, config=vcfgs[name], **data)
             _warn_run(name, res.selection_cuts, res.numerical_events)
+            for category, text in others:
+                cat = getattr(builtins, category, None)
+                warnings.warn(text, cat if isinstance(cat, type) and issubclass(cat, Warning) else UserWarning,
+                              stacklevel=2)
         while q is not None:
             try:
                 progress(*q.get_nowait())

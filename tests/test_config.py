@@ -63,9 +63,13 @@ def test_unknown_kind_lists_known_kinds_and_suggests():
     data = _paper_data()
     data["selection"]["kind"] = "noise-treshold"
     with pytest.raises(ConfigError, match=r"selection\.kind: unknown kind 'noise-treshold'; did you mean "
-                                          r"'noise-threshold'\? Known kinds: all-neighbors, connectivity-preserving, "
-                                          r"huber, inverse-variance, noise-threshold, oracle"):
+                                          r"'noise-threshold'\? Known kinds: ") as exc:
         _parse(data)
+    # every built-in kind, sorted (a plugin registered by another test may add its own)
+    known = str(exc.value).split("Known kinds: ", 1)[1].split(";")[0].split("\n")[0].rstrip(".").split(", ")
+    assert known == sorted(known)
+    assert {"all-neighbors", "connectivity-preserving", "huber", "inverse-variance", "noise-threshold",
+            "oracle"} <= set(known)
 
 
 def test_assumption2_violation_is_rejected_with_the_reason():

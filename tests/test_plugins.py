@@ -148,8 +148,9 @@ def test_every_kind_conforms(plugins, omni_model, rng):
             w = rt.noise_level(s)
             assert w.shape == (n, m) and np.all(np.isfinite(w)) and np.all(w > 0)
         elif section == "selection":
-            offered = {"t": 0.3, "previous": np.ones((n, n, m)), "positions": q, "own": q}
-            W = rt.weights(rng.uniform(0, 0.5, (n, m)), A, ctx.receivers,
+            nl = rng.uniform(0, 0.5, (n, m))
+            offered = {"t": 0.3, "previous": np.ones((n, n, m)), "positions": q, "own": q, "own_noise_level": nl}
+            W = rt.weights(nl, A, ctx.receivers,
                            **{k: offered[k] for k in policy_inputs(rt)})
             assert np.shape(W) == (n, n, m) and np.all(np.isfinite(W)) and np.all(np.asarray(W) >= 0)
             assert rt.period is None or rt.period > 0

@@ -128,3 +128,25 @@ def test_sign_flips_of_s_are_counted_per_second():
             assert flips[a, j] == pytest.approx(np.count_nonzero(sg[1:] != sg[:-1]) / span)
     summary = noisesel.report.summarize(noisesel.sim.Results({"x": r}))
     assert np.array(summary.variants["x"].s_sign_flips_per_s) == pytest.approx(flips)
+
+
+def test_a_policy_reads_its_own_noise_level_fresh_whatever_the_inbox_holds():
+    """huber scales by the receiver's own ω; under a delay the inbox's own row is late, the policy's input is not."""
+    from noisesel.build import build_follower
+
+    sc = Scenario(_paper(**{"selection": {"kind": "huber"}}))
+    everyone = sc.follower
+    two = build_follower(sc.cfg, sc.robot, receivers=[1])  # agent 2 alone, as in an FMU
+    y0 = np.tile([0.0, 1.0, -1.6, 0.0, 0.0, 0.0], (sc.n, 1)) + 0.01 * np.arange(sc.n)[:, None]
+    inbox = everyone.message(everyone.start(y0, 0.0))
+    inbox.q[[0, 2, 3]] += 1.0  # neighbours that disagree: Huber weights below 1, set by the noise scale
+    state = two.start(y0[[1]], 0.0)
+    A, b, lead = sc.graph.adjacency[0], sc.graph.b, sc.leader(0.0)
+    fresh = two.act(state, inbox, A[[1]], b[[1]], lead, 0.0)[0].omega
+    assert (fresh[0, [0, 2, 3]] < 1).all()
+    late = inbox.copy()
+    late.noise_level[1] = 50.0  # agent 2's own row, as a delayed copy of its message would hold it
+    stale_own = two.act(state, late, A[[1]], b[[1]], lead, 0.0)[0].omega
+    np.testing.assert_array_equal(fresh, stale_own)
+    late.noise_level[0] = 50.0  # a neighbour's row does matter
+    assert not np.array_equal(fresh, two.act(state, late, A[[1]], b[[1]], lead, 0.0)[0].omega)

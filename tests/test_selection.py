@@ -238,9 +238,10 @@ def test_huber_weights():
     pol = HuberConfig(c=1.0).build(None)
     nl = np.array([[0.01], [0.03]])          # σ between them: 0.2
     own = np.array([[0.0]])
-    w = pol.weights(nl, np.ones((1, 2)), [0], positions=np.array([[0.0], [0.1]]), own=own)
+    mine = nl[[0]]                            # receiver 0's own ω
+    w = pol.weights(nl, np.ones((1, 2)), [0], positions=np.array([[0.0], [0.1]]), own=own, own_noise_level=mine)
     assert w[0, :, 0].tolist() == [1.0, 1.0]
-    w = pol.weights(nl, np.ones((1, 2)), [0], positions=np.array([[0.0], [0.8]]), own=own)
+    w = pol.weights(nl, np.ones((1, 2)), [0], positions=np.array([[0.0], [0.8]]), own=own, own_noise_level=mine)
     assert w[0, 1, 0] == pytest.approx(0.2 / 0.8)
 
 
