@@ -180,10 +180,8 @@ class FollowerController:
         q, qd = self._own(state, self.self_signal)
         if state.k % self.selection_every == 0:
             offered = {"t": t, "previous": state.omega, "positions": inbox.q, "own": q,
-                       "own_noise_level": None}
+                       "own_noise_level": self.estimator.noise_level(state.est)}
             extra = {k: offered[k] for k in self._selection_inputs}
-            if "own_noise_level" in extra:
-                extra["own_noise_level"] = self.estimator.noise_level(state.est)
             omega = np.array(self.selection.weights(inbox.noise_level, adjacency, self.receivers, **extra),
                              dtype=float)
         q0, qd0, qdd0 = leader

@@ -106,7 +106,8 @@ class VariantSummary(_Model):
     #: recorded samples: with output.decimation > 1 it counts fewer)
     torque_reversals_per_s: list[list[float]] = []
     #: sign changes of the sliding variable s (eq. 20) per second, ``[agent][joint]``: how often sgn(s) in
-    #: eq. (21) switches, from the recorded samples like the torque reversals (0 where s is not reported)
+    #: eq. (21) switches, from the recorded samples like the torque reversals (empty when the run has no s,
+    #: NaN for the agents whose controller does not report it)
     s_sign_flips_per_s: list[list[float]] = []
     #: times ω rose above ξ while the true variance was below it (a false detection), over agents and joints
     false_alarms: int = 0
