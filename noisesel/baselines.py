@@ -129,7 +129,7 @@ class VBFollowerEstimator(FollowerEstimator):
         for _ in range(vb.iterations):
             upd = self.ukf.update(state.mean, state.cov, y, R, t=t, agents=self.agents)
             resid = y - upd.mean[:, :p]
-            hph = np.diagonal(upd.cov[:, :p, :p], axis1=1, axis2=2)
+            hph = np.diagonal(self.ukf.covariance(upd.cov)[:, :p, :p], axis1=1, axis2=2)  # diag(H P⁺ Hᵀ)
             beta = beta_pred + 0.5 * resid**2 + 0.5 * hph
             R = np.maximum(beta / alpha, vb.floor)
         nV, V = self._process_noise(state, upd)

@@ -64,6 +64,10 @@ class UKFSettings(Section):
     shared_q: bool = param(
         True, description="compute the accelerations of the sigma points that share the mean's q with one "
         "M⁻¹(q) and an RNEA each instead of an ABA each (exact; rounds differently; docs/theory.md)")
+    form: Literal["covariance", "square-root"] = param(
+        "covariance", description="propagate P itself (eq. 9), or its lower factor S (P = S Sᵀ): the kinematics "
+        "and V stepped exactly, Särkkä's square-root rate for the acceleration, an orthogonal update; P cannot "
+        "lose positive definiteness (docs/theory.md)")
 
 
 class ProcessNoise(Section):
@@ -179,7 +183,7 @@ class _InverseWishartBase(Component):
         base_V = np.maximum(rt.V0 * ctx.sensor_period, self.floor)
 
         w = rt.ukf.weights
-        return {"p": rt.p, "shared_q": rt.ukf.robot is not None, "c": w.c, "w": float(w.wm[1]), "wc0": float(w.wc[0]), "tableau": rt.ukf.tableau,
+        return {"p": rt.p, "shared_q": rt.ukf.robot is not None, "form": rt.ukf.form, "c": w.c, "w": float(w.wm[1]), "wc0": float(w.wc[0]), "tableau": rt.ukf.tableau,
                 "substeps": rt.ukf.substeps, "h": rt.h, "ivv": rt.initial_velocity_variance,
                 "V0": np.ascontiguousarray(rt.V0, dtype=float), "R": iw(rt.noise_R, rt.p, base_R),
                 "V": None if rt.noise_V is None else iw(rt.noise_V, rt.ukf.L, base_V),
@@ -222,7 +226,7 @@ class _InverseWishartBase(Component):
         """
         ukf = CDUKF(dynamics, m, kappa=self.ukf.kappa, mu=self.ukf.mu, varsigma=self.ukf.varsigma,
                     measure=self.ukf.measure, integrator=self.ukf.integrator, substeps=self.ukf.substeps,
-                    robot=robot)
+                    robot=robot, form=self.ukf.form)
         common = dict(p=self.p, prior_shape=self.prior_shape, floor=self.floor, **self._memory())
         noise_R = self._noise_R(ukf.p, nominal_noise, common)
         V0 = _channels(self.process_noise.density, ukf.L, "process_noise.density")
@@ -292,7 +296,8 @@ class EstimatorState:
     """Evolving estimator quantities for ``n`` agents.
 
     mean (n, L), cov (n, L, L): filter moments (posterior after ``update``,
-    prior after ``predict``).  qdd_hat, qdd_var (n, m): predicted acceleration
+    prior after ``predict``); in the square-root form ``cov`` is the lower
+    factor S of P = S Sᵀ (``CDUKF.covariance`` gives P).  qdd_hat, qdd_var (n, m): predicted acceleration
     and its variance over the last interval.  R (n, p): R̂ used by the next
     update.  V (n, L): V̂ density used by the next prediction.
 
@@ -359,8 +364,7 @@ class FollowerEstimator:
         mean[:, :p] = y0
         var = np.full((n, L), self.initial_velocity_variance)
         var[:, :p] = R
-        cov = np.zeros((n, L, L))
-        cov[:, np.arange(L), np.arange(L)] = var
+        cov = self.ukf.initial(var)
         nV = self.noise_V.init(n, L) if self.noise_V is not None else None
         V = self.noise_V.estimate(nV) / self.h if nV is not None else np.broadcast_to(self.V0, (n, L)).copy()
         return EstimatorState(t0, mean, cov, np.zeros((n, m)), np.zeros((n, m)), R, V, nR, nV)

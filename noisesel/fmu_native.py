@@ -207,6 +207,7 @@ def _settings(cfg, robot, agent: int, variables: list[_Var], neighbors: list[int
     lines.append(f"guid {guid}")
     put("agent", agent); put("n_net", n); put("m", m); put("p", est["p"]); put("h", h)
     put("shared_q", est["shared_q"])
+    put("ukf.form", est["form"] == "square-root")  # 1: the square-root form
     for key in ("kappa", "mu", "varsigma"):
         put(f"ukf.{key}", est["ukf"][key])
     tab = est["tableau"]

@@ -29,7 +29,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["cholesky", "spd_solve", "minv_accelerations", "sigma_inputs", "accel_moments", "linear_update", "ntsm_law"]
+__all__ = ["cholesky", "spd_solve", "minv_accelerations", "sigma_inputs", "sigma_points", "factor_product",
+           "sqrt_rate", "linear_flow", "sqrt_update", "accel_moments", "linear_update", "ntsm_law"]
 
 _OPTS = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
 
@@ -115,18 +116,224 @@ def sigma_inputs(mean, cov, c, S, Q, V):
             return a
         if not cholesky(P, S[a]):
             return a
-        Sa = S[a]
+        _points(mean[a], S[a], c, Q[a], V[a])
+    return -1
+
+
+@njit(**_OPTS)
+def _points(mean, S, c, Q, V):
+    """One agent's sigma points ``mean + c [0, S, −S]``: positions Q and velocities V, (N, m)."""
+    L = mean.shape[0]
+    m = L // 2
+    for k in range(m):
+        Q[0, k] = mean[k]
+        V[0, k] = mean[m + k]
+    for j in range(L):
         for k in range(m):
-            Q[a, 0, k] = mean[a, k]
-            V[a, 0, k] = mean[a, m + k]
-        for j in range(L):
-            for k in range(m):
-                dq = c * Sa[k, j]
-                dv = c * Sa[m + k, j]
-                Q[a, 1 + j, k] = mean[a, k] + dq
-                Q[a, 1 + L + j, k] = mean[a, k] - dq
-                V[a, 1 + j, k] = mean[a, m + k] + dv
-                V[a, 1 + L + j, k] = mean[a, m + k] - dv
+            dq = c * S[k, j]
+            dv = c * S[m + k, j]
+            Q[1 + j, k] = mean[k] + dq
+            Q[1 + L + j, k] = mean[k] - dq
+            V[1 + j, k] = mean[m + k] + dv
+            V[1 + L + j, k] = mean[m + k] - dv
+
+
+@njit(**_OPTS)
+def sigma_points(mean, S, c, Q, V):
+    """The sigma points of the square-root form, from its factors ``S (n, L, L)`` (nothing to factorise).
+
+    Returns -1, or the first agent whose factor is not finite.
+    """
+    n, L = mean.shape
+    for a in range(n):
+        for i in range(L):
+            for j in range(L):
+                if not np.isfinite(S[a, i, j]):
+                    return a
+        _points(mean[a], S[a], c, Q[a], V[a])
+    return -1
+
+
+@njit(**_OPTS)
+def factor_product(S, P):
+    """``P = S Sᵀ`` for lower-triangular ``S (n, L, L)``, summed in index order (as core.cpp)."""
+    n, L, _ = S.shape
+    for a in range(n):
+        for i in range(L):
+            for j in range(i + 1):
+                s = 0.0
+                for k in range(j + 1):
+                    s += S[a, i, k] * S[a, j, k]
+                P[a, i, j] = s
+                P[a, j, i] = s
+
+
+@njit(**_OPTS)
+def sqrt_rate(S, dP, dS):
+    """Särkkä's square-root rate ``dS/dt = S Φ(S⁻¹ Ṗ S⁻ᵀ)`` (Φ: lower triangle, diagonal halved).
+
+    S (n, L, L) lower-triangular factors, dP (n, L, L) the symmetric mean-centred ``Ṗ`` of eq. (9)
+    (``accel_moments``), dS (n, L, L) written.  ``Ṗ = S Ṁ Sᵀ + S Ṁᵀ Sᵀ`` with ``Ṁ = Φ(…)`` lower
+    triangular keeps S lower triangular.
+    """
+    n, L, _ = S.shape
+    Y = np.empty((L, L))
+    M = np.empty((L, L))
+    for a in range(n):
+        # Y = S⁻¹ Ṗ (forward substitution, column by column)
+        for col in range(L):
+            for i in range(L):
+                s = dP[a, i, col]
+                for k in range(i):
+                    s -= S[a, i, k] * Y[k, col]
+                Y[i, col] = s / S[a, i, i]
+        # M = S⁻¹ Yᵀ = S⁻¹ Ṗ S⁻ᵀ (Ṗ symmetric)
+        for col in range(L):
+            for i in range(L):
+                s = Y[col, i]
+                for k in range(i):
+                    s -= S[a, i, k] * M[k, col]
+                M[i, col] = s / S[a, i, i]
+        # dS = S Φ(M): only M's lower triangle, its diagonal halved
+        for i in range(L):
+            for j in range(i + 1):
+                s = 0.0
+                for k in range(j, i + 1):
+                    phi = 0.5 * M[k, j] if k == j else M[k, j]
+                    s += S[a, i, k] * phi
+                dS[a, i, j] = s
+            for j in range(i + 1, L):
+                dS[a, i, j] = 0.0
+
+
+@njit(**_OPTS)
+def _tria(G, v):
+    """Bring ``G (r, c)``, ``c ≥ r``, to lower-triangular form ``[T, 0]`` in place, by Householder
+    reflections applied from the right (row i: one reflection of columns i..c−1 zeroes ``G[i, i+1:]``),
+    with a positive diagonal (a column's sign is flipped where needed).  ``T Tᵀ = G Gᵀ`` throughout:
+    the product is built from sums of squares only, so it cannot lose positive semi-definiteness.
+    ``v (c,)`` is scratch.
+    """
+    r, c = G.shape
+    for i in range(r):
+        nrm = 0.0
+        for j in range(i, c):
+            nrm += G[i, j] * G[i, j]
+        nrm = np.sqrt(nrm)
+        if nrm == 0.0:
+            continue
+        alpha = -nrm if G[i, i] > 0.0 else nrm
+        for j in range(i, c):
+            v[j] = G[i, j]
+        v[i] -= alpha
+        vv = 0.0
+        for j in range(i, c):
+            vv += v[j] * v[j]
+        if vv == 0.0:
+            continue
+        for k in range(i, r):
+            s = 0.0
+            for j in range(i, c):
+                s += G[k, j] * v[j]
+            f = 2.0 * s / vv
+            for j in range(i, c):
+                G[k, j] -= f * v[j]
+        for j in range(i + 1, c):  # zero by construction; drop the rounding residue
+            G[i, j] = 0.0
+    for i in range(r):
+        if G[i, i] < 0.0:
+            for k in range(i, r):
+                G[k, i] = -G[k, i]
+
+
+@njit(**_OPTS)
+def linear_flow(mean, S, Vd, tau, mean_out, S_out):
+    """The exact flow over ``tau`` of the filter's linear part, ``dq/dt = q̇`` with the process noise
+    ``V = diag(V_q, V_q̇)``, in the square-root form: ``X ← Φ X`` and ``P ← Φ P Φᵀ + Q(τ)`` with
+    ``Φ = [[I, τI], [0, I]]`` and, per joint, ``Q = [[V_q τ + V_q̇ τ³/3, V_q̇ τ²/2], [V_q̇ τ²/2, V_q̇ τ]]``.
+
+    The compound ``[Φ S, G]`` (L × 2L), with ``G Gᵀ = Q`` in closed form (``G = [[√(V_q τ + V_q̇ τ³/12),
+    τ/2 √(V_q̇ τ)], [0, √(V_q̇ τ)]]`` per joint, no subtraction), is triangularised by :func:`_tria`.
+    S (n, L, L) lower triangular, Vd (n, L) ≥ 0; ``mean_out``, ``S_out`` are written (they may alias).
+    """
+    n, L, _ = S.shape
+    m = L // 2
+    c = 2 * L
+    G = np.empty((L, c))
+    v = np.empty(c)
+    for a in range(n):
+        G[:, :] = 0.0
+        for i in range(L):
+            for j in range(i + 1):
+                G[i, j] = S[a, i, j]
+        for k in range(m):
+            for j in range(L):
+                G[k, j] = G[k, j] + tau * G[m + k, j]
+            vq, vv = Vd[a, k], Vd[a, m + k]
+            sv = np.sqrt(vv * tau)
+            G[k, L + k] = np.sqrt(vq * tau + vv * tau * tau * tau / 12.0)
+            G[k, L + m + k] = 0.5 * tau * sv
+            G[m + k, L + m + k] = sv
+        _tria(G, v)
+        for k in range(m):
+            mean_out[a, k] = mean[a, k] + tau * mean[a, m + k]
+            mean_out[a, m + k] = mean[a, m + k]
+        for i in range(L):
+            for j in range(L):
+                S_out[a, i, j] = G[i, j] if j <= i else 0.0
+
+
+@njit(**_OPTS)
+def sqrt_update(mean, S, y, R, post_mean, post_S, innovation, correction, hph, dcov):
+    """The update of the square-root form for ``Y = H X + r`` (``H`` = the first p states), by one
+    orthogonal "array" step: the pre-array ``[[√R, H S], [0, S]]`` is brought to lower-triangular
+    form ``[[S_y, 0], [K̄, S⁺]]`` by Householder reflections applied from the right.  Then
+    ``S_y S_yᵀ = H P Hᵀ + R``, ``K̄ = P Hᵀ S_y⁻ᵀ``, ``S⁺ S⁺ᵀ = P⁺`` and ``X⁺ = X⁻ + K̄ S_y⁻¹ ν``: no
+    covariance is formed and nothing is subtracted, so P⁺ stays positive definite.
+
+    The outputs are those of :func:`linear_update`, with ``post_S`` in place of ``post_cov``
+    (diagonal positive).  Returns -1, or the first agent whose ``S_y`` is singular.
+    """
+    n, L = mean.shape
+    p = y.shape[1]
+    r = p + L
+    G = np.empty((r, r))
+    v = np.empty(r)
+    z = np.empty(p)
+    for a in range(n):
+        G[:, :] = 0.0
+        for i in range(p):
+            G[i, i] = np.sqrt(R[a, i])
+            s = 0.0
+            for j in range(L):
+                G[i, p + j] = S[a, i, j]
+                s += S[a, i, j] * S[a, i, j]
+            hph[a, i] = s
+        for i in range(L):
+            for j in range(i + 1):
+                G[p + i, p + j] = S[a, i, j]
+        _tria(G, v)
+        for i in range(p):
+            if not G[i, i] > 0.0:
+                return a
+        for i in range(p):
+            innovation[a, i] = y[a, i] - mean[a, i]
+        for i in range(p):  # S_y z = ν
+            s = innovation[a, i]
+            for k in range(i):
+                s -= G[i, k] * z[k]
+            z[i] = s / G[i, i]
+        for l in range(L):
+            s = 0.0
+            d = 0.0
+            for k in range(p):
+                s += G[p + l, k] * z[k]
+                d += G[p + l, k] * G[p + l, k]
+            correction[a, l] = s
+            post_mean[a, l] = mean[a, l] + s
+            dcov[a, l] = d
+            for j in range(L):
+                post_S[a, l, j] = G[p + l, p + j] if j <= l else 0.0
     return -1
 
 
@@ -149,7 +356,7 @@ def minv_accelerations(Minv, tau, nle, out):
 
 
 @njit(**_OPTS)
-def accel_moments(mean, cov, S, A, c, w, wc0, Vdiag, dm, dP, acc_mean, acc_var):
+def accel_moments(mean, cov, S, A, c, w, wc0, Vdiag, dm, dP, acc_mean, acc_var, kinematics=True):
     """Right-hand sides of eqs. (8)-(9) from the sigma points' accelerations.
 
     Parameters
@@ -158,6 +365,8 @@ def accel_moments(mean, cov, S, A, c, w, wc0, Vdiag, dm, dP, acc_mean, acc_var):
     A : (n, N, m) accelerations of the sigma points (row 0 central, then +S_j, then −S_j)
     c : spread; w : weight of a non-central point, 1/(2c²); wc0 : central covariance weight
     Vdiag : (n, L) diagonal process-noise density
+    kinematics : include the linear part ``dq/dt = q̇`` (False: only the acceleration's terms, for the
+        square-root form, whose :func:`linear_flow` takes the linear part exactly)
 
     Outputs (written)
     -----------------
@@ -183,11 +392,11 @@ def accel_moments(mean, cov, S, A, c, w, wc0, Vdiag, dm, dP, acc_mean, acc_var):
                 dn = A[a, 1 + L + j, k] - abar
                 v += w * (dp * dp + dn * dn)
             acc_var[a, k] = v if v > 0.0 else 0.0
-            dm[a, k] = mean[a, m + k]
+            dm[a, k] = mean[a, m + k] if kinematics else 0.0
             dm[a, m + k] = abar
         for l in range(L):
             for k in range(m):
-                cross[l, k] = cov[a, l, m + k]
+                cross[l, k] = cov[a, l, m + k] if kinematics else 0.0
                 s = 0.0
                 for j in range(l + 1):  # S is lower triangular: the terms j > l are exact zeros
                     s += S[a, l, j] * (A[a, 1 + j, k] - A[a, 1 + L + j, k])

@@ -194,6 +194,14 @@ class Update:
     dcov: np.ndarray
 
 
+def _linear_flow(mean: np.ndarray, S: np.ndarray, V: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray]:
+    """The square-root form's exact step of ``dq/dt = q̇`` and the process noise over ``tau`` (new arrays;
+    :func:`noisesel.kernels.linear_flow`)."""
+    mean_out, S_out = np.empty_like(mean), np.empty_like(S)
+    kernels.linear_flow(mean, S, V, tau, mean_out, S_out)
+    return mean_out, S_out
+
+
 class CDUKF:
     """The continuous-discrete UKF of section 3.1 for manipulator states.
 
@@ -210,6 +218,12 @@ class CDUKF:
     measure : ``"full"`` (Y = X + r) or ``"position"`` (Y = q + r)
     integrator : ``"euler"``, ``"heun"`` or ``"rk4"``
     substeps : integrator steps per sensor interval
+    form : ``"covariance"`` (P is propagated, eq. 9) or ``"square-root"`` (its lower factor S, P = S Sᵀ:
+        the linear part ``dq/dt = q̇`` with the process noise is stepped exactly by an orthogonal
+        triangularisation for half an interval on each side of the acceleration's part, which is
+        integrated as Särkkä's ``dS/dt = S Φ(S⁻¹ Ṗ S⁻ᵀ)``; the update is an orthogonal array step.  P
+        cannot lose positive definiteness; docs/theory.md).  In this form every ``cov`` argument and
+        result is the factor S.
     robot : optional :class:`~noisesel.robot.RobotModel` of ``dynamics``; with it, the sigma points that
         share the mean's q (the central one and those along the velocity columns of the lower-triangular
         factor) get their accelerations as ``M⁻¹(q) (τ − C v − g)`` with one ``computeMinverse`` per
@@ -219,7 +233,11 @@ class CDUKF:
 
     def __init__(self, dynamics: Dynamics, m: int, *, kappa: float = 0.0, mu: float = 1e-3,
                  varsigma: float = 2.0, measure: Literal["full", "position"] = "full",
-                 integrator: Integrator = "rk4", substeps: int = 1, robot=None) -> None:
+                 integrator: Integrator = "rk4", substeps: int = 1, robot=None,
+                 form: Literal["covariance", "square-root"] = "covariance") -> None:
+        if form not in ("covariance", "square-root"):
+            raise ValueError(f"unknown filter form {form!r}")
+        self.form = form
         self.tableau = tableau(integrator)
         if substeps < 1:
             raise ValueError("substeps must be >= 1")
@@ -298,15 +316,33 @@ class CDUKF:
 
         Returns
         -------
-        dmean (n, L), dcov (n, L, L), acc_mean (n, m), acc_var (n, m)
+        dmean (n, L), dcov (n, L, L), acc_mean (n, m), acc_var (n, m).  In the square-root form
+        ``cov`` is the factor S and ``dcov`` its rate ``S Φ(S⁻¹ Ṗ S⁻ᵀ)`` for the whole Ṗ.
         """
         ws = self._buffers(mean.shape[0])
         ws["T"][...] = tau[:, None, :]
-        return self._derivatives(f64(mean), f64(cov), f64_shaped(V, mean.shape), ws, t, agents)
+        return self._derivatives(f64(mean), f64(cov), f64_shaped(V, mean.shape), ws, t, agents, full=True)
 
-    def _derivatives(self, mean, cov, V, ws, t, agents):
+    def initial(self, var: np.ndarray) -> np.ndarray:
+        """The filter's ``cov`` for a diagonal covariance ``var (n, L)``: P, or its factor √P."""
+        n, L = var.shape
+        out = np.zeros((n, L, L))
+        out[:, np.arange(L), np.arange(L)] = np.sqrt(var) if self.form == "square-root" else var
+        return out
+
+    def covariance(self, cov: np.ndarray) -> np.ndarray:
+        """P from the filter's ``cov`` (itself, or S Sᵀ in the square-root form)."""
+        if self.form != "square-root":
+            return cov
+        P = np.empty_like(cov)
+        kernels.factor_product(f64(cov), P)
+        return P
+
+    def _derivatives(self, mean, cov, V, ws, t, agents, full=False):
         n, L, m = mean.shape[0], self.L, self.m
         w = self.weights
+        if self.form == "square-root":
+            return self._sqrt_derivatives(mean, cov, V, ws, t, agents, full)
         if kernels.sigma_inputs(mean, cov, w.c, ws["S"], ws["Q"], ws["V"]) >= 0:
             _, cov = safe_cholesky(cov, t=t, agents=agents)
             kernels.sigma_inputs(mean, cov, w.c, ws["S"], ws["Q"], ws["V"])
@@ -315,6 +351,26 @@ class CDUKF:
         am, av = np.empty((n, m)), np.empty((n, m))
         kernels.accel_moments(mean, cov, ws["S"], A, w.c, w.wm[1], w.wc[0], V, dm, dP, am, av)
         return dm, dP, am, av
+
+    def _sqrt_derivatives(self, mean, S, V, ws, t, agents, full):
+        """The square-root form's rates: the same sigma points (from S itself), the same mean-centred
+        Ṗ of eq. (9), then ``dS = S Φ(S⁻¹ Ṗ S⁻ᵀ)`` (:func:`noisesel.kernels.sqrt_rate`).  With ``full``
+        false, only the acceleration's part (no ``dq/dt = q̇`` terms; the caller's V is zero): the part
+        :meth:`predict` integrates between the exact steps of :func:`noisesel.kernels.linear_flow`."""
+        n, L, m = mean.shape[0], self.L, self.m
+        w = self.weights
+        bad = kernels.sigma_points(mean, S, w.c, ws["Q"], ws["V"])
+        if bad >= 0:
+            when = f" at t={t:.6g} s" if t is not None else ""
+            raise DivergenceError(f"agent {_agent_label(agents, bad)}: filter covariance is not finite{when}")
+        P = np.empty((n, L, L))
+        kernels.factor_product(S, P)
+        A = self._accelerations(ws)
+        dm, dP, dS = np.empty((n, L)), np.empty((n, L, L)), np.empty((n, L, L))
+        am, av = np.empty((n, m)), np.empty((n, m))
+        kernels.accel_moments(mean, P, S, A, w.c, w.wm[1], w.wc[0], V, dm, dP, am, av, full)
+        kernels.sqrt_rate(S, dP, dS)
+        return dm, dS, am, av
 
     def predict(self, mean: np.ndarray, cov: np.ndarray, tau: np.ndarray, V: np.ndarray, h: float, *,
                 t: float = 0.0, agents: Sequence[int] | None = None) -> Prediction:
@@ -348,9 +404,18 @@ class CDUKF:
             acc_var[...] += wgt * av
             return dm, dP
 
+        split = self.form == "square-root"
+        if split:
+            # Strang splitting: the linear part (dq/dt = q̇ and the process noise) is taken exactly for
+            # half an interval before and after the acceleration's sigma-point rate (docs/theory.md)
+            Vlin, V = V, np.zeros_like(V)
         for sub in range(self.substeps):
             t0 = t + sub * dt
+            if split:
+                mean, cov = _linear_flow(mean, cov, Vlin, 0.5 * dt)
             mean, cov = rk_step(deriv, (mean, cov), dt, tab)
+            if split:
+                mean, cov = _linear_flow(mean, cov, Vlin, 0.5 * dt)
         return Prediction(mean, cov, acc_hat, acc_var)
 
     # ------------------------------------------------------------ update
@@ -375,7 +440,8 @@ class CDUKF:
                np.empty((n, L)))
         if not np.isfinite(cov.sum()):
             safe_cholesky(cov, t=t, agents=agents, what="prior covariance")  # raises, naming the agent
-        bad = kernels.linear_update(mean, cov, f64(y), f64_shaped(R, (n, p)), *out)
+        step = kernels.sqrt_update if self.form == "square-root" else kernels.linear_update
+        bad = step(mean, cov, f64(y), f64_shaped(R, (n, p)), *out)
         if bad >= 0:
             raise DivergenceError(f"agent {_agent_label(agents, bad)}: innovation covariance is singular"
                                   + (f" at t={t:.6g} s" if t is not None else ""))

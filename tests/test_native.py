@@ -85,9 +85,14 @@ OPTIONS = [
     {"simulation.transmit": "measurement"},
     {"robot.model_mass_scale": 1.2},
     {"simulation.message_delay": 2, "selection.period": 0.002},
+    {"estimator.ukf.form": "square-root"},
+    {"estimator": {"kind": "inverse-wishart", "ukf": {"form": "square-root", "measure": "position",
+                                                       "integrator": "rk4", "substeps": 2}},
+     "simulation.transmit": "estimate"},
 ]
 OPTION_IDS = ["rk4-substeps-euler-plant", "forgetting-bias", "position-only", "ntsm-options", "coast-self-measured",
-              "process-noise", "transmit-measurement", "model-mismatch", "message-delay"]
+              "process-noise", "transmit-measurement", "model-mismatch", "message-delay", "square-root",
+              "square-root-rk4-position"]
 
 
 @pytest.mark.parametrize("overrides", OPTIONS, ids=OPTION_IDS)

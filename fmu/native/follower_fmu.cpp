@@ -210,6 +210,7 @@ std::unique_ptr<Engine> make_engine(const pinocchio::Model& model, const Setting
   const int m = model.nv, p = int(s.num("p")), n_net = int(s.num("n_net"));
   auto e = std::make_unique<Engine>(model, 1, p, 1, n_net);
   e->shared_q = s.num("shared_q") > 0;
+  e->sqrt_form = s.has("ukf.form") && s.num("ukf.form") > 0;
   // eqs. (5)-(6): the spread c and the weights (ukf.unscented_weights)
   const double L = 2.0 * m, kap = s.num("ukf.kappa"), mu = s.num("ukf.mu"), vs = s.num("ukf.varsigma");
   const double lam = std::pow(mu, 2) * (L + kap) - L;

@@ -87,6 +87,12 @@ NB_MODULE(_native, mod) {
                             gphase.data(), adj.data(), int(adj.shape(0)), t_all.data(), rec);
              return std::make_tuple(r.first, r.second);
            })
+      .def("filter_steps", [](Engine& e, Arr ys) {
+             if (ys.ndim() != 3 || ys.shape(1) != size_t(e.n) || ys.shape(2) != size_t(e.p))
+               throw std::invalid_argument("ys must have the shape (steps, n, p)");
+             nb::gil_scoped_release release;
+             return e.filter_steps(ys.data(), long(ys.shape(0)));
+           }, "the filters alone over ys (steps, n, p), torque held (for noisesel bench); 0 or a failure kind")
       .def("state", [](Engine& e, Arr q, Arr v, Arr tau) {
              std::copy(e.q.begin(), e.q.end(), q.data()); std::copy(e.v.begin(), e.v.end(), v.data());
              std::copy(e.tau.begin(), e.tau.end(), tau.data());
@@ -104,7 +110,8 @@ NB_MODULE(_native, mod) {
              return out;
            }, "the selection's Assumption 2 changes since the last call: (step, joint, cut-off agents)")
       .def_prop_ro("k", [](Engine& e) { return e.k; })
-      .def_rw("shared_q", &Engine::shared_q);
+      .def_rw("shared_q", &Engine::shared_q)
+      .def_rw("sqrt_form", &Engine::sqrt_form);
   mod.def("bench_dynamics", [](const std::string& model_text, long iters) {
     // µs per call of the dynamics the step makes: aba, rnea, computeMinverse (random states, one Data)
     pinocchio::Model model;

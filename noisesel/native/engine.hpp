@@ -107,11 +107,100 @@ inline bool spd_solve(const double* A, const double* B, double* G, double* X, in
   return true;
 }
 
+// ------------------------------------------------------------------ the square-root form (kernels.py)
+// P = S S^T for lower-triangular S, summed in index order (kernels.factor_product)
+inline void factor_product(const double* S, double* P, int L) {
+  for (int i = 0; i < L; ++i)
+    for (int j = 0; j <= i; ++j) {
+      double s = 0.0;
+      for (int k = 0; k <= j; ++k) s += S[i * L + k] * S[j * L + k];
+      P[i * L + j] = s;
+      P[j * L + i] = s;
+    }
+}
+
+// G (r, c), c >= r, row-major, to lower-triangular [T, 0] by Householder reflections from the right,
+// with a positive diagonal: T T^T = G G^T from sums of squares only (kernels._tria).  v (c) is scratch.
+inline void tria(double* G, int r, int c, double* v) {
+  for (int i = 0; i < r; ++i) {
+    double nrm = 0.0;
+    for (int j = i; j < c; ++j) nrm += G[i * c + j] * G[i * c + j];
+    nrm = std::sqrt(nrm);
+    if (nrm == 0.0) continue;
+    const double alpha = G[i * c + i] > 0.0 ? -nrm : nrm;
+    for (int j = i; j < c; ++j) v[j] = G[i * c + j];
+    v[i] -= alpha;
+    double vv = 0.0;
+    for (int j = i; j < c; ++j) vv += v[j] * v[j];
+    if (vv == 0.0) continue;
+    for (int k = i; k < r; ++k) {
+      double s = 0.0;
+      for (int j = i; j < c; ++j) s += G[k * c + j] * v[j];
+      const double f = 2.0 * s / vv;
+      for (int j = i; j < c; ++j) G[k * c + j] -= f * v[j];
+    }
+    for (int j = i + 1; j < c; ++j) G[i * c + j] = 0.0;  // zero by construction; drop the rounding residue
+  }
+  for (int i = 0; i < r; ++i)
+    if (G[i * c + i] < 0.0)
+      for (int k = i; k < r; ++k) G[k * c + i] = -G[k * c + i];
+}
+
+// the exact flow over tau of dq/dt = qd with the process noise V (L) in the square-root form
+// (kernels.linear_flow): X <- Phi X, S <- tria([Phi S, G]) with G G^T = Q(tau) in closed form per joint.
+// mean and S are updated in place; G (L, 2L) and v (2L) are scratch.
+inline void linear_flow(double* mean, double* S, const double* Vd, double tau, int L, double* G, double* v) {
+  const int m = L / 2, c = 2 * L;
+  std::fill(G, G + L * c, 0.0);
+  for (int i = 0; i < L; ++i)
+    for (int j = 0; j <= i; ++j) G[i * c + j] = S[i * L + j];
+  for (int k = 0; k < m; ++k) {
+    for (int j = 0; j < L; ++j) G[k * c + j] = G[k * c + j] + tau * G[(m + k) * c + j];
+    const double vq = Vd[k], vv = Vd[m + k];
+    const double sv = std::sqrt(vv * tau);
+    G[k * c + L + k] = std::sqrt(vq * tau + vv * tau * tau * tau / 12.0);
+    G[k * c + L + m + k] = 0.5 * tau * sv;
+    G[(m + k) * c + L + m + k] = sv;
+  }
+  tria(G, L, c, v);
+  for (int k = 0; k < m; ++k) mean[k] = mean[k] + tau * mean[m + k];
+  for (int i = 0; i < L; ++i)
+    for (int j = 0; j < L; ++j) S[i * L + j] = j <= i ? G[i * c + j] : 0.0;
+}
+
+// Sarkka's square-root rate dS = S Phi(S^-1 dP S^-T) (kernels.sqrt_rate); Y, M (L, L) are scratch.
+inline void sqrt_rate(const double* S, const double* dP, double* dS, int L, double* Y, double* M) {
+  for (int col = 0; col < L; ++col)  // Y = S^-1 dP
+    for (int i = 0; i < L; ++i) {
+      double s = dP[i * L + col];
+      for (int k = 0; k < i; ++k) s -= S[i * L + k] * Y[k * L + col];
+      Y[i * L + col] = s / S[i * L + i];
+    }
+  for (int col = 0; col < L; ++col)  // M = S^-1 Y^T
+    for (int i = 0; i < L; ++i) {
+      double s = Y[col * L + i];
+      for (int k = 0; k < i; ++k) s -= S[i * L + k] * M[k * L + col];
+      M[i * L + col] = s / S[i * L + i];
+    }
+  for (int i = 0; i < L; ++i) {  // S Phi(M): M's lower triangle, its diagonal halved
+    for (int j = 0; j <= i; ++j) {
+      double s = 0.0;
+      for (int k = j; k <= i; ++k) {
+        const double phi = k == j ? 0.5 * M[k * L + j] : M[k * L + j];
+        s += S[i * L + k] * phi;
+      }
+      dS[i * L + j] = s;
+    }
+    for (int j = i + 1; j < L; ++j) dS[i * L + j] = 0.0;
+  }
+}
+
 struct Scratch {  // per-thread work arrays: nothing is allocated in the hot loop
   std::vector<double> S, A, cross, ms, Ps, newm, newP, am, av, acc_hat, acc_var;
   std::vector<std::vector<double>> km, kP, KQ, KV;  // filter stages; plant stages
   std::vector<double> Py, PxyT, G, Kt, post;        // the update
   std::vector<double> D, rowsum, rowsum2;            // opposite-point differences; row sums
+  std::vector<double> Pprod, dPs, Ys, Ms, Gt, hv;  // the square-root form
   Vec qs, vs, ts, zero, rhs, acc;
   Mat Minv;
   void resize(int m, int L, int N, int stages, int p_stages) {
@@ -122,6 +211,8 @@ struct Scratch {  // per-thread work arrays: nothing is allocated in the hot loo
     KQ.assign(p_stages, std::vector<double>(m, 0.0)); KV.assign(p_stages, std::vector<double>(m, 0.0));
     Py.assign(L * L, 0.0); PxyT.assign(L * L, 0.0); G.assign(L * L, 0.0); Kt.assign(L * L, 0.0); post.assign(L * L, 0.0);
     D.assign(L * m, 0.0); rowsum.assign(L, 0.0); rowsum2.assign(L, 0.0);
+    Pprod.assign(L * L, 0.0); dPs.assign(L * L, 0.0); Ys.assign(L * L, 0.0); Ms.assign(L * L, 0.0);
+    Gt.assign(4 * L * L, 0.0); hv.assign(2 * L, 0.0);
     qs.setZero(m); vs.setZero(m); ts.setZero(m); zero.setZero(m); rhs.setZero(m); acc.setZero(m); Minv.setZero(m, m);
   }
 };
@@ -228,6 +319,7 @@ class Engine {
   std::vector<Scratch> scratch;        // one per thread
   int n, m, L, p, N, threads = 1;
   bool shared_q = false;               // the M^-1 saving for the points that share the mean's q
+  bool sqrt_form = false;              // estimator.ukf.form = "square-root": cov holds the lower factor S
   // filter
   double c = 0, w = 0, wc0 = 0;        // sigma spread, non-central weight 1/(2c^2), central cov weight
   int stages = 1, substeps = 1;
@@ -367,10 +459,21 @@ class Engine {
   bool derivatives(int a, const double* ma, double* Pa, const double* tau_a, const double* Va, double* dm,
                    double* dP, double* am, double* av, double t) {
     Scratch& sc = work();
-    std::vector<double>& S = sc.S;
     std::vector<double>& A = sc.A;
     std::vector<double>& cross = sc.cross;
-    if (!factor(a, Pa, S.data(), t)) return false;
+    // the covariance form factors P; the square-root form carries the factor and forms P from it
+    // (CDUKF._sqrt_derivatives: kernels.sigma_points, factor_product)
+    const double* S = sc.S.data();
+    const double* P = Pa;
+    if (sqrt_form) {
+      for (int i = 0; i < L * L; ++i)
+        if (!std::isfinite(Pa[i])) return false;
+      factor_product(Pa, sc.Pprod.data(), L);
+      S = Pa;
+      P = sc.Pprod.data();
+    } else if (!factor(a, Pa, sc.S.data(), t)) {
+      return false;
+    }
     pinocchio::Data& d = data();
     Vec& qs = sc.qs;
     Vec& vs = sc.vs;
@@ -425,7 +528,7 @@ class Engine {
         var += w * (dp * dp + dn * dn);
       }
       av[kk] = var > 0.0 ? var : 0.0;
-      dm[kk] = ma[m + kk];
+      dm[kk] = sqrt_form ? 0.0 : ma[m + kk];  // the square-root form's linear_flow takes dq/dt = qd
       dm[m + kk] = abar;
     }
     // the differences of opposite sigma points, once; then each sum in j order as kernels.accel_moments
@@ -435,7 +538,7 @@ class Engine {
     double* acc = sc.rowsum.data();
     for (int l = 0; l < L; ++l) {
       for (int kk = 0; kk < m; ++kk) {
-        cross[l * L + kk] = Pa[l * L + m + kk];
+        cross[l * L + kk] = sqrt_form ? 0.0 : P[l * L + m + kk];
         acc[kk] = 0.0;
       }
       for (int j = 0; j <= l; ++j) {  // S is lower triangular: the terms j > l are exact zeros
@@ -445,10 +548,12 @@ class Engine {
       }
       for (int kk = 0; kk < m; ++kk) cross[l * L + m + kk] = inv2c * acc[kk];
     }
+    double* out = sqrt_form ? sc.dPs.data() : dP;
     for (int i = 0; i < L; ++i) {
-      for (int j = 0; j < L; ++j) dP[i * L + j] = cross[i * L + j] + cross[j * L + i];
-      dP[i * L + i] += Va[i];
+      for (int j = 0; j < L; ++j) out[i * L + j] = cross[i * L + j] + cross[j * L + i];
+      out[i * L + i] += Va[i];
     }
+    if (sqrt_form) sqrt_rate(S, out, dP, L, sc.Ys.data(), sc.Ms.data());
     return true;
   }
 
@@ -485,8 +590,13 @@ class Engine {
     std::vector<double>& acc_var = sc.acc_var;
     std::fill(acc_hat.begin(), acc_hat.end(), 0.0);
     std::fill(acc_var.begin(), acc_var.end(), 0.0);
+    // the square-root form: Strang splitting, the linear part (dq/dt = qd and the process noise) taken
+    // exactly for half an interval before and after the acceleration's sigma-point rate (CDUKF.predict)
+    const double* Vrate = sqrt_form ? &zeros_L[a * L] : &V[a * L];
+    const double half = 0.5 * dt;
     for (int sub = 0; sub < substeps; ++sub) {
       const double t0 = t + sub * dt;
+      if (sqrt_form) linear_flow(ma, Pa, &V[a * L], half, L, sc.Gt.data(), sc.hv.data());
       for (int s = 0; s < stages; ++s) {
         if (s == 0) {
           std::copy(ma, ma + L, sc.ms.begin());
@@ -496,7 +606,7 @@ class Engine {
           combine(Pa, L * L, dt, a_tab[s], sc.kP, sc.Ps.data());
         }
         // a repair changes only this stage's copy (as CDUKF._derivatives rebinds its local cov)
-        if (!derivatives(a, sc.ms.data(), sc.Ps.data(), &tau[a * m], &V[a * L], sc.km[s].data(), sc.kP[s].data(),
+        if (!derivatives(a, sc.ms.data(), sc.Ps.data(), &tau[a * m], Vrate, sc.km[s].data(), sc.kP[s].data(),
                          sc.am.data(), sc.av.data(), t0))
           return false;
         const double wgt = b_tab[s] / substeps;
@@ -509,6 +619,7 @@ class Engine {
       combine(Pa, L * L, dt, b_tab, sc.kP, sc.newP.data());
       std::copy(sc.newm.begin(), sc.newm.end(), ma);
       std::copy(sc.newP.begin(), sc.newP.end(), Pa);
+      if (sqrt_form) linear_flow(ma, Pa, &V[a * L], half, L, sc.Gt.data(), sc.hv.data());
     }
     for (int kk = 0; kk < m; ++kk) {
       qdd_hat[a * m + kk] = acc_hat[kk];
@@ -522,6 +633,7 @@ class Engine {
   // one agent's update; false when its innovation covariance is not positive definite
   bool update_agent(int a, const double* yk, std::vector<double>& innovation, std::vector<double>& correction,
                     std::vector<double>& hph) {
+    if (sqrt_form) return sqrt_update_agent(a, yk, innovation, correction, hph);
     Scratch& sc = work();
     double* Pa = &cov[a * L * L];
     double* ma = &mean[a * L];
@@ -567,6 +679,47 @@ class Engine {
       }
     }
     std::copy(post, post + L * L, Pa);
+    return true;
+  }
+
+  // the square-root form's update (kernels.sqrt_update): the pre-array [[sqrt R, H S], [0, S]]
+  // triangularised to [[S_y, 0], [Kbar, S+]]; X+ = X- + Kbar S_y^-1 nu.  False when S_y is singular.
+  bool sqrt_update_agent(int a, const double* yk, std::vector<double>& innovation, std::vector<double>& correction,
+                         std::vector<double>& hph) {
+    Scratch& sc = work();
+    double* Sa = &cov[a * L * L];
+    double* ma = &mean[a * L];
+    const int r = p + L;
+    double* G = sc.Gt.data();
+    double* z = sc.rowsum.data();
+    std::fill(G, G + r * r, 0.0);
+    for (int i = 0; i < p; ++i) {
+      G[i * r + i] = std::sqrt(R[a * p + i]);
+      double s = 0.0;
+      for (int j = 0; j < L; ++j) {
+        G[i * r + p + j] = Sa[i * L + j];
+        s += Sa[i * L + j] * Sa[i * L + j];
+      }
+      hph[a * p + i] = s;
+    }
+    for (int i = 0; i < L; ++i)
+      for (int j = 0; j <= i; ++j) G[(p + i) * r + p + j] = Sa[i * L + j];
+    tria(G, r, r, sc.hv.data());
+    for (int i = 0; i < p; ++i)
+      if (!(G[i * r + i] > 0.0)) return false;
+    for (int i = 0; i < p; ++i) innovation[a * p + i] = yk[a * p + i] - ma[i];
+    for (int i = 0; i < p; ++i) {  // S_y z = nu
+      double s = innovation[a * p + i];
+      for (int kk = 0; kk < i; ++kk) s -= G[i * r + kk] * z[kk];
+      z[i] = s / G[i * r + i];
+    }
+    for (int l = 0; l < L; ++l) {
+      double s = 0.0;
+      for (int kk = 0; kk < p; ++kk) s += G[(p + l) * r + kk] * z[kk];
+      correction[a * L + l] = s;
+      ma[l] = ma[l] + s;
+      for (int j = 0; j < L; ++j) Sa[l * L + j] = j <= l ? G[(p + l) * r + p + j] : 0.0;
+    }
     return true;
   }
 
@@ -628,7 +781,10 @@ class Engine {
     std::fill(cov.begin(), cov.end(), 0.0);
     for (int a = 0; a < n; ++a) {
       for (int i = 0; i < p; ++i) mean[a * L + i] = y[a * p + i];
-      for (int i = 0; i < L; ++i) cov[(a * L + i) * L + i] = i < p ? R[a * p + i] : ivv;
+      for (int i = 0; i < L; ++i) {
+        const double var = i < p ? R[a * p + i] : ivv;  // P0, or its factor (CDUKF.initial)
+        cov[(a * L + i) * L + i] = sqrt_form ? std::sqrt(var) : var;
+      }
     }
     if (estimate_V) {
       iwV.estimate(V.data());
@@ -667,6 +823,21 @@ class Engine {
       iwV.step(correction.data(), zeros_L.data());
       iwV.estimate(V.data());
       for (double& x : V) x = x / h;
+    }
+    return 0;
+  }
+
+  // ------------------------------------------------------------ the filters alone (noisesel bench: forms)
+  // steps filter steps with the torque held: every agent predicts over h, then updates with the next
+  // measurement ys (steps, n, p) and its noise estimates.  Returns 0, or the event kind of a failure.
+  int filter_steps(const double* ys, long steps) {
+    for (long s = 0; s < steps; ++s) {
+      const double t = double(k + 1) * h;
+      for (int a = 0; a < n; ++a)
+        if (!predict_agent(a, double(k) * h)) { events.push_back({1, a, t, 0.0}); return 1; }
+      std::copy(ys + size_t(s) * n * p, ys + size_t(s + 1) * n * p, y.begin());
+      if (const int st = observe(t)) return st;
+      ++k;
     }
     return 0;
   }

@@ -93,6 +93,7 @@ def build_engine(sc, threads: int = 1):
     if ctx.robot is not sc.robot:  # model mismatch (robot.model_mass_scale): the plants keep the URDF's
         eng.set_plant_model(sc.robot.model.saveToString())
     eng.shared_q = bool(est["shared_q"])
+    eng.sqrt_form = est["form"] == "square-root"
     eng.message_delay = int(cfg.simulation.message_delay)
     a, b = _tableau(est["tableau"])
     eng.set_filter(est["c"], est["w"], est["wc0"], a, b, est["substeps"], est["h"], est["ivv"], _own(est["V0"]))
