@@ -717,7 +717,7 @@ def bench(
     quick: bool = typer.Option(False, help="Tiny runs: checks that the harness works, numbers are meaningless."),
     memory: bool = typer.Option(True, "--memory/--no-memory", help="Measure peak memory of 64 agents over 15 s."),
     only: Optional[str] = typer.Option(None, help="Run only this benchmark: native, aba, paper, components, "
-                                       "scaling, robots, memory, fmu or sweep."),
+                                       "forms, scaling, robots, memory, fmu or sweep."),
 ) -> None:
     """Run the performance benchmarks and print their numbers (medians after a warm-up)."""
     from . import benchmarks as b
@@ -732,6 +732,7 @@ def bench(
         "aba": "ABA: µs per item, batched (abaInParallel) vs a loop of pinocchio.aba",
         "paper": "paper scenario, one variant, 1 ms sensor: real-time factor per filter integrator",
         "components": "per step, 4 agents: filter, controller and plant separately",
+        "forms": "filter forms: µs per agent filter step, covariance vs square-root (estimator.ukf.form)",
         "scaling": "closed loop: µs per agent-step (batched vs one group per agent)",
         "robots": "Omni (m = 3) vs UR5 (m = 6), 4 agents on a ring",
         "fmu": "FMUs, native and pythonfmu: µs per communication step of one follower, and co-simulation RTF",

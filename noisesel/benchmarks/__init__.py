@@ -12,15 +12,16 @@ import json
 import os
 import sys
 
-from .core import bench_aba, bench_components, bench_memory, bench_native, bench_paper, bench_robots, bench_scaling
+from .core import (bench_aba, bench_components, bench_forms, bench_memory, bench_native, bench_paper, bench_robots,
+                   bench_scaling)
 from .harness import median_time
 
-__all__ = ["NAMES", "median_time", "bench_aba", "bench_paper", "bench_scaling", "bench_components", "bench_robots",
+__all__ = ["NAMES", "median_time", "bench_aba", "bench_paper", "bench_scaling", "bench_components", "bench_forms", "bench_robots",
            "bench_memory", "run_all", "dumps"]
 
 
 #: the benchmarks, in the order they run and print
-NAMES = ("native", "aba", "paper", "components", "scaling", "robots", "memory", "fmu", "sweep")
+NAMES = ("native", "aba", "paper", "components", "forms", "scaling", "robots", "memory", "fmu", "sweep")
 
 
 def run_all(repeats: int = 5, quick: bool = False, memory: bool = True, fmu: bool = True,
@@ -46,6 +47,7 @@ def run_all(repeats: int = 5, quick: bool = False, memory: bool = True, fmu: boo
         "paper": (True, lambda: bench_paper(duration=0.3 if quick else 3.0, repeats=reps)),
         "components": (True, lambda: bench_components(repeats=reps, steps=20 if quick else 200,
                                                       agents=(4,) if quick else (4, 64))),
+        "forms": (True, lambda: bench_forms(repeats=reps, steps=20 if quick else 200)),
         "scaling": (True, lambda: bench_scaling(ns=(4, 16) if quick else (4, 16, 64), repeats=reps)),
         "robots": (True, lambda: bench_robots(repeats=reps)),
         "memory": (memory, lambda: bench_memory(duration=0.5 if quick else 15.0)),

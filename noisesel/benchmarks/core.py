@@ -10,12 +10,14 @@ import subprocess
 import sys
 import time
 
+from typing import Callable
+
 import numpy as np
 
 from .harness import median_time, network, omni, paper, run_time
 
-__all__ = ["bench_aba", "bench_paper", "bench_scaling", "bench_components", "bench_robots", "bench_memory",
-           "bench_native"]
+__all__ = ["bench_aba", "bench_paper", "bench_scaling", "bench_components", "bench_forms", "bench_robots",
+           "bench_memory", "bench_native"]
 
 
 def bench_aba(robot=None, batches=(1, 4, 52, 208, 832), repeats: int = 5) -> list[dict]:
@@ -135,6 +137,64 @@ def _inputs(state, inbox, A, b, lead, fol):
     return ControlInputs(q=state.est.mean[:, :m].copy(), qd=state.est.mean[:, m:].copy(), qdd_var=state.est.qdd_var,
                          nbr_q=inbox.q, nbr_qd=inbox.qd, nbr_qdd=inbox.qdd_hat, weights=A[:, :, None] * state.omega,
                          adjacency=A, b=b, q0=lead[0], qd0=lead[1], qdd0=lead[2])
+
+
+def bench_forms(repeats: int = 5, steps: int = 200) -> list[dict]:
+    """µs per agent filter step (predict + update + noise estimates, the torque held) of the covariance
+    and the square-root form (``estimator.ukf.form``), in both engines, for the paper's 4 Omnis and a
+    4-UR5 ring; ``sqrt_over_cov`` is the ratio of the two forms' times within the engine.
+
+    The two forms are timed alternately, ``repeats`` times each after a warm-up, and the best time of
+    each is kept, so that a disturbance of this shared machine does not land on one form only.
+    """
+    from ..config import with_overrides
+    from ..native.engine import available, build_engine
+    from ..sim import Scenario
+
+    forms = ("covariance", "square-root")
+    rows = []
+    for name, base in (("phantom_omni", paper({"simulation.duration": 0.2})), ("ur5", network(4, "ring", "ur5"))):
+        runs: dict[tuple[str, str], Callable[[], None]] = {}
+        n = 0
+        for form in forms:
+            sc = Scenario(with_overrides(base, {"estimator.ukf.form": form}))
+            n, m, p = sc.n, sc.m, sc.p
+            q0 = np.ascontiguousarray(sc.initial_positions())
+            rng = np.random.default_rng(3)
+            x = np.concatenate([q0, np.zeros((n, m))], axis=1)[:, :p]
+            ys = np.ascontiguousarray(x + 0.1 * rng.normal(size=(steps, n, p)))
+            est, tau, h = sc.follower.estimator, np.zeros((n, m)), sc.h
+
+            def python(est=est, ys=ys, tau=tau, h=h):
+                s = est.init(ys[0])
+                for k in range(1, steps):
+                    s = est.update(est.predict(s, tau), ys[k], k * h)
+
+            runs[("python", form)] = python
+            if available():
+                eng = build_engine(sc)
+
+                def native(eng=eng, q0=q0, ys=ys):
+                    eng.start(q0, np.ascontiguousarray(ys[0]))
+                    if eng.filter_steps(ys[1:]) != 0:
+                        raise RuntimeError("the benchmark's filters failed")
+
+                runs[("native", form)] = native
+        best = {key: np.inf for key in runs}
+        for fn in runs.values():
+            fn()  # warm-up (numba compilation, first touches)
+        for _ in range(repeats):
+            for key, fn in runs.items():
+                t0 = time.perf_counter()
+                fn()
+                best[key] = min(best[key], time.perf_counter() - t0)
+        for engine in ("python", "native"):
+            if (engine, forms[0]) not in best:
+                continue
+            cov, sq = (best[(engine, f)] / ((steps - 1) * n) for f in forms)
+            rows.append({"robot": name, "engine": engine, "us_covariance": 1e6 * cov, "us_square_root": 1e6 * sq,
+                         "sqrt_over_cov": sq / cov})
+    return rows
 
 
 def bench_robots(repeats: int = 5) -> list[dict]:

@@ -27,3 +27,4 @@ $S $C/robustness.toml --grid 'noise.process=0.0,1e-6,1e-5,1e-4' --out $D/process
 $S $C/robustness.toml --grid 'noise.sensor_period=0.0005,0.001,0.002,0.005' --out $D/sensor_period
 $S $C/robustness.toml --grid 'robot.model_mass_scale=0.8,1.0,1.1,1.2,1.4' --out $D/model_mismatch
 $S $C/robustness.toml --grid 'simulation.message_delay=0,1,2,5' --out $D/message_delay
+$S $C/robustness.toml --grid 'estimator.ukf.form=covariance,square-root' --out $D/filter_form
