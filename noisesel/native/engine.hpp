@@ -1002,7 +1002,7 @@ class Engine {
                            const int64_t* gphase, const double* adj, int n_phases, const double* t_all,
                            const Record& rec) {
     index_topology(adj, n_phases);
-    std::vector<double> msg_q(n * m), msg_qd(n * m), self_q(n * m), self_qd(n * m), acc(n * m);
+    std::vector<double> msg_q(n * m), msg_qd(n * m), msg_qdd(n * m), self_q(n * m), self_qd(n * m), acc(n * m);
     std::vector<double> posterior(n * L);
     const long start_k = k;
     for (; k <= k1; ++k) {
@@ -1022,7 +1022,9 @@ class Engine {
           self_qd[a * m + kk] = self_meas ? y[a * p + m + kk] : mean[a * L + m + kk];
         }
       // the messages the neighbours act on: these, or those of step max(k - d, 0) (Scenario._run's `sent`)
-      const double *heard_q = msg_q.data(), *heard_qd = msg_qd.data(), *heard_qdd = qdd_hat.data(),
+      // (q̈̂ is copied: the parallel loop below overwrites qdd_hat while other agents' laws read it)
+      std::copy(qdd_hat.begin(), qdd_hat.end(), msg_qdd.begin());
+      const double *heard_q = msg_q.data(), *heard_qd = msg_qd.data(), *heard_qdd = msg_qdd.data(),
                    *heard_R = R.data();
       if (message_delay > 0) {
         const int slots = message_delay + 1;
@@ -1045,11 +1047,10 @@ class Engine {
         for (int i = 0; i < n; ++i) reselect(i, heard_R, p, cols_any[i].data(), int(cols_any[i].size()));
       if (k % sel_every == 0 || k == 0 || gphase[k] != gphase[k - 1]) check_cuts(k, ph, A);
       const double* ld = lead + size_t(k) * 3 * m;
-      for (int i = 0; i < n; ++i)
-        law(i, A + size_t(i) * n, cols[ph][i].data(), int(cols[ph][i].size()), heard_q, heard_qd,
-            heard_qdd, &self_q[i * m], &self_qd[i * m], b_lead[i], ld, &acc[i * m]);
-      // Per agent, in one parallel region: tau = RNEA(q, qd, D^-1 u) (NTSM.torque), the filter prediction
-      // to t + h (eqs. 8-9) and the plant over [t, t + h]; q, qd are recorded before the plants move.
+      // Per agent, in one parallel region: the control law, tau = RNEA(q, qd, D^-1 u) (NTSM.torque),
+      // the filter prediction to t + h (eqs. 8-9) and the plant over [t, t + h].  Each agent's law reads
+      // only this step's messages (copies made above) and its own row of Omega; q, qd are recorded
+      // before the plants move.
       const bool record = k % dec == 0;
       const bool final_step = k == k1 && last;
       const size_t off = size_t(k / dec) * n * m;
@@ -1062,6 +1063,8 @@ class Engine {
       std::fill(ok.begin(), ok.end(), 1);
 #pragma omp parallel for num_threads(threads) schedule(static) if (threads > 1)
       for (int a = 0; a < n; ++a) {
+        law(a, A + size_t(a) * n, cols[ph][a].data(), int(cols[ph][a].size()), heard_q, heard_qd,
+            heard_qdd, &self_q[a * m], &self_qd[a * m], b_lead[a], ld, &acc[a * m]);
         torque(a, &self_q[a * m], &self_qd[a * m], &acc[a * m]);
         ok[a] = predict_agent(a, t) ? 1 : 0;
         if (!final_step) plant_agent(a);
