@@ -66,8 +66,9 @@ class UKFSettings(Section):
         "M⁻¹(q) and an RNEA each instead of an ABA each (exact; rounds differently; docs/theory.md)")
     form: Literal["covariance", "square-root"] = param(
         "covariance", description="propagate P itself (eq. 9), or its lower factor S (P = S Sᵀ): the kinematics "
-        "and V stepped exactly, Särkkä's square-root rate for the acceleration, an orthogonal update; P cannot "
-        "lose positive definiteness (docs/theory.md)")
+        "and V stepped exactly, Särkkä's square-root rate for the acceleration, an orthogonal update; P = S Sᵀ "
+        "cannot become indefinite, and no repair is needed.  Second order in the step whatever the integrator "
+        "(its splitting; pair it with heun; docs/theory.md)")
 
 
 class ProcessNoise(Section):

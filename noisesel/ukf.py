@@ -363,8 +363,10 @@ class CDUKF:
         if bad >= 0:
             when = f" at t={t:.6g} s" if t is not None else ""
             raise DivergenceError(f"agent {_agent_label(agents, bad)}: filter covariance is not finite{when}")
-        P = np.empty((n, L, L))
-        kernels.factor_product(S, P)
+        P = S  # the kinematic terms read P; the acceleration's part alone does not
+        if full:
+            P = np.empty((n, L, L))
+            kernels.factor_product(S, P)
         A = self._accelerations(ws)
         dm, dP, dS = np.empty((n, L)), np.empty((n, L, L)), np.empty((n, L, L))
         am, av = np.empty((n, m)), np.empty((n, m))

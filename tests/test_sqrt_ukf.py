@@ -102,9 +102,29 @@ def test_square_root_rate_reproduces_the_covariance_rate(omni_model, rng):
         assert np.allclose(a, b, rtol=1e-12, atol=1e-14)
 
 
+def test_the_split_rate_and_the_linear_part_make_up_the_whole_rate(rng):
+    """``accel_moments`` without the kinematics (the part the square-root form integrates between its
+    exact linear steps) plus the kinematic block ``P[:, q̇] + P[q̇, :]``, V and ``dq/dt = q̇`` is the full rate."""
+    n, N = 3, 2 * L + 1
+    mean, P = rng.normal(size=(n, L)), _spd(rng, n)
+    S, A, V = np.linalg.cholesky(P), rng.normal(size=(n, N, M)), rng.uniform(0, 1, (n, L))
+    c, w, wc0 = 0.5, 2.0, -3.0
+    full = [np.empty((n, L)), np.empty((n, L, L)), np.empty((n, M)), np.empty((n, M))]
+    part = [np.empty((n, L)), np.empty((n, L, L)), np.empty((n, M)), np.empty((n, M))]
+    kernels.accel_moments(mean, P, S, A, c, w, wc0, V, *full)
+    kernels.accel_moments(mean, S, S, A, c, w, wc0, np.zeros_like(V), *part, False)
+    kin = np.zeros((n, L, L))
+    kin[:, :, :M] += P[:, :, M:]
+    kin[:, :M, :] += P[:, M:, :]
+    assert np.allclose(part[1] + kin + V[:, :, None] * np.eye(L), full[1], rtol=1e-14, atol=1e-14)
+    assert np.all(part[0][:, :M] == 0.0) and np.array_equal(part[0][:, M:], full[0][:, M:])
+    assert np.array_equal(part[2], full[2]) and np.array_equal(part[3], full[3])
+
+
 def test_square_root_filter_converges_to_the_exact_kalman_filter_at_second_order(linear):  # noqa: F811
     """On a linear-Gaussian model the exact filter is known; the square-root form's error falls by
-    about 4 per halving of the step (its Strang splitting is second order), and is small."""
+    about 4 per halving of the step: its Strang splitting makes it second order even with RK4
+    (docs/theory.md states the price), and the error is small."""
     f, A, Bf = linear
     h, K = 0.01, 40
     V, R = np.full(L, 2e-3), np.full(L, 0.05)
@@ -220,7 +240,7 @@ def _ill_conditioned(form: str, omni_model, seconds: float = 1.0):
     ukf = CDUKF(omni_model.forward_dynamics, M, measure="position", integrator="heun", robot=omni_model, form=form)
     mean = np.array([[0.0, 1.0, -1.6, 0.0, 0.0, 0.0]])
     cov = ukf.initial(np.array([[Rv] * M + [ivv] * M]))
-    est = []
+    est, lowest = [], np.inf
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", NumericalWarning)
         for k in range(K):
@@ -228,20 +248,23 @@ def _ill_conditioned(form: str, omni_model, seconds: float = 1.0):
             upd = ukf.update(pred.mean, pred.cov, ys[k], np.full((1, M), Rv), t=(k + 1) * h)
             mean, cov = upd.mean, upd.cov
             est.append(mean[0])
+            lowest = min(lowest, np.linalg.eigvalsh(ukf.covariance(cov)[0]).min())
     err = np.array(est) - np.array(truth)
     repairs = sum(1 for w in caught if issubclass(w.category, NumericalWarning))
     late = slice(K // 2, None)
-    return repairs, np.sqrt(np.mean(err[late, :M] ** 2)), np.sqrt(np.mean(err[late, M:] ** 2))
+    return repairs, np.sqrt(np.mean(err[late, :M] ** 2)), np.sqrt(np.mean(err[late, M:] ** 2)), lowest
 
 
 def test_an_ill_conditioned_filter_needs_repairs_only_in_the_covariance_form(omni_model):
     """The case of docs/theory.md: the covariance form repairs P at nearly every stage (1999 times in
-    1000 steps) and loses accuracy; the square-root form needs none, and is far more accurate."""
-    cov_repairs, cov_q, cov_v = _ill_conditioned("covariance", omni_model)
-    sqrt_repairs, sqrt_q, sqrt_v = _ill_conditioned("square-root", omni_model)
+    1000 steps) and loses accuracy.  The square-root form has no repair path; what shows it copes is
+    that its posterior P = S Sᵀ stays positive definite after every update (its smallest eigenvalue,
+    checked independently) and that its estimate is far more accurate (the docs' table: 180 × in q)."""
+    cov_repairs, cov_q, cov_v, _ = _ill_conditioned("covariance", omni_model)
+    sqrt_repairs, sqrt_q, sqrt_v, sqrt_lowest = _ill_conditioned("square-root", omni_model)
     assert cov_repairs > 500
-    assert sqrt_repairs == 0
-    assert sqrt_q <= cov_q and sqrt_v <= cov_v, (sqrt_q, cov_q, sqrt_v, cov_v)
+    assert sqrt_repairs == 0 and sqrt_lowest > 0.0
+    assert 10 * sqrt_q <= cov_q and 10 * sqrt_v <= cov_v, (sqrt_q, cov_q, sqrt_v, cov_v)
 
 
 def test_the_form_is_a_validated_choice():
@@ -252,13 +275,15 @@ def test_the_form_is_a_validated_choice():
 
 def test_in_the_closed_loop_only_the_covariance_form_repairs():
     """The paper scenario with positions measured and a vague velocity prior (1e4): the covariance
-    form repairs P at the start, in both engines alike; the square-root form never does."""
+    form repairs P at the start, in both engines alike.  The square-root form (which has no repair
+    path) runs through in both engines, with estimates as accurate as the covariance form's."""
     cfg = noisesel.with_overrides(noisesel.load_config(CONFIGS / "paper.toml").variant("with-selection"),
                                   {"simulation.duration": 0.3, "estimator.ukf.measure": "position",
                                    "estimator.ukf.initial_velocity_variance": 1e4})
     from noisesel.native.engine import available
 
     for engine in ("python", "native") if available() else ("python",):
+        err = {}
         for form, expect_repairs in (("covariance", True), ("square-root", False)):
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always", NumericalWarning)
@@ -267,3 +292,5 @@ def test_in_the_closed_loop_only_the_covariance_form_repairs():
             assert r.engine == engine
             repairs = [w for w in caught if issubclass(w.category, NumericalWarning)]
             assert bool(repairs) == expect_repairs, (engine, form, [str(w.message) for w in repairs])
+            err[form] = np.sqrt(np.mean((r.q_hat - r.q) ** 2))
+        assert err["square-root"] <= 1.05 * err["covariance"], err
