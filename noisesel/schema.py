@@ -150,6 +150,11 @@ class SimulationSection(Section):
         0, ge=0, le=10_000, description="communication delay in sensor periods: the neighbours use a message "
         "this many steps after it is sent (the first message until then); 0 = the paper's same-instant "
         "exchange", unit=None)
+    exchange: Literal["ordered", "jacobi"] = param(
+        "ordered", description="'ordered': the paper's loop, measurement -> message -> torque within one "
+        "instant; 'jacobi': as a generic fixed-step co-simulation master, every link between the parts "
+        "carries the previous communication point's values (messages one step later, the torque applied "
+        "one step later; docs/fmu.md)")
     variants: dict[str, dict[str, Any]] = param(
         default_factory=dict, description="named variants: overrides applied to this scenario, sharing its noise")
     engine: Literal["auto", "native", "python"] = param(

@@ -312,8 +312,13 @@ class Scenario:
         every = self.follower.selection_every
         cuts = cuts if cuts is not None else CutLog(b, m)
         # a communication delay of d steps: the neighbours act on the message of step max(k - d, 0)
-        delay = cfg.simulation.message_delay
+        # the Jacobi exchange (simulation.exchange) of a fixed-step co-simulation master: every part steps
+        # on the values the others reported at the last communication point, so each message is heard one
+        # step later and each torque drives the plant over the next interval (zero over the first)
+        jacobi = cfg.simulation.exchange == "jacobi"
+        delay = cfg.simulation.message_delay + int(jacobi)
         sent = collections.deque(maxlen=delay + 1)
+        applied = np.zeros((n, m))
         for k in range(K + 1):
             t = t_all[k]
             # 1-2: every agent updates its filter with y_k and publishes its message
@@ -375,7 +380,9 @@ class Scenario:
             if k == K:
                 break
             w = proc.next() * proc_std if proc is not None else None
-            q, v = plant.step(q, v, tau, h, w)
+            q, v = plant.step(q, v, applied if jacobi else tau, h, w)
+            if jacobi:
+                applied = tau.copy()
             if not np.isfinite(q.sum() + v.sum() + tau.sum()):
                 _divergence(q, v, tau, t + h, self.robot.joint_names)
             y = measure(k + 1)

@@ -89,10 +89,12 @@ OPTIONS = [
     {"estimator": {"kind": "inverse-wishart", "ukf": {"form": "square-root", "measure": "position",
                                                        "integrator": "rk4", "substeps": 2}},
      "simulation.transmit": "estimate"},
+    {"simulation.exchange": "jacobi"},
+    {"simulation.exchange": "jacobi", "simulation.message_delay": 2},
 ]
 OPTION_IDS = ["rk4-substeps-euler-plant", "forgetting-bias", "position-only", "ntsm-options", "coast-self-measured",
               "process-noise", "transmit-measurement", "model-mismatch", "message-delay", "square-root",
-              "square-root-rk4-position"]
+              "square-root-rk4-position", "jacobi", "jacobi-delay"]
 
 
 @pytest.mark.parametrize("overrides", OPTIONS, ids=OPTION_IDS)

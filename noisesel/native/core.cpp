@@ -74,6 +74,8 @@ NB_MODULE(_native, mod) {
       .def("set_plant_model", &Engine::set_plant_model, nb::arg("model"),
            "the plants' model (Pinocchio's serialization), when it is not the followers' (model mismatch)")
       .def_rw("message_delay", &Engine::message_delay, "simulation.message_delay, in steps")
+      .def_rw("torque_delay", &Engine::torque_delay, "simulation.exchange = 'jacobi': the plants apply the torque "
+              "of the previous step")
       .def("start", [](Engine& e, Arr q0, Arr y0) { e.start(q0.data(), y0.data()); })
       .def("run",
            [](Engine& e, long k1, bool last, int dec, Arr zs, Arr w, Arr lead, IArr gphase, Arr adj, Arr t_all,

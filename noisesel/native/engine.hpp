@@ -108,17 +108,6 @@ inline bool spd_solve(const double* A, const double* B, double* G, double* X, in
 }
 
 // ------------------------------------------------------------------ the square-root form (kernels.py)
-// P = S S^T for lower-triangular S, summed in index order (kernels.factor_product)
-inline void factor_product(const double* S, double* P, int L) {
-  for (int i = 0; i < L; ++i)
-    for (int j = 0; j <= i; ++j) {
-      double s = 0.0;
-      for (int k = 0; k <= j; ++k) s += S[i * L + k] * S[j * L + k];
-      P[i * L + j] = s;
-      P[j * L + i] = s;
-    }
-}
-
 // G (r, c), c >= r, row-major, to lower-triangular [T, 0] by Householder reflections from the right,
 // with a positive diagonal: T T^T = G G^T from sums of squares only (kernels._tria).  v (c) is scratch.
 inline void tria(double* G, int r, int c, double* v) {
@@ -200,7 +189,7 @@ struct Scratch {  // per-thread work arrays: nothing is allocated in the hot loo
   std::vector<std::vector<double>> km, kP, KQ, KV;  // filter stages; plant stages
   std::vector<double> Py, PxyT, G, Kt, post;        // the update
   std::vector<double> D, rowsum, rowsum2;            // opposite-point differences; row sums
-  std::vector<double> Pprod, dPs, Ys, Ms, Gt, hv;  // the square-root form
+  std::vector<double> dPs, Ys, Ms, Gt, hv;  // the square-root form
   Vec qs, vs, ts, zero, rhs, acc;
   Mat Minv;
   void resize(int m, int L, int N, int stages, int p_stages) {
@@ -211,7 +200,7 @@ struct Scratch {  // per-thread work arrays: nothing is allocated in the hot loo
     KQ.assign(p_stages, std::vector<double>(m, 0.0)); KV.assign(p_stages, std::vector<double>(m, 0.0));
     Py.assign(L * L, 0.0); PxyT.assign(L * L, 0.0); G.assign(L * L, 0.0); Kt.assign(L * L, 0.0); post.assign(L * L, 0.0);
     D.assign(L * m, 0.0); rowsum.assign(L, 0.0); rowsum2.assign(L, 0.0);
-    Pprod.assign(L * L, 0.0); dPs.assign(L * L, 0.0); Ys.assign(L * L, 0.0); Ms.assign(L * L, 0.0);
+    dPs.assign(L * L, 0.0); Ys.assign(L * L, 0.0); Ms.assign(L * L, 0.0);
     Gt.assign(4 * L * L, 0.0); hv.assign(2 * L, 0.0);
     qs.setZero(m); vs.setZero(m); ts.setZero(m); zero.setZero(m); rhs.setZero(m); acc.setZero(m); Minv.setZero(m, m);
   }
@@ -351,6 +340,9 @@ class Engine {
   // communication delay (simulation.message_delay): the neighbours use the message of step max(k - d, 0);
   // the last d + 1 messages (q, qd, qdd_hat (n, m) and the noise levels R (n, p)) in slots k mod (d + 1)
   int message_delay = 0;
+  // the Jacobi exchange (simulation.exchange): the plants apply the torque of the previous step (zero first)
+  bool torque_delay = false;
+  std::vector<double> tau_applied;     // (n, m)
   std::vector<double> sent_q, sent_qd, sent_qdd, sent_R;
 
   int n_net = 0;                       // agents in the network (the inbox rows)
@@ -461,16 +453,14 @@ class Engine {
     Scratch& sc = work();
     std::vector<double>& A = sc.A;
     std::vector<double>& cross = sc.cross;
-    // the covariance form factors P; the square-root form carries the factor and forms P from it
-    // (CDUKF._sqrt_derivatives: kernels.sigma_points, factor_product)
+    // the covariance form factors P; the square-root form carries the factor, and its rate here is the
+    // acceleration's part alone, which does not read P (CDUKF._sqrt_derivatives with full = False)
     const double* S = sc.S.data();
     const double* P = Pa;
     if (sqrt_form) {
       for (int i = 0; i < L * L; ++i)
         if (!std::isfinite(Pa[i])) return false;
-      factor_product(Pa, sc.Pprod.data(), L);
       S = Pa;
-      P = sc.Pprod.data();
     } else if (!factor(a, Pa, sc.S.data(), t)) {
       return false;
     }
@@ -747,7 +737,8 @@ class Engine {
       Vec& qs = sc.qs;
       Vec& vs = sc.vs;
       Vec& ta = sc.ts;
-      for (int kk = 0; kk < m; ++kk) ta[kk] = tau[a * m + kk];
+      const double* ua = torque_delay ? &tau_applied[a * m] : &tau[a * m];
+      for (int kk = 0; kk < m; ++kk) ta[kk] = ua[kk];
       for (int sub = 0; sub < p_substeps; ++sub) {
         for (int s = 0; s < p_stages; ++s) {
           if (s == 0) {
@@ -803,6 +794,7 @@ class Engine {
   // the plants start at rest at q0 (n, m), the filters at y0 (n, p)
   void start(const double* q0, const double* y0) {
     std::copy(q0, q0 + n * m, q.begin());
+    tau_applied.assign(size_t(n) * m, 0.0);
     std::fill(v.begin(), v.end(), 0.0);
     start_filters(y0);
   }
@@ -1068,6 +1060,7 @@ class Engine {
         torque(a, &self_q[a * m], &self_qd[a * m], &acc[a * m]);
         ok[a] = predict_agent(a, t) ? 1 : 0;
         if (!final_step) plant_agent(a);
+        if (torque_delay) std::copy(&tau[a * m], &tau[a * m] + m, &tau_applied[a * m]);
       }
       for (int a = 0; a < n; ++a)
         if (!ok[a]) { fail = a; break; }

@@ -94,7 +94,9 @@ def build_engine(sc, threads: int = 1):
         eng.set_plant_model(sc.robot.model.saveToString())
     eng.shared_q = bool(est["shared_q"])
     eng.sqrt_form = est["form"] == "square-root"
-    eng.message_delay = int(cfg.simulation.message_delay)
+    jacobi = cfg.simulation.exchange == "jacobi"  # messages one step later, the torque applied one step later
+    eng.message_delay = int(cfg.simulation.message_delay) + int(jacobi)
+    eng.torque_delay = jacobi
     a, b = _tableau(est["tableau"])
     eng.set_filter(est["c"], est["w"], est["wc0"], a, b, est["substeps"], est["h"], est["ivv"], _own(est["V0"]))
     for which, spec in ((False, est["R"]), (True, est["V"])):
