@@ -28,3 +28,4 @@ $S $C/robustness.toml --grid 'noise.sensor_period=0.0005,0.001,0.002,0.005' --ou
 $S $C/robustness.toml --grid 'robot.model_mass_scale=0.8,1.0,1.1,1.2,1.4' --out $D/model_mismatch
 $S $C/robustness.toml --grid 'simulation.message_delay=0,1,2,5' --out $D/message_delay
 $S $C/robustness.toml --grid 'estimator.ukf.form=covariance,square-root' --out $D/filter_form
+$S $C/robustness.toml --grid 'simulation.exchange=ordered,jacobi' --out $D/exchange
