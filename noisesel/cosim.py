@@ -189,6 +189,55 @@ def export_all(cfg: Config, folder: Path, backend: str = "auto") -> dict[int, Pa
     return {a: export_fmu(cfg, a, folder, backend) for a in range(1, len(cfg.graph.leader) + 1)}
 
 
+#: config keys the master alone uses: an FMU exported without them still serves a run that sets them
+_MASTER_KEYS = ("robot.urdf", "robot.name", "simulation.duration", "simulation.seed", "simulation.initial_position",
+                "simulation.plant_integrator", "simulation.plant_substeps", "simulation.variants",
+                "simulation.engine", "simulation.exchange", "simulation.message_delay", "noise.process", "output")
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict) and v:
+            out.update(_flat(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def _check_exported(path: Path, cfg: Config, variant: str) -> None:
+    """Refuse an FMU of ``--fmu-dir`` that was exported from other settings than this run's (its
+    ``resources/config.toml``), naming the keys that differ: it would run its own settings under this
+    run's name and config."""
+    import tomllib
+    import zipfile
+
+    from .errors import ConfigError, Problem
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            theirs = tomllib.loads(z.read("resources/config.toml").decode())
+    except (OSError, KeyError, zipfile.BadZipFile, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(Problem("--fmu-dir", f"{path} is not a noisesel follower FMU (no readable "
+                                               f"resources/config.toml: {exc})")) from None
+
+    def relevant(d: dict) -> dict:
+        return {k: v for k, v in _flat(d).items()
+                if not any(k == m or k.startswith(m + ".") for m in _MASTER_KEYS)}
+
+    ours = relevant(cfg.model_dump(mode="json", exclude_none=True))
+    theirs = relevant(theirs)
+    differ = sorted(k for k in ours.keys() | theirs.keys() if ours.get(k) != theirs.get(k))
+    if differ:
+        shown = "; ".join(f"{k} = {theirs.get(k, '(unset)')!r} in the FMU, {ours.get(k, '(unset)')!r} here"
+                          for k in differ[:3])
+        more = f" (and {len(differ) - 3} more)" if len(differ) > 3 else ""
+        raise ConfigError(Problem("--fmu-dir", f"{path.name} was exported from other settings than variant "
+                                               f"{variant!r} of this run: {shown}{more}; export the FMUs again "
+                                               "from this config (and variant), or leave out --fmu-dir"))
+
+
 def cosimulate(cfg: Config, *, variants: Optional[list[str]] = None, fmu_dir: Optional[Path] = None,
                progress=None, backend: str = "auto"):
     """Co-simulate every variant: n FMUs (exported on the fly unless ``fmu_dir`` holds them) + Python plants.
@@ -200,6 +249,13 @@ def cosimulate(cfg: Config, *, variants: Optional[list[str]] = None, fmu_dir: Op
     from .sim import Results, Scenario, _variant_config
 
     names = variants or cfg.variant_names() or ["base"]
+    if fmu_dir is not None:  # every variant against the given FMUs, before anything runs
+        for name in names:
+            vcfg = _variant_config(cfg, name)
+            for a in range(1, len(vcfg.graph.leader) + 1):
+                path = Path(fmu_dir) / f"noisesel_follower{a}.fmu"
+                if path.is_file():
+                    _check_exported(path, vcfg, name)
     out = Results()
     for name in names:
         vcfg = _variant_config(cfg, name)

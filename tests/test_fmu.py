@@ -13,6 +13,7 @@ from fmpy.fmi1 import FMICallException
 import noisesel
 from noisesel.config import load_config, with_overrides
 from noisesel.cosim import FMUGroup, cosimulate, export_all
+from noisesel.errors import ConfigError
 
 from .conftest import CONFIGS
 
@@ -183,3 +184,19 @@ def test_cli_export_and_cosim(tmp_path):
     assert (out / "summary.json").is_file() and (out / "timeseries_with-selection.npz").is_file()
     bad = runner.invoke(app, ["export-fmu", str(CONFIGS / "paper.toml"), "--agent", "9", "--out", str(tmp_path)])
     assert bad.exit_code == 2 and "followers 1..4" in bad.output
+
+
+def test_fmus_exported_from_other_settings_are_refused(paper, fmus):
+    """`--fmu-dir` FMUs run their own settings: a run whose config differs from theirs is refused, naming
+    the keys, before anything runs (it would otherwise run the FMUs' settings under this run's name).
+    Keys only the master uses (the duration, the seed, the exchange) may differ."""
+    folder = next(iter(fmus.values())).parent
+    other = noisesel.with_overrides(paper, {"estimator.ukf.form": "square-root"})
+    with pytest.raises(ConfigError, match=r"--fmu-dir.*estimator\.ukf\.form = 'covariance' in the FMU, "
+                                          r"'square-root' here"):
+        cosimulate(other, variants=["with-selection"], fmu_dir=folder)
+    with pytest.raises(ConfigError, match="variant 'without-selection'.*selection.kind"):
+        cosimulate(paper, variants=["with-selection", "without-selection"], fmu_dir=folder)
+    master_only = noisesel.with_overrides(paper, {"simulation.duration": 0.02, "simulation.seed": 7,
+                                                  "simulation.exchange": "jacobi"})
+    assert len(cosimulate(master_only, variants=["with-selection"], fmu_dir=folder)["with-selection"].t) == 21
