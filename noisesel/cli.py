@@ -713,13 +713,15 @@ def cosim(
 def bench(
     json_out: Optional[Path] = typer.Option(None, "--json", help="Also write the results as JSON here (a new "
                                             "file, or an earlier JSON file it replaces)."),
-    repeats: int = typer.Option(5, min=1, help="Timed runs per figure (the median is reported)."),
+    repeats: int = typer.Option(5, min=1, help="Timed runs per figure (the median is reported; the best for "
+                                "the native and forms benchmarks)."),
     quick: bool = typer.Option(False, help="Tiny runs: checks that the harness works, numbers are meaningless."),
     memory: bool = typer.Option(True, "--memory/--no-memory", help="Measure peak memory of 64 agents over 15 s."),
     only: Optional[str] = typer.Option(None, help="Run only this benchmark: native, aba, paper, components, "
                                        "forms, scaling, robots, memory, fmu or sweep."),
 ) -> None:
-    """Run the performance benchmarks and print their numbers (medians after a warm-up)."""
+    """Run the performance benchmarks and print their numbers (after a warm-up: medians, except the
+    engines and the filter forms, which keep the best of the runs)."""
     from . import benchmarks as b
 
     _check_json_out(json_out)

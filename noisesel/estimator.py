@@ -143,23 +143,27 @@ class _InverseWishartBase(Component):
         from .diagnostics import PRIOR_RISK_RATIO, Advice, value_range
 
         m = ctx.m
+        form = [] if self.ukf.form == "covariance" else [Advice(
+            "ukf.form", "square-root: it cannot repair a singular factor (a zero on the diagonal of S, e.g. from "
+            f"a tiny ukf.initial_velocity_variance, now {self.ukf.initial_velocity_variance:g}, with no process "
+            "noise), where the covariance form floors an eigenvalue; try form = \"covariance\"")]
         if ctx.noise_R is None:
-            return []
+            return form
         R0 = ctx.noise_R[0]                                   # (n, m) first phase, positions
         pdim = 2 * m if self.ukf.measure == "full" else m
         if self.prior_scale is None:
-            return [Advice("prior_scale", f"unset: R̂₀ and P₀ start at the first noise phase's R "
-                           f"({value_range(R0, 'rad²')})")]
+            return form + [Advice("prior_scale", f"unset: R̂₀ and P₀ start at the first noise phase's R "
+                                  f"({value_range(R0, 'rad²')})")]
         est0 = self.prior_scale_for(pdim)[:m] / (self.prior_shape + 1.0 + self.p)   # (m,) R̂₀ of the positions
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = est0[None, :] / R0
         ratio = ratio[np.isfinite(ratio) & (ratio > 0)]
         if ratio.size == 0:
-            return []
+            return form
         worst = float(ratio.max() if ratio.max() >= 1 / ratio.min() else ratio.min())
         risky = max(worst, 1 / worst) >= PRIOR_RISK_RATIO * (1 - 1e-9)
         factor = f"{worst:.3g}×" if worst >= 1 else f"1/{1 / worst:.3g} of"
-        return [Advice("prior_scale", f"{self.prior_scale} gives R̂₀ = P₀ = {value_range(est0, 'rad²')}, {factor} "
+        return form + [Advice("prior_scale", f"{self.prior_scale} gives R̂₀ = P₀ = {value_range(est0, 'rad²')}, {factor} "
                        f"the first noise phase's R ({value_range(R0, 'rad²')})"
                        + ("; leave prior_scale unset to start at R: a prior far above the sensors' noise inflates "
                           "the filter's acceleration spread, which B^ae adds to κ" if risky else ""), risky=risky)]

@@ -327,7 +327,8 @@ timeseries_<variant>.npz NumPy .npz (zip of .npy arrays), read with numpy.load(p
     t            (T,)       time, s
     q, qd        (T, n, m)  true joint positions (rad) and velocities (rad/s)
     q_hat, qd_hat(T, n, m)  filter estimates (rad, rad/s)
-    tau          (T, n, m)  applied torques, N m (held until the next sample)
+    tau          (T, n, m)  the controllers' torques, N m (held until the next sample; with
+                            simulation.exchange = "jacobi" each drives the plant one sample later)
     noise_level  (T, n, m)  transmitted noise levels omega (eq. 15), rad^2
     selection    (T, n, m)  selection weights diag(Omega_j) (eq. 16), 1
     R_true       (T, n, m)  true position-noise variances, rad^2
