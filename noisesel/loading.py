@@ -73,6 +73,29 @@ def _model_at(loc: tuple, data: Any):
     return model
 
 
+def _paths_of(key: str, data: Any, model=None, node: Any = None, prefix: str = "", depth: int = 0) -> list[str]:
+    """Every dotted path of the config (its chosen kinds' fields included) whose last key is ``key``."""
+    if depth > 4:
+        return []
+    if model is None:
+        model, node = config_model(), data
+    out = []
+    for name, field in model.model_fields.items():
+        path = f"{prefix}{name}"
+        if name == key:
+            out.append(path)
+        sub = node.get(name) if isinstance(node, dict) else None
+        if name in GROUPS and depth == 0:
+            kind = sub.get("kind") if isinstance(sub, dict) else None
+            child = kinds(name).get(kind) if kind is not None else None
+            candidates = [child] if child is not None else []
+        else:
+            candidates = [a for a in _flatten_types(field.annotation) if isinstance(a, type) and issubclass(a, BaseModel)]
+        for child in candidates[:1]:
+            out += _paths_of(key, data, child, sub, path + ".", depth + 1)
+    return out
+
+
 def _flatten_types(ann) -> list:
     args = typing.get_args(ann)
     if not args:
@@ -103,7 +126,10 @@ def _problems_from_pydantic(exc: ValidationError, data: Any, prefix: str = "") -
             key = str(loc[-1])
             names = list(parent.model_fields) if parent is not None else []
             close = difflib.get_close_matches(key, names, n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
+            here = _loc_str(loc)
+            elsewhere = [q for q in _paths_of(key, data) if q != here]
+            hint = (f"; did you mean {elsewhere[0]!r}?" if elsewhere
+                    else f"; did you mean {close[0]!r}?" if close else "")
             msg = f"unknown key{hint}"
         elif etype == "missing":
             msg = "required key is missing"

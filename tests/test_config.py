@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import tomllib
 
 import numpy as np
@@ -57,6 +58,14 @@ def test_errors_are_collected_with_their_paths():
     assert {"controller.alhpa", "controller.alpha", "noise.schedule[1].R", "selection.xi",
             "graph.leader"} <= where, where
     assert "did you mean 'alpha'" in str(exc.value)
+
+
+@pytest.mark.parametrize("key,where", [("estimator.form", "estimator.ukf.form"),
+                                       ("estimator.ukf.exchange", "simulation.exchange"),
+                                       ("exchange", "simulation.exchange"), ("controller.xi", "selection.xi")])
+def test_a_key_in_the_wrong_section_points_to_where_it_lives(key, where):
+    with pytest.raises(ConfigError, match=rf"{re.escape(key)}: unknown key; did you mean '{re.escape(where)}'\?"):
+        with_overrides(load_config(CONFIGS / "paper.toml"), {key: 1})
 
 
 def test_unknown_kind_lists_known_kinds_and_suggests():
