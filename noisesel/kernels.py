@@ -289,7 +289,7 @@ def sqrt_update(mean, S, y, R, post_mean, post_S, innovation, correction, hph, d
     orthogonal "array" step: the pre-array ``[[√R, H S], [0, S]]`` is brought to lower-triangular
     form ``[[S_y, 0], [K̄, S⁺]]`` by Householder reflections applied from the right.  Then
     ``S_y S_yᵀ = H P Hᵀ + R``, ``K̄ = P Hᵀ S_y⁻ᵀ``, ``S⁺ S⁺ᵀ = P⁺`` and ``X⁺ = X⁻ + K̄ S_y⁻¹ ν``: no
-    covariance is formed and nothing is subtracted, so P⁺ stays positive definite.
+    covariance is formed and nothing is subtracted, so P⁺ = S⁺ S⁺ᵀ cannot become indefinite.
 
     The outputs are those of :func:`linear_update`, with ``post_S`` in place of ``post_cov``
     (diagonal positive).  Returns -1, or the first agent whose ``S_y`` is singular.

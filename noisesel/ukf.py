@@ -221,8 +221,9 @@ class CDUKF:
     form : ``"covariance"`` (P is propagated, eq. 9) or ``"square-root"`` (its lower factor S, P = S Sᵀ:
         the linear part ``dq/dt = q̇`` with the process noise is stepped exactly by an orthogonal
         triangularisation for half an interval on each side of the acceleration's part, which is
-        integrated as Särkkä's ``dS/dt = S Φ(S⁻¹ Ṗ S⁻ᵀ)``; the update is an orthogonal array step.  P
-        cannot lose positive definiteness; docs/theory.md).  In this form every ``cov`` argument and
+        integrated as Särkkä's ``dS/dt = S Φ(S⁻¹ Ṗ S⁻ᵀ)``; the update is an orthogonal array step.
+        P = S Sᵀ cannot become indefinite, so nothing is repaired; the step is second order whatever
+        the integrator; docs/theory.md).  In this form every ``cov`` argument and
         result is the factor S.
     robot : optional :class:`~noisesel.robot.RobotModel` of ``dynamics``; with it, the sigma points that
         share the mean's q (the central one and those along the velocity columns of the lower-triangular
