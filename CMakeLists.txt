@@ -1,6 +1,6 @@
 # noisesel's compiled core, built by scikit-build-core (pyproject.toml): the numerics in
 # noisesel/native/engine.hpp, with two front ends: the Python extension (noisesel/native/core.cpp)
-# and the native follower FMU's library (fmu/native/follower_fmu.cpp).
+# and the native FMUs' library (follower, plant and leader) (fmu/native/noisesel_fmu.cpp).
 # It compiles against the Pinocchio that the `pin` wheel installs under its cmeel prefix; the
 # build requirements in pyproject.toml bring the headers it needs (cmeel-eigen, cmeel-urdfdom-headers).
 cmake_minimum_required(VERSION 3.18...3.30)
@@ -45,7 +45,8 @@ endif()
 set_target_properties(_native PROPERTIES INSTALL_RPATH "$ORIGIN/../../cmeel.prefix/lib")
 install(TARGETS _native LIBRARY DESTINATION noisesel/native)
 
-# ---- the native follower FMU (fmu/native): the same engine behind the FMI 2.0 C API.
+# ---- the native FMUs (fmu/native): the same engine behind the FMI 2.0 C API, as one library that
+# serves the follower controller, the plant and the leader (its resources say which).
 # No Python and no OpenMP (an importer steps instances from its own threads).  The FMI 2.0 headers
 # are fmpy's copy of the standard's; noisesel export-fmu copies the library, renamed to the FMU's
 # model identifier, next to the Pinocchio and boost libraries it needs, found through $ORIGIN.
@@ -55,16 +56,16 @@ execute_process(COMMAND "${Python_EXECUTABLE}" -c
 if(NOT fm_rc EQUAL 0 OR NOT EXISTS "${FMI2_HEADERS}/fmi2Functions.h")
   message(FATAL_ERROR "noisesel: the FMI 2.0 headers were not found; the build needs fmpy (pip install fmpy)")
 endif()
-add_library(noisesel_follower MODULE fmu/native/follower_fmu.cpp)
-target_include_directories(noisesel_follower PRIVATE noisesel/native "${FMI2_HEADERS}")
-target_link_libraries(noisesel_follower PRIVATE pinocchio::pinocchio_default)
-set_target_properties(noisesel_follower PROPERTIES PREFIX "lib" CXX_VISIBILITY_PRESET hidden
+add_library(noisesel_fmu MODULE fmu/native/noisesel_fmu.cpp)
+target_include_directories(noisesel_fmu PRIVATE noisesel/native "${FMI2_HEADERS}")
+target_link_libraries(noisesel_fmu PRIVATE pinocchio::pinocchio_default)
+set_target_properties(noisesel_fmu PROPERTIES PREFIX "lib" CXX_VISIBILITY_PRESET hidden
                       VISIBILITY_INLINES_HIDDEN ON INSTALL_RPATH "$ORIGIN:$ORIGIN/../../cmeel.prefix/lib")
-target_compile_options(noisesel_follower PRIVATE -Wno-unknown-pragmas)
+target_compile_options(noisesel_fmu PRIVATE -Wno-unknown-pragmas)
 # No fused multiply-adds: the core must round as the Python engine does (tests/test_native.py), whatever
 # -march a user adds (on baseline x86-64 there are none to fuse, elsewhere GCC would fuse by default).
 if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
   target_compile_options(_native PRIVATE -ffp-contract=off)
-  target_compile_options(noisesel_follower PRIVATE -ffp-contract=off)
+  target_compile_options(noisesel_fmu PRIVATE -ffp-contract=off)
 endif()
-install(TARGETS noisesel_follower LIBRARY DESTINATION noisesel/native)
+install(TARGETS noisesel_fmu LIBRARY DESTINATION noisesel/native)

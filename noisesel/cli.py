@@ -208,27 +208,30 @@ def _check_json_out(path: Optional[Path], where: str = "--json") -> None:
     _check_parents(path, where)
 
 
-def _check_fmu_out(path: Path, where: str = "--out") -> bool:
-    """An FMU may be written at ``path``: new, or replacing an earlier FMU (a zip with modelDescription.xml).
-
-    Returns True if it replaces one.
-    """
+def _check_archive_out(path: Path, where: str, member: str, what: str, suffix: str) -> bool:
+    """An archive may be written at ``path``: new, or replacing an earlier one of its kind (a zip holding
+    ``member``).  Returns True if it replaces one."""
     import zipfile
 
     if path.is_dir():
-        raise ConfigError(Problem(where, f"{path} is a folder; name a .fmu file or a folder without that "
+        raise ConfigError(Problem(where, f"{path} is a folder; name a {suffix} file or a folder without that "
                                   "suffix"))
     if path.exists():
         try:
             with zipfile.ZipFile(path) as z:
-                ok = "modelDescription.xml" in z.namelist()
+                ok = member in z.namelist()
         except (OSError, zipfile.BadZipFile):
             ok = False
         if not ok:
-            raise ConfigError(Problem(where, f"{path} exists and is not an FMU; it was left untouched"))
+            raise ConfigError(Problem(where, f"{path} exists and is not {what}; it was left untouched"))
         return True
     _check_parents(path, where)
     return False
+
+
+def _check_fmu_out(path: Path, where: str = "--out") -> bool:
+    """An FMU may be written at ``path``: new, or replacing an earlier FMU.  Returns True if it replaces one."""
+    return _check_archive_out(path, where, "modelDescription.xml", "an FMU", ".fmu")
 
 
 def _headline(summary) -> Table:
@@ -677,12 +680,20 @@ def cosim(
     variant: list[str] = typer.Option([], "--variant", help=VARIANT_HELP),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Write the PNG figures."),
     backend: str = typer.Option("auto", "--backend", help=BACKEND_HELP + " Ignored with --fmu-dir."),
+    engine: str = typer.Option("fmpy", "--engine", help="fmpy: the follower FMUs with noisesel's plants, in "
+                               "the paper's ordered exchange; libcosim: the whole system of native FMUs "
+                               "(noisesel export-ssp) in libcosim, which runs simulation.exchange = 'jacobi'."),
 ) -> None:
-    """Co-simulate the follower-controller FMUs with fmpy; writes the same artefacts as `run`."""
+    """Co-simulate the follower-controller FMUs (fmpy), or the whole scenario as an SSP system (libcosim);
+    writes the same artefacts as `run`."""
     from .cosim import cosimulate
     from .fmu_export import choose_backend
 
+    if engine not in ("fmpy", "libcosim"):
+        raise ConfigError(Problem("--engine", f"unknown engine {engine!r}; use fmpy or libcosim"))
     cfg = _load_with_overrides(config, sets, seed)
+    if engine == "libcosim":
+        return _cosim_libcosim(cfg, config, out, fmu_dir, variant, figures, backend)
     if fmu_dir is None:
         _, why = choose_backend(cfg, backend)
         if why:
@@ -708,6 +719,80 @@ def cosim(
                                                      progress=report, backend=backend), label=" (co-simulation)")
 
 
+def _cosim_libcosim(cfg, config: Path, out: Optional[Path], fmu_dir, variant: list[str], figures: bool,
+                    backend: str) -> None:
+    """cosim --engine libcosim: every variant's SSP system, exported on the fly, run in libcosim."""
+    from .sim import Results
+    from .ssp import _libcosim, run_libcosim, system_config, with_jacobi
+
+    if fmu_dir is not None:
+        raise ConfigError(Problem("--fmu-dir", "libcosim runs the system that noisesel export-ssp writes, with "
+                                  "FMUs exported on the fly; leave out --fmu-dir"))
+    if backend not in ("auto", "native"):
+        raise ConfigError(Problem("--backend", "a system is made of native FMUs; leave out --backend"))
+    _libcosim()  # a clear error before anything runs when libcosimpy is missing
+    names = list(dict.fromkeys(variant)) or cfg.variant_names() or ["base"]
+    for v in names:
+        system_config(cfg, v)  # every variant can be a system, before anything runs
+    if cfg.simulation.exchange != "jacobi":
+        console.print("[yellow]info:[/] a system's master exchanges values once per step, so libcosim runs "
+                      "simulation.exchange = 'jacobi' (docs/fmu.md, Systems)")
+        cfg = with_jacobi(cfg)  # what runs, and what the results' config.toml says
+    out_dir, where = _out_dir(cfg, out, "-libcosim")
+    _check_results_out(out_dir, where)
+
+    def simulate(report):
+        res = Results()
+        for v in names:
+            res[v] = run_libcosim(cfg, v, progress=lambda ts, tw, _n=v: report(_n, ts, tw))
+        return res
+
+    _simulate_write_report(cfg, config, out_dir, figures, simulate, label=" (libcosim)")
+
+
+def _check_ssp_out(dest: Path) -> bool:
+    """An SSP may be written at ``dest``: new, or replacing an earlier SSP archive.  Returns True if it replaces one."""
+    return _check_archive_out(dest, "--out", "SystemStructure.ssd", "an SSP archive", ".ssp")
+
+
+@app.command("export-ssp", epilog=_examples("export-ssp", variant=False))
+@_user_errors
+def export_ssp(
+    config: Path = typer.Argument(..., help="Scenario TOML."),
+    out: Optional[Path] = typer.Option(None, "--out", help="The .ssp file, or a folder (default: "
+                                       "noisesel_<config name>.ssp in the working directory)."),
+    variant: Optional[str] = typer.Option(None, "--variant", help="Export this variant of the scenario "
+                                          "(default: the first one)."),
+    sets: list[str] = typer.Option([], "--set", help=SET_HELP),
+) -> None:
+    """Export the whole scenario as an SSP 1.0 system: the leader, plant and follower FMUs (all native),
+    their connections, parameter values and communication step, validated against the SSP schema."""
+    import zipfile
+
+    from .ssp import export_ssp as build
+    from .ssp import system_config
+
+    cfg = _load_with_overrides(config, sets, None)
+    if variant is not None:
+        cfg.variant(variant)
+    dest = out or Path.cwd()
+    if dest.suffix != ".ssp":
+        _check_folder_out(dest, "--out")
+        dest = dest / f"noisesel_{config.stem}.ssp"
+    replacing = _check_ssp_out(dest)
+    vcfg, name = system_config(cfg, variant)
+    if cfg.simulation.exchange != "jacobi":
+        console.print("[yellow]info:[/] a system's master exchanges values once per step, so the system "
+                      "reproduces simulation.exchange = 'jacobi', which its config sets (docs/fmu.md, Systems)")
+    with console.status("building the system...") as status:
+        path = build(cfg, dest, variant, progress=lambda msg: status.update(f"building the system: {msg}..."))
+    with zipfile.ZipFile(path) as z:
+        fmus = [i for i in z.namelist() if i.endswith(".fmu")]
+    note = ", replacing the earlier file" if replacing else ""
+    console.print(f"wrote {path} (variant {name!r}: {len(fmus)} FMUs, {path.stat().st_size / 1e6:.1f} MB{note}), "
+                  "validated against the SSP 1.0 schema")
+
+
 @app.command()
 @_user_errors
 def bench(
@@ -718,7 +803,7 @@ def bench(
     quick: bool = typer.Option(False, help="Tiny runs: checks that the harness works, numbers are meaningless."),
     memory: bool = typer.Option(True, "--memory/--no-memory", help="Measure peak memory of 64 agents over 15 s."),
     only: Optional[str] = typer.Option(None, help="Run only this benchmark: native, aba, paper, components, "
-                                       "forms, scaling, robots, memory, fmu or sweep."),
+                                       "forms, scaling, robots, memory, fmu, system or sweep."),
 ) -> None:
     """Run the performance benchmarks and print their numbers (after a warm-up: medians, except the
     engines and the filter forms, which keep the best of the runs)."""
@@ -738,6 +823,7 @@ def bench(
         "scaling": "closed loop: µs per agent-step (batched vs one group per agent)",
         "robots": "Omni (m = 3) vs UR5 (m = 6), 4 agents on a ring",
         "fmu": "FMUs, native and pythonfmu: µs per communication step of one follower, and co-simulation RTF",
+        "system": "the paper's SSP system in libcosim vs the in-process native run (exchange = 'jacobi')",
         "sweep": "sweeps: paper scenario (15 s, one variant) runs per minute, bare loop vs Dask workers",
     }
     for key, title in titles.items():

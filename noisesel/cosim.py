@@ -218,9 +218,14 @@ def _check_exported(path: Path, cfg: Config, variant: str) -> None:
     try:
         with zipfile.ZipFile(path) as z:
             theirs = tomllib.loads(z.read("resources/config.toml").decode())
+            native = z.read("resources/follower.txt").decode() if "resources/follower.txt" in z.namelist() else ""
     except (OSError, KeyError, zipfile.BadZipFile, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(Problem("--fmu-dir", f"{path} is not a noisesel follower FMU (no readable "
                                                f"resources/config.toml: {exc})")) from None
+    if "\nio.feedthrough 0.0\n" in native:
+        raise ConfigError(Problem("--fmu-dir", f"{path.name} was exported for an SSP system (noisesel export-ssp): "
+                                               "its outputs come one step late, which this master's ordered "
+                                               "exchange does not expect; export it with noisesel export-fmu"))
 
     def relevant(d: dict) -> dict:
         return {k: v for k, v in _flat(d).items()

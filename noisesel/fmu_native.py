@@ -1,8 +1,8 @@
 """Export one follower's controller as a native FMI 2.0 co-simulation FMU.
 
 The FMU's code is the compiled core (``noisesel/native/engine.hpp``) behind
-the FMI C API (``fmu/native/follower_fmu.cpp``), built with the package as
-``noisesel/native/libnoisesel_follower.so``.  The importer needs no Python.
+the FMI C API (``fmu/native/noisesel_fmu.cpp``), built with the package as
+``noisesel/native/libnoisesel_fmu.so``.  The importer needs no Python.
 
 Archive layout::
 
@@ -40,11 +40,12 @@ from . import __version__
 from . import signals as S
 from .errors import ConfigError, Problem
 
-__all__ = ["library", "bundled_libraries", "unsupported", "export_native", "SETTINGS_FORMAT"]
+__all__ = ["library", "bundled_libraries", "unsupported", "export_native", "model_description", "write_fmu",
+           "people_resources", "SETTINGS_FORMAT"]
 
-#: the "format" line of resources/follower.txt that the library reads (kSettingsFormat in follower_fmu.cpp)
+#: the "format" line of resources/follower.txt that the library reads (kSettingsFormat in noisesel_fmu.cpp)
 SETTINGS_FORMAT = 1
-LIBRARY_NAME = "libnoisesel_follower.so"
+LIBRARY_NAME = "libnoisesel_fmu.so"
 #: the libraries every glibc Linux importer has (never bundled): the C and C++ runtimes
 _SYSTEM_LIBS = ("libc.so", "libm.so", "libdl.so", "librt.so", "libpthread.so", "libstdc++.so", "libgcc_s.so",
                 "ld-linux")
@@ -189,8 +190,9 @@ def _num(x) -> str:
     return repr(float(x))
 
 
-def _settings(cfg, robot, agent: int, variables: list[_Var], neighbors: list[int], guid: str) -> str:
-    """The agent's resolved settings as the library reads them (see read_settings in follower_fmu.cpp)."""
+def _settings(cfg, robot, agent: int, variables: list[_Var], neighbors: list[int], guid: str,
+              feedthrough: bool = True) -> str:
+    """The agent's resolved settings as the library reads them (see read_settings in noisesel_fmu.cpp)."""
     from .build import build_context, build_graph
 
     n, m, i = len(cfg.graph.leader), robot.nv, agent - 1
@@ -207,6 +209,7 @@ def _settings(cfg, robot, agent: int, variables: list[_Var], neighbors: list[int
     lines.append(f"guid {guid}")
     put("agent", agent); put("n_net", n); put("m", m); put("p", est["p"]); put("h", h)
     put("shared_q", est["shared_q"])
+    put("io.feedthrough", feedthrough)  # 0: the outputs are those of the last doStep (a generic master)
     put("ukf.form", est["form"] == "square-root")  # 1: the square-root form
     for key in ("kappa", "mu", "varsigma"):
         put(f"ukf.{key}", est["ukf"][key])
@@ -250,13 +253,17 @@ def _settings(cfg, robot, agent: int, variables: list[_Var], neighbors: list[int
 
 
 # ---------------------------------------------------------------- modelDescription.xml
-def _model_description(cfg, ident: str, guid: str, agent: int, variables: list[_Var]) -> bytes:
+def model_description(cfg, ident: str, guid: str, description: str, variables: list[_Var], *,
+                      feedthrough: bool = True, can_save_state: bool = True) -> bytes:
+    """The modelDescription.xml of a native FMU (a follower, or a plant or leader of noisesel.ssp).
+
+    ``feedthrough``: whether outputs depend on the inputs at the same communication point (a
+    follower's do; without, its outputs are those of the last doStep, as the plant's and the leader's).
+    """
     from .fmu_export import base_units
 
     root = ET.Element("fmiModelDescription", {
-        "fmiVersion": "2.0", "modelName": ident, "guid": guid,
-        "description": (f"noisesel follower {agent}: CD-UKF, online noise estimation, neighbour selection and "
-                        "sliding-mode control (native)"),
+        "fmiVersion": "2.0", "modelName": ident, "guid": guid, "description": description,
         "author": "noisesel", "version": __version__, "generationTool": f"noisesel {__version__}",
         "generationDateAndTime": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "variableNamingConvention": "structured", "numberOfEventIndicators": "0"})
@@ -264,7 +271,8 @@ def _model_description(cfg, ident: str, guid: str, agent: int, variables: list[_
         "modelIdentifier": ident, "needsExecutionTool": "false", "canHandleVariableCommunicationStepSize": "false",
         "canInterpolateInputs": "false", "maxOutputDerivativeOrder": "0", "canRunAsynchronuously": "false",
         "canBeInstantiatedOnlyOncePerProcess": "false", "canNotUseMemoryManagementFunctions": "true",
-        "canGetAndSetFMUstate": "true", "canSerializeFMUstate": "true", "providesDirectionalDerivative": "false"})
+        "canGetAndSetFMUstate": str(can_save_state).lower(), "canSerializeFMUstate": str(can_save_state).lower(),
+        "providesDirectionalDerivative": "false"})
     units = sorted({v.unit for v in variables if v.unit})
     ud = ET.SubElement(root, "UnitDefinitions")
     for u in units:
@@ -303,7 +311,7 @@ def _model_description(cfg, ident: str, guid: str, agent: int, variables: list[_
     for v in variables:
         if v.causality != "output":
             continue
-        deps = y_in if S.after_update(v.name) else all_in
+        deps = [] if not feedthrough else y_in if S.after_update(v.name) else all_in
         ET.SubElement(outputs, "Unknown", {"index": str(index[v.name]), "dependencies": " ".join(map(str, deps)),
                                            "dependenciesKind": " ".join(["dependent"] * len(deps))})
     ET.indent(root)
@@ -311,13 +319,14 @@ def _model_description(cfg, ident: str, guid: str, agent: int, variables: list[_
 
 
 # ---------------------------------------------------------------- the archive
-def export_native(cfg, agent: int, dest: Path) -> Path:
-    """Write follower ``agent``'s (1-based) native FMU to ``dest`` (a ``.fmu`` path); returns it."""
-    import tomli_w
+def export_native(cfg, agent: int, dest: Path, *, feedthrough: bool = True) -> Path:
+    """Write follower ``agent``'s (1-based) native FMU to ``dest`` (a ``.fmu`` path); returns it.
 
+    ``feedthrough=False``: the FMU for a generic master (``noisesel export-ssp``), whose outputs are
+    those the last doStep computed (see ``fmu/native/noisesel_fmu.cpp``).
+    """
     from .build import follower_model, load_robot
     from .fmu_export import neighbors_of
-    from .schema import toml_safe
 
     robot = follower_model(cfg, load_robot(cfg))  # a follower carries its own (possibly mismatched) model
     why = unsupported(cfg, robot)
@@ -335,30 +344,52 @@ def export_native(cfg, agent: int, dest: Path) -> Path:
     _check_tunables(lib, variables)
     model_text = robot.model.saveToString()
     # a GUID from the content: the same export gives the same FMU identity
-    provisional = _settings(cfg, robot, agent, variables, neighbors, "-")
+    provisional = _settings(cfg, robot, agent, variables, neighbors, "-", feedthrough)
     digest = hashlib.sha256((provisional + model_text + ident).encode()).hexdigest()
     guid = "{" + str(uuid.UUID(digest[:32])) + "}"
-    settings = _settings(cfg, robot, agent, variables, neighbors, guid)
+    settings = _settings(cfg, robot, agent, variables, neighbors, guid, feedthrough)
+    description = (f"noisesel follower {agent}: CD-UKF, online noise estimation, neighbour selection and "
+                   "sliding-mode control (native)")
+    md = model_description(cfg, ident, guid, description, variables, feedthrough=feedthrough)
+    return write_fmu(dest, ident, md, {"model.txt": model_text, "follower.txt": settings,
+                                       **people_resources(cfg, robot)})
+
+
+def people_resources(cfg, robot) -> dict:
+    """``resources/config.toml`` and the robot's URDF: the scenario, for people (the library reads neither)."""
+    import tomli_w
+
+    from .schema import toml_safe
+
     data = cfg.model_dump(mode="json", exclude_none=True)
     urdf_name = Path(robot.source).name
     data["robot"]["urdf"] = urdf_name
     data["robot"].pop("name", None)
     data["simulation"]["variants"] = {}
+    return {"config.toml": tomli_w.dumps(toml_safe(data)), urdf_name: Path(robot.source)}
+
+
+def write_fmu(dest: Path, ident: str, model_description_xml: bytes, resources: dict) -> Path:
+    """Write a native FMU archive to ``dest``: the library as ``ident``, the libraries it needs, and
+    ``resources`` (name -> text, bytes or a file's Path).  Written to a temporary file first, so that
+    nothing half-written is ever at ``dest``."""
+    lib = library()
     dest.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.NamedTemporaryFile(dir=dest.parent, prefix=f".{dest.name}.", suffix=".tmp", delete=False) as tmpf:
         tmp = Path(tmpf.name)
     try:
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
-            z.writestr("modelDescription.xml", _model_description(cfg, ident, guid, agent, variables))
+            z.writestr("modelDescription.xml", model_description_xml)
             z.write(lib, f"binaries/linux64/{ident}.so")
             for dep in bundled_libraries(lib):
                 z.write(dep, f"binaries/linux64/{dep.name}")
-            z.writestr("resources/model.txt", model_text)
-            z.writestr("resources/follower.txt", settings)
-            z.writestr("resources/config.toml", tomli_w.dumps(toml_safe(data)))
-            z.write(robot.source, f"resources/{urdf_name}")
+            for name, content in resources.items():
+                if isinstance(content, Path):
+                    z.write(content, f"resources/{name}")
+                else:
+                    z.writestr(f"resources/{name}", content)
         tmp.chmod(0o644)
-        tmp.replace(dest)   # nothing half-written at dest
+        tmp.replace(dest)
     finally:
         tmp.unlink(missing_ok=True)
     return dest

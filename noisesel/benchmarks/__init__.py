@@ -21,7 +21,8 @@ __all__ = ["NAMES", "median_time", "bench_aba", "bench_paper", "bench_scaling", 
 
 
 #: the benchmarks, in the order they run and print
-NAMES = ("native", "aba", "paper", "components", "forms", "scaling", "robots", "memory", "fmu", "sweep")
+NAMES = ("native", "aba", "paper", "components", "forms", "scaling", "robots", "memory", "fmu", "system",
+         "sweep")
 
 
 def run_all(repeats: int = 5, quick: bool = False, memory: bool = True, fmu: bool = True,
@@ -35,6 +36,11 @@ def run_all(repeats: int = 5, quick: bool = False, memory: bool = True, fmu: boo
         from .fmu import bench_fmu
 
         return bench_fmu(repeats=reps, steps=20 if quick else 500)
+
+    def system_bench():
+        from .fmu import bench_system
+
+        return bench_system(duration=0.3 if quick else 3.0, repeats=1 if quick else 3)
 
     def sweep_bench():
         from .sweep import bench_sweep
@@ -52,6 +58,7 @@ def run_all(repeats: int = 5, quick: bool = False, memory: bool = True, fmu: boo
         "robots": (True, lambda: bench_robots(repeats=reps)),
         "memory": (memory, lambda: bench_memory(duration=0.5 if quick else 15.0)),
         "fmu": (fmu, fmu_bench),
+        "system": (fmu and available() and _has_libcosim(), system_bench),
         "sweep": (sweep, sweep_bench),
     }
     for name in NAMES:
@@ -59,6 +66,12 @@ def run_all(repeats: int = 5, quick: bool = False, memory: bool = True, fmu: boo
         if (only is None and wanted) or only == name:
             res[name] = fn()
     return res
+
+
+def _has_libcosim() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("libcosimpy") is not None
 
 
 def dumps(res: dict) -> str:

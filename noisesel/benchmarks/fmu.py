@@ -89,3 +89,26 @@ def bench_fmu(repeats: int = 5, steps: int = 500, cosim_duration: float = 1.0,
         rows.append({"what": "co-simulation: native FMUs over pythonfmu FMUs (RTF ratio)",
                      "ratio": rtf["native"] / rtf["python"]})
     return rows
+
+
+def bench_system(duration: float = 3.0, repeats: int = 3) -> list[dict]:
+    """The paper's system (``noisesel export-ssp``) in libcosim against the in-process native run with
+    ``exchange = "jacobi"``, which it equals: real-time factors of the two, timed alternately in the same
+    run, best of ``repeats`` (the export is timed once, and is not part of the libcosim figure)."""
+    from .. import ssp
+    from ..sim import Scenario
+
+    cfg = paper({"simulation.duration": duration})
+    vcfg, name = ssp.system_config(cfg)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        path = ssp.export_ssp(cfg, Path(tmp) / "paper.ssp")
+        export_s = time.perf_counter() - t0
+        size = path.stat().st_size / 1e6
+        best = {"in-process (native)": float("inf"), "libcosim (SSP)": float("inf")}
+        for _ in range(repeats):
+            best["in-process (native)"] = min(best["in-process (native)"], Scenario(vcfg).run(variant=name).wall_time)
+            best["libcosim (SSP)"] = min(best["libcosim (SSP)"], ssp.run_libcosim(cfg, ssp=path).wall_time)
+    base = best["in-process (native)"]
+    return [{"engine": k, "wall_s": w, "rtf": duration / w, "slower_than_in_process": w / base,
+             "ssp_mb": size, "export_s": export_s} for k, w in best.items()]

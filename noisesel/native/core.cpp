@@ -1,6 +1,6 @@
 // noisesel's compiled core as a Python extension module (nanobind): the bindings only.
 //
-// The numerics are in engine.hpp, which the native FMU (fmu/native/follower_fmu.cpp) includes too.
+// The numerics are in engine.hpp, which the native FMU (fmu/native/noisesel_fmu.cpp) includes too.
 // The boundary is crossed once per chunk of steps, with numpy arrays whose shapes are documented
 // in noisesel/native/engine.py.
 

@@ -1,7 +1,7 @@
 // noisesel's compiled simulation core: the Python engine's design, in C++17 over Pinocchio.
 //
 // This header is the core itself; two front ends include it: the Python extension module
-// (core.cpp, nanobind) and the native follower-controller FMU (fmu/native/follower_fmu.cpp).
+// (core.cpp, nanobind) and the native follower-controller FMU (fmu/native/noisesel_fmu.cpp).
 // Neither adds numerics of its own.
 //
 // The Python engine is the reference (noisesel/sim.py and the modules it calls); this file

@@ -23,13 +23,15 @@ from __future__ import annotations
 
 import time
 import warnings
+from dataclasses import dataclass
 from typing import Callable, Optional
 
 import numpy as np
 
 from ..errors import DivergenceError, NumericalWarning
 
-__all__ = ["available", "unsupported", "unsupported_config", "run_native", "CHUNK"]
+__all__ = ["available", "unsupported", "unsupported_config", "run_native", "scenario_inputs", "ScenarioInputs",
+           "CHUNK"]
 
 #: steps per call into the core (a progress report after each)
 CHUNK = 500
@@ -134,29 +136,40 @@ def _raise(sc, eng, status: int) -> None:
     raise DivergenceError(f"agent {agent + 1}: {what} at t={t:.6g} s")
 
 
-def run_native(sc, variant: str, progress: Optional[Callable[[float, float], None]], decimation: Optional[int],
-               threads: int = 1, shared_q: bool = False, cuts=None):
-    """Simulate scenario ``sc`` in the compiled core; the same :class:`SimulationResult` as the Python engine.
+@dataclass
+class ScenarioInputs:
+    """Everything of a scenario that depends only on time and the seed, as the Python engine computes it.
 
-    ``shared_q``: compute the accelerations of the sigma points that share the mean's q (the central one
-    and those along the velocity columns of the factor) with one M⁻¹(q) and an RNEA each, instead of an
-    ABA each.  Exact in arithmetic, cheaper, but rounded differently from the Python engine, so off by
-    default (``docs/performance.md`` gives the measured gain and deviation).
-    ``cuts``: a :class:`~noisesel.graph.CutLog` that receives the core's Assumption 2 changes.
+    The native engine hands it to the core; ``noisesel export-ssp`` tabulates it into the plant and
+    leader FMUs, so that a system run draws exactly the same numbers.
     """
-    from ..sim import STREAM_MEASUREMENT, STREAM_PROCESS, SimulationResult, _Stream
 
-    cfg, n, m, h, p = sc.cfg, sc.n, sc.m, sc.h, sc.p
-    dec = decimation or cfg.output.decimation
-    K = sc.steps
-    T = K // dec + 1
+    t_all: np.ndarray        # (K+1,) the communication points
+    lead: np.ndarray         # (K+1, 3, m) the leader's q0, q̇0, q̈0
+    q0_leader: np.ndarray    # (K+1, m)
+    qd0_leader: np.ndarray   # (K+1, m)
+    noise_phase: np.ndarray  # (K+1,) the noise schedule's phase of every point
+    gphase: np.ndarray       # (K+1,) int64, the topology's phase of every point
+    adj: np.ndarray          # (S, n, n) the adjacency of every phase
+    zs: np.ndarray           # (K+1, n, p) the measurement noise, scaled by the scheduled standard deviations
+    w: np.ndarray            # (K, n, 2m) the process-noise increments, or empty
+    q0: np.ndarray           # (n, m) the plants' start (at rest)
+    y0: np.ndarray           # (n, p) the first measurement
+
+
+def scenario_inputs(sc, extra: int = 0) -> ScenarioInputs:
+    """The time-driven inputs of scenario ``sc``: the same streams as the Python engine, drawn in the
+    same order, scaled the same way.  ``extra``: points beyond the duration (the streams are drawn
+    step by step, so the first K + 1 points do not change)."""
+    from ..sim import STREAM_MEASUREMENT, STREAM_PROCESS, _Stream
+
+    cfg, n, m, h, p, K = sc.cfg, sc.n, sc.m, sc.h, sc.p, sc.steps + extra
     t_all = np.arange(K + 1) * h
     Q0, QD0, QDD0 = (np.ascontiguousarray(x) for x in sc.leader(t_all[:, None]))
     lead = np.ascontiguousarray(np.stack([Q0, QD0, QDD0], axis=1))
     noise_phase = np.searchsorted(sc.noise_times, t_all, side="right") - 1
     gphase = np.ascontiguousarray(np.searchsorted(sc.graph.times, t_all, side="right") - 1, dtype=np.int64)
     adj = np.ascontiguousarray(sc.graph.adjacency, dtype=float)
-    # the same streams as the Python engine, drawn in the same order, scaled the same way
     meas = _Stream(cfg.simulation.seed, STREAM_MEASUREMENT, n, 2 * m)
     std_phase = np.stack([np.sqrt(vp)[:, :p] for vp in sc.var_phase])
     z = np.stack([meas.next()[:, :p] for _ in range(K + 1)])
@@ -167,12 +180,34 @@ def run_native(sc, variant: str, progress: Optional[Callable[[float, float], Non
         w = np.ascontiguousarray(np.stack([proc.next() * proc_std for _ in range(K)]))
     else:
         w = np.zeros((0,))
+    q0 = np.ascontiguousarray(sc.initial_positions())
+    y0 = np.ascontiguousarray(np.concatenate([q0, np.zeros((n, m))], axis=1)[:, :p] + zs[0])
+    return ScenarioInputs(t_all, lead, Q0, QD0, noise_phase, gphase, adj, zs, w, q0, y0)
+
+
+def run_native(sc, variant: str, progress: Optional[Callable[[float, float], None]], decimation: Optional[int],
+               threads: int = 1, shared_q: bool = False, cuts=None):
+    """Simulate scenario ``sc`` in the compiled core; the same :class:`SimulationResult` as the Python engine.
+
+    ``shared_q``: compute the accelerations of the sigma points that share the mean's q (the central one
+    and those along the velocity columns of the factor) with one M⁻¹(q) and an RNEA each, instead of an
+    ABA each.  Exact in arithmetic, cheaper, but rounded differently from the Python engine, so off by
+    default (``docs/performance.md`` gives the measured gain and deviation).
+    ``cuts``: a :class:`~noisesel.graph.CutLog` that receives the core's Assumption 2 changes.
+    """
+    from ..sim import SimulationResult
+
+    cfg, n, m, h = sc.cfg, sc.n, sc.m, sc.h
+    dec = decimation or cfg.output.decimation
+    K = sc.steps
+    T = K // dec + 1
+    inp = scenario_inputs(sc)
+    t_all, Q0, QD0, zs, w, noise_phase = inp.t_all, inp.q0_leader, inp.qd0_leader, inp.zs, inp.w, inp.noise_phase
+    lead, gphase, adj = inp.lead, inp.gphase, inp.adj
     rec = {k: np.zeros((T, n, m)) for k in ("q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection", "s")}
     eng = build_engine(sc, threads)
     eng.shared_q = bool(shared_q) or eng.shared_q
-    q0 = sc.initial_positions()
-    y0 = np.ascontiguousarray(np.concatenate([q0, np.zeros((n, m))], axis=1)[:, :p] + zs[0])
-    eng.start(np.ascontiguousarray(q0), y0)
+    eng.start(np.ascontiguousarray(inp.q0), inp.y0)
     wall0 = time.perf_counter()
     k = 0
     while k <= K:

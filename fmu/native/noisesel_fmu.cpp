@@ -1,6 +1,7 @@
-// noisesel's native follower-controller FMU: FMI 2.0 co-simulation over the compiled core.
+// noisesel's native FMUs: FMI 2.0 co-simulation over the compiled core.  One library serves three
+// kinds of FMU; the resources folder says which (follower.txt, plant.txt or leader.txt).
 //
-// One instance is one follower's controller: its CD-UKF, its inverse-Wishart noise estimators,
+// A follower instance is one follower's controller: its CD-UKF, its inverse-Wishart noise estimators,
 // its neighbour selection and its NTSM law, exactly as noisesel/native/engine.hpp runs them in a
 // simulation (an Engine with one local agent in a network of n_net).  This file adds no numerics:
 // it maps FMI calls onto the engine's steps, with the timing of the pythonfmu slave
@@ -10,9 +11,19 @@
 //   set leader.*, neighbor*.* -> tau[*] and neighbor*.selection[*] reflect the law at t_k (act)
 //   fmi2DoStep(t_k, h)        -> commits the point: the filter is at t_k+1 with tau_k held
 //
-// The resources folder holds what noisesel export-fmu wrote (noisesel/fmu_native.py):
-//   model.txt     Pinocchio's text serialization of the reduced robot model
+// Exported without feedthrough (io.feedthrough 0, for a generic master: noisesel export-ssp), the
+// outputs are only those the last fmi2DoStep computed: doStep(t_k) updates with y_k, acts on the
+// inputs set then, and publishes that message and torque.  Only before the first step is the message
+// computed on request (the filter's start at y_0).
+//
+// A plant instance integrates one robot's forward dynamics (the core's plant step) and measures it;
+// a leader instance plays the leader's reference from a table (see Part below).
+//
+// The resources folder holds what noisesel export-fmu / export-ssp wrote (noisesel/fmu_native.py,
+// noisesel/ssp.py):
+//   model.txt     Pinocchio's text serialization of the reduced robot model (not for the leader)
 //   follower.txt  the agent's resolved settings, its variables and tunable parameters
+//   plant.txt, leader.txt and their *.f64 tables, for the other two kinds
 //
 // There is no global mutable state: every instance owns its engine, so instances of one FMU, or of
 // FMUs of different robots, may live in one process and be stepped from different threads.
@@ -46,6 +57,7 @@ constexpr int kSettingsFormat = 1;     // follower.txt's "format" line
 //   param <vr> <integer> <start> <name>     a tunable parameter
 // '#' starts a comment line.
 struct Settings {
+  std::string file = "follower.txt";  // for messages
   std::map<std::string, std::vector<double>> values;
   std::string guid;
   struct Var { unsigned vr; std::string group; int offset; std::string name; };
@@ -55,18 +67,18 @@ struct Settings {
 
   const std::vector<double>& at(const std::string& key) const {
     auto it = values.find(key);
-    if (it == values.end()) throw std::runtime_error("follower.txt has no entry '" + key + "'");
+    if (it == values.end()) throw std::runtime_error(file + " has no entry '" + key + "'");
     return it->second;
   }
   bool has(const std::string& key) const { return values.count(key) > 0; }
   double num(const std::string& key) const {
     const auto& v = at(key);
-    if (v.size() != 1) throw std::runtime_error("follower.txt entry '" + key + "' must hold one number");
+    if (v.size() != 1) throw std::runtime_error(file + " entry '" + key + "' must hold one number");
     return v[0];
   }
   std::vector<double>& mut(const std::string& key) {
     auto it = values.find(key);
-    if (it == values.end()) throw std::runtime_error("follower.txt has no entry '" + key + "'");
+    if (it == values.end()) throw std::runtime_error(file + " has no entry '" + key + "'");
     return it->second;
   }
 };
@@ -75,6 +87,7 @@ Settings read_settings(const std::string& path) {
   std::ifstream in(path);
   if (!in) throw std::runtime_error("cannot read " + path);
   Settings s;
+  s.file = path.substr(path.find_last_of('/') + 1);
   std::string line;
   int lineno = 0;
   while (std::getline(in, line)) {
@@ -296,6 +309,126 @@ struct Snapshot {
   static void from_doubles(const std::vector<double>& v, int& x) { x = int(std::clamp(v.at(0), -2e9, 2e9)); }
 };
 
+// ------------------------------------------------------------------ the plant and leader FMUs
+// The other parts of the scenario as a system (noisesel export-ssp, noisesel/ssp.py): the same
+// library, told by its resources which FMU it is (plant.txt or leader.txt instead of follower.txt).
+// A part keeps its variables in named arrays (the `group` of its var lines); everything that depends
+// only on time and the seed was computed at export, as the in-process run computes it, and ships in
+// resources/*.f64 (little-endian float64, C order).  Their outputs at t_k are the values at t_k; no
+// output depends on an input at the same point, so a generic master's one-step exchange is exact.
+std::vector<double> read_table(const std::string& path, size_t count) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::runtime_error("cannot read " + path);
+  std::vector<double> v(count);
+  in.read(reinterpret_cast<char*>(v.data()), std::streamsize(count * sizeof(double)));
+  if (size_t(in.gcount()) != count * sizeof(double) || in.peek() != std::char_traits<char>::eof())
+    throw std::runtime_error(path + " does not hold the " + std::to_string(count) + " numbers its settings announce");
+  return v;
+}
+
+struct Part {
+  std::map<std::string, std::vector<double>> arrays;  // by group: inputs and outputs
+  std::vector<std::string> inputs;                    // the groups that are inputs
+  long rows = 0;                                      // communication points in the tables (K + 1)
+  virtual ~Part() = default;
+  virtual void restart() = 0;                   // the state at t0 (instantiate, reset)
+  virtual std::string step(long k, double t) = 0;  // from point k to k + 1: "" or why not
+  bool is_input(const std::vector<double>* a) const {
+    for (const auto& g : inputs)
+      if (&arrays.at(g) == a) return true;
+    return false;
+  }
+};
+
+// One robot's plant (Scenario._run's plant step, with the core's plant_agent): tau is held over
+// [t_k, t_k+1], the process-noise increment w_k is added, and y_k+1 = [q, qd][:p] + z_k+1 is measured.
+struct Plant : Part {
+  std::unique_ptr<Engine> eng;  // one agent; only its plant (plant_agent) is used
+  int m = 0, p = 0;
+  bool process = false;
+  std::vector<double> q0, z, w;  // z (K+1, p) the scaled measurement noise, w (K, 2m) or empty
+  Plant(const pinocchio::Model& model, const Settings& s, const std::string& resources) {
+    m = model.nv;
+    p = int(s.num("p"));
+    rows = long(s.num("rows"));
+    eng = std::make_unique<Engine>(model, 1, p, 1, 1);
+    eng->h = s.num("h");
+    eng->p_stages = int(s.num("plant.stages"));
+    eng->pa_tab = tableau_rows(s, "plant", eng->p_stages);
+    eng->pb_tab = s.at("plant.b");
+    eng->p_substeps = int(s.num("plant.substeps"));
+    q0 = s.at("q0");
+    if (int(q0.size()) != m) throw std::runtime_error("plant.txt: q0 must hold " + std::to_string(m) + " numbers");
+    process = s.num("process") > 0;
+    z = read_table(resources + "/measurement_noise.f64", size_t(rows) * p);
+    if (process) w = read_table(resources + "/process_noise.f64", size_t(rows - 1) * 2 * m);
+    arrays["tau"].assign(m, 0.0);
+    arrays["q"].assign(m, 0.0);
+    arrays["qd"].assign(m, 0.0);
+    arrays["y"].assign(p, 0.0);
+    inputs = {"tau"};
+    restart();
+  }
+  void measure(long k) {  // the outputs at point k from the state
+    auto& q = arrays["q"];
+    auto& qd = arrays["qd"];
+    auto& y = arrays["y"];
+    for (int i = 0; i < m; ++i) { q[i] = eng->q[i]; qd[i] = eng->v[i]; }
+    for (int i = 0; i < p; ++i) {
+      const double x = i < m ? eng->q[i] : eng->v[i - m];
+      y[i] = x + z[size_t(k) * p + i];
+    }
+  }
+  void restart() override {
+    std::copy(q0.begin(), q0.end(), eng->q.begin());
+    std::fill(eng->v.begin(), eng->v.end(), 0.0);
+    std::fill(arrays["tau"].begin(), arrays["tau"].end(), 0.0);
+    measure(0);
+  }
+  std::string step(long k, double t) override {
+    if (k + 1 >= rows)
+      return "the plant's noise tables end at t = " + std::to_string(t) + " s (simulation.duration at export)";
+    const auto& tau = arrays["tau"];
+    std::copy(tau.begin(), tau.end(), eng->tau.begin());
+    eng->plant_agent(0);
+    if (process)
+      for (int i = 0; i < m; ++i) {
+        eng->q[i] = eng->q[i] + w[size_t(k) * 2 * m + i];
+        eng->v[i] = eng->v[i] + w[size_t(k) * 2 * m + m + i];
+      }
+    double chk = 0.0;
+    for (int i = 0; i < m; ++i) chk += eng->q[i] + eng->v[i] + tau[i];
+    if (!std::isfinite(chk)) return "the plant state is not finite at t = " + std::to_string(t + eng->h) + " s";
+    measure(k + 1);
+    return "";
+  }
+};
+
+// The leader's reference q0, qd0, qdd0 at the communication points (the config's leader, tabulated).
+struct Leader : Part {
+  int m = 0;
+  std::vector<double> table;  // (K+1, 3, m)
+  Leader(const Settings& s, const std::string& resources) {
+    m = int(s.num("m"));
+    rows = long(s.num("rows"));
+    table = read_table(resources + "/leader.f64", size_t(rows) * 3 * m);
+    for (const char* g : {"q", "qd", "qdd"}) arrays[g].assign(m, 0.0);
+    restart();
+  }
+  void show(long k) {
+    const char* groups[] = {"q", "qd", "qdd"};
+    for (int s = 0; s < 3; ++s)
+      for (int i = 0; i < m; ++i) arrays[groups[s]][i] = table[(size_t(k) * 3 + s) * m + i];
+  }
+  void restart() override { show(0); }
+  std::string step(long k, double t) override {
+    if (k + 1 >= rows)
+      return "the leader's table ends at t = " + std::to_string(t) + " s (simulation.duration at export)";
+    show(k + 1);
+    return "";
+  }
+};
+
 enum class Mode { Instantiated, Initialization, Stepping, Terminated, Failed };
 
 // ------------------------------------------------------------------ one instance
@@ -307,6 +440,8 @@ struct Instance {
   Settings exported;       // as exported (reset returns here)
   Settings settings;       // with the parameters applied
   std::unique_ptr<Engine> eng;
+  std::unique_ptr<Part> part;  // a plant or leader FMU (then the follower's members are unused)
+  bool feedthrough = true;     // the follower's outputs follow its inputs at the current point (docs/fmu.md)
   Mode mode = Mode::Instantiated;
   std::string failure;     // why the instance refuses to step (Mode::Failed)
 
@@ -349,13 +484,27 @@ struct Instance {
     return fmi2Error;
   }
 
+  static bool exists(const std::string& path) { return std::ifstream(path).good(); }
+
   void load(const std::string& resources) {
+    if (exists(resources + "/leader.txt")) {  // no robot model: a table
+      exported = read_settings(resources + "/leader.txt");
+      part = std::make_unique<Leader>(exported, resources);
+      return load_part();
+    }
     std::ifstream mf(resources + "/model.txt");
     if (!mf) throw std::runtime_error("cannot read " + resources + "/model.txt");
     std::stringstream buf;
     buf << mf.rdbuf();
     model.loadFromString(buf.str());
+    if (exists(resources + "/plant.txt")) {
+      exported = read_settings(resources + "/plant.txt");
+      if (int(exported.num("m")) != model.nv) throw std::runtime_error("model.txt and plant.txt disagree on the joints");
+      part = std::make_unique<Plant>(model, exported, resources);
+      return load_part();
+    }
     exported = read_settings(resources + "/follower.txt");
+    feedthrough = !exported.has("io.feedthrough") || exported.num("io.feedthrough") > 0;
     m = model.nv;
     if (int(exported.num("m")) != m) throw std::runtime_error("model.txt and follower.txt disagree on the joints");
     p = int(exported.num("p"));
@@ -400,6 +549,32 @@ struct Instance {
     settings = exported;
   }
 
+  void load_part() {
+    h = exported.num("h");
+    for (const auto& v : exported.vars) {
+      auto g = part->arrays.find(v.group);
+      if (g == part->arrays.end() || v.offset < 0 || v.offset >= int(g->second.size()))
+        throw std::runtime_error(exported.file + ": variable " + std::to_string(v.vr) + " of group " + v.group +
+                                 " is out of range");
+      reals[v.vr] = {&g->second, v.offset};
+    }
+    settings = exported;
+  }
+
+  bool is_input(const std::vector<double>* arr) const {
+    return part ? part->is_input(arr) : arr == &y || arr == &lead || arr == &nbr;
+  }
+
+  // a plant or leader over one communication step of `steps` sensor periods
+  fmi2Status step_part(long steps) {
+    for (long i = 0; i < steps; ++i) {
+      const std::string why = part->step(k, now());
+      if (!why.empty()) return fail(why);
+      k += 1;
+    }
+    return fmi2OK;
+  }
+
   std::string vr_name(unsigned vr) const {
     for (const auto& pr : exported.params)
       if (pr.vr == vr) return pr.name;
@@ -410,6 +585,11 @@ struct Instance {
 
   // exitInitializationMode: the parameters into the settings, then the engine
   fmi2Status configure() {
+    if (part) {
+      k = 0;
+      mode = Mode::Stepping;
+      return fmi2OK;
+    }
     settings = exported;
     for (size_t i = 0; i < exported.params.size(); ++i) {
       const auto& pr = exported.params[i];
@@ -877,6 +1057,7 @@ fmi2Status fmi2Reset(fmi2Component c) {
     s->observed = s->acted = s->obs_taken = s->act_taken = false;
     s->before_observe.parts.clear();
     s->before_act.parts.clear();
+    if (s->part) s->part->restart();
     for (size_t i = 0; i < s->exported.params.size(); ++i) s->par[i] = s->exported.params[i].start;
     for (auto* a : {&s->y, &s->lead, &s->nbr, &s->tau, &s->msg, &s->est}) std::fill(a->begin(), a->end(), 0.0);
     std::fill(s->sel.begin(), s->sel.end(), 1.0);
@@ -901,9 +1082,11 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     }
     if (s->mode == Mode::Failed && (need_obs || need_act))
       return s->error("the instance failed (" + s->failure + "); call fmi2Reset");
+    // Without feedthrough the outputs are those of the last doStep; only before the first one is the
+    // message the filter's start at the measurement set then (its torque is still zero).
     if (s->mode == Mode::Stepping) {
-      if (need_act && !s->acted && !s->act()) return fmi2Error;
-      if (need_obs && !s->observed && !s->observe()) return fmi2Error;
+      if (need_act && s->feedthrough && !s->acted && !s->act()) return fmi2Error;
+      if (need_obs && (s->feedthrough || s->k == 0) && !s->observed && !s->observe()) return fmi2Error;
     }
     for (size_t i = 0; i < nvr; ++i) {
       auto it = s->reals.find(vr[i]);
@@ -932,11 +1115,11 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
       auto it = s->reals.find(vr[i]);
       if (it != s->reals.end()) {
         auto* arr = it->second.first;
-        if (arr != &s->y && arr != &s->lead && arr != &s->nbr)
-          return s->error("fmi2SetReal: " + s->vr_name(vr[i]) + " is an output");
+        if (!s->is_input(arr)) return s->error("fmi2SetReal: " + s->vr_name(vr[i]) + " is an output");
         if (!std::isfinite(value[i])) {
           const int off = it->second.second;
-          const std::string nm = arr == &s->y ? "y[" + std::to_string(off + 1) + "]"
+          const std::string nm = s->part ? s->vr_name(vr[i])
+                                 : arr == &s->y ? "y[" + std::to_string(off + 1) + "]"
                                  : arr == &s->lead ? s->lead_name(off) : s->nbr_name(off);
           return s->fail("input " + nm + " = " + std::to_string(value[i]) + " is not finite");
         }
@@ -1030,6 +1213,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* state) {
   try {
     if (!c || !state) return fmi2Error;
     Instance* s = as_instance(c);
+    if (s->part) return unsupported(c, "fmi2GetFMUstate (a plant or leader FMU)");
     if (!s->eng) return s->error("fmi2GetFMUstate is available after fmi2ExitInitializationMode");
     if (s->mode == Mode::Failed) return s->error("the instance failed (" + s->failure + "); there is no state to save");
     SavedState* st = *state ? static_cast<SavedState*>(*state) : new SavedState();
@@ -1045,6 +1229,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
   try {
     if (!c) return fmi2Error;
     Instance* s = as_instance(c);
+    if (s->part) return unsupported(c, "fmi2SetFMUstate (a plant or leader FMU)");
     if (!state) return s->error("fmi2SetFMUstate: no state");
     if (!s->eng && s->mode == Mode::Instantiated) s->mode = Mode::Initialization;
     return s->restore(*static_cast<SavedState*>(state));
@@ -1150,6 +1335,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     if (!(std::fabs(currentCommunicationPoint - s->now()) <= 1e-6 * s->h))
       return s->error("fmi2DoStep from t = " + std::to_string(currentCommunicationPoint) + " s, but the FMU is at t = " +
                       std::to_string(s->now()) + " s");
+    if (s->part) return s->step_part(long(steps));
     for (long i = 0; i < long(steps); ++i) {
       if (!s->acted && !s->act()) return fmi2Error;
       s->k += 1;

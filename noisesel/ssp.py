@@ -1,0 +1,406 @@
+"""The whole scenario as a co-simulation system: native FMUs of every part, wired in an SSP 1.0 file.
+
+``noisesel export-ssp CONFIG --out FILE.ssp`` writes one archive that any SSP
+tool can open, and ``noisesel cosim CONFIG --engine libcosim`` runs it in
+libcosim (``libcosimpy``) with no Python inside the loop::
+
+    SystemStructure.ssd            components, connectors, connections, parameters, the step
+    resources/noisesel_leader.fmu  the leader's q0, q̇0, q̈0 (a table of the communication points)
+    resources/noisesel_plant<i>.fmu      robot i: Pinocchio's ABA, integrated inside; τ in, q, q̇, y out
+    resources/noisesel_follower<i>.fmu   follower i's controller, exported without feedthrough
+    resources/config.toml          the scenario (for people)
+
+Every part is the one native library (``fmu/native/noisesel_fmu.cpp``).  What
+depends only on time and the seed (the leader's reference, the measurement and
+process noise) is computed at export exactly as the in-process run computes it
+(:func:`noisesel.native.engine.scenario_inputs`) and tabulated in the plant and
+leader FMUs, so a system run draws the same numbers.
+
+A generic fixed-step master moves outputs to inputs once per communication
+step, so every connection carries one step of delay.  The system therefore
+reproduces the in-process run with ``simulation.exchange = "jacobi"``
+(``docs/fmu.md``, "Systems"); the export sets it whatever the config says.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+import tempfile
+import time
+import uuid
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+
+from . import __version__
+from . import signals as S
+from .errors import ConfigError, Problem
+
+__all__ = ["system_config", "with_jacobi", "export_ssp", "validate_ssd", "run_libcosim", "SSD_NAMESPACES"]
+
+SSD_NAMESPACES = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+}
+#: the communication points the tables hold beyond the duration: the followers' outputs of the last
+#: point are read after one more doStep, which the plants and the leader must be able to take; and
+#: libcosimpy 0.0.6 drops the last sample of a time series it returns, so a run takes one step more
+EXTRA_POINTS = 2
+LEADER, PLANT, FOLLOWER = "leader", "plant{}", "follower{}"
+
+
+def system_config(cfg, variant: Optional[str] = None):
+    """The config the system runs: variant ``variant`` of ``cfg`` with ``simulation.exchange = "jacobi"``.
+
+    A config the system cannot reproduce is a :class:`ConfigError` naming the field.
+    """
+    from .build import follower_model, load_robot
+    from .fmu_native import unsupported
+    from .sim import _variant_config
+
+    names = cfg.variant_names()
+    if variant is None and names:
+        variant = names[0]
+    vcfg = _variant_config(cfg, variant or "base")
+    if vcfg.simulation.message_delay:
+        raise ConfigError(Problem("simulation.message_delay", f"= {vcfg.simulation.message_delay}: a system's "
+                                  "connections carry exactly one step of delay (the master's exchange); export "
+                                  "the SSP with message_delay = 0"))
+    vcfg = with_jacobi(vcfg, getattr(cfg, "_source", None))
+    why = unsupported(vcfg, follower_model(vcfg, load_robot(vcfg)))
+    if why is not None:
+        raise ConfigError(Problem("estimator.kind", f"the system is made of native FMUs, and {why}"))
+    return vcfg, variant or "base"
+
+
+def with_jacobi(cfg, source=None):
+    """``cfg`` with ``simulation.exchange = "jacobi"`` (itself when it has it)."""
+    from .loading import validate
+
+    if cfg.simulation.exchange == "jacobi":
+        return cfg
+    data = cfg.model_dump(mode="python")
+    data["simulation"]["exchange"] = "jacobi"
+    return validate(data, source=source if source is not None else getattr(cfg, "_source", None))
+
+
+# ---------------------------------------------------------------- the plant and leader FMUs
+def _guid(*texts) -> str:
+    digest = hashlib.sha256("\0".join(texts).encode()).hexdigest()
+    return "{" + str(uuid.UUID(digest[:32])) + "}"
+
+
+def _settings_text(title: str, entries: list[tuple[str, object]], variables) -> str:
+    from .fmu_native import SETTINGS_FORMAT, _num
+
+    lines = [f"# noisesel {__version__}: {title} (docs/fmu.md, Systems)", f"format {SETTINGS_FORMAT}"]
+    for key, value in entries:
+        if key == "guid":
+            lines.append(f"guid {value}")
+            continue
+        flat = np.atleast_1d(np.asarray(value, dtype=float)).ravel()
+        lines.append(" ".join([key] + [_num(x) for x in flat]))
+    lines += [f"var {vr} {v.group} {v.offset} {v.name}" for vr, v in enumerate(variables)]
+    return "\n".join(lines) + "\n"
+
+
+def _part_fmu(cfg, dest: Path, ident: str, description: str, settings_name: str, entries, variables,
+              tables: dict[str, np.ndarray], extra: dict) -> Path:
+    """A plant or leader FMU: settings, tables, model description, one library."""
+    from .fmu_native import model_description, write_fmu
+
+    blobs = {name: np.ascontiguousarray(a, dtype="<f8").tobytes() for name, a in tables.items()}
+    provisional = _settings_text(description, [("guid", "-")] + entries, variables)
+    guid = _guid(provisional, ident, *(hashlib.sha256(b).hexdigest() for b in blobs.values()),
+                 *(str(v) for v in extra.values() if isinstance(v, str)))
+    text = _settings_text(description, [("guid", guid)] + entries, variables)
+    md = model_description(cfg, ident, guid, description, variables, feedthrough=False, can_save_state=False)
+    return write_fmu(dest, ident, md, {settings_name: text, **blobs, **extra})
+
+
+def export_plant(cfg, sc, inputs, agent: int, dest: Path) -> Path:
+    """Robot ``agent``'s (1-based) plant FMU: the URDF's model, integrated as the in-process plant, and
+    its measurement noise (and process noise) tabulated."""
+    from .fmu_native import _Var
+    from .integrators import tableau
+
+    i, m, p = agent - 1, sc.m, sc.p
+    q0, y0 = inputs.q0[i], inputs.y0[i]
+    units_y = ["rad"] * m + ["rad/s"] * (p - m)
+    variables = [_Var(S.tau(k), "input", f"robot {agent}'s joint torque, joint {k + 1}", "N.m", "tau", k, 0.0)
+                 for k in range(m)]
+    variables += [_Var(f"q[{k + 1}]", "output", f"robot {agent}'s true position, joint {k + 1}", "rad", "q", k,
+                       float(q0[k])) for k in range(m)]
+    variables += [_Var(f"qd[{k + 1}]", "output", f"robot {agent}'s true velocity, joint {k + 1}", "rad/s", "qd", k,
+                       0.0) for k in range(m)]
+    variables += [_Var(S.y(k), "output", f"robot {agent}'s measurement [q; qd], component {k + 1}", units_y[k], "y",
+                       k, float(y0[k])) for k in range(p)]
+    tab = tableau(cfg.simulation.plant_integrator)
+    entries = [("m", m), ("p", p), ("h", sc.h), ("rows", inputs.zs.shape[0]), ("q0", q0),
+               ("plant.stages", len(tab.b))]
+    entries += [(f"plant.a{s}", row) for s, row in enumerate(tab.a)]
+    entries += [("plant.b", tab.b), ("plant.substeps", cfg.simulation.plant_substeps),
+                ("process", inputs.w.size > 0)]
+    tables = {"measurement_noise.f64": inputs.zs[:, i]}
+    if inputs.w.size:
+        tables["process_noise.f64"] = inputs.w[:, i]
+    model_text = sc.robot.model.saveToString()
+    return _part_fmu(cfg, dest, f"noisesel_plant{agent}", f"noisesel plant {agent}: {sc.robot.name}'s forward "
+                     "dynamics (Pinocchio ABA) and its noisy measurement (native)", "plant.txt",
+                     entries, variables, tables, {"model.txt": model_text})
+
+
+def export_leader(cfg, sc, inputs, dest: Path) -> Path:
+    """The leader FMU: q0, q̇0, q̈0 at every communication point of the config's leader."""
+    from .fmu_native import _Var
+
+    m = sc.m
+    variables = []
+    for s, sig in enumerate(S.LEADER):
+        variables += [_Var(f"{sig.name}[{k + 1}]", "output", f"{sig.description}, joint {k + 1}", sig.unit,
+                           sig.name, k, float(inputs.lead[0, s, k])) for k in range(m)]
+    entries = [("m", m), ("h", sc.h), ("rows", inputs.lead.shape[0])]
+    return _part_fmu(cfg, dest, "noisesel_leader", f"noisesel leader: the reference of the {cfg.leader.kind} "
+                     "leader, tabulated at the communication points (native)", "leader.txt", entries, variables,
+                     {"leader.f64": inputs.lead}, {})
+
+
+# ---------------------------------------------------------------- SystemStructure.ssd
+def _connections(n: int, m: int, p: int, neighbors: dict[int, list[int]]) -> list[tuple[str, str, str, str]]:
+    """``(start element, start connector, end element, end connector)`` of every link of the system."""
+    out = []
+    for a in range(1, n + 1):
+        fol, pl = FOLLOWER.format(a), PLANT.format(a)
+        out += [(pl, S.y(k), fol, S.y(k)) for k in range(p)]
+        out += [(fol, S.tau(k), pl, S.tau(k)) for k in range(m)]
+        out += [(LEADER, f"{sig.name}[{k + 1}]", fol, S.leader(sig.name, k)) for sig in S.LEADER for k in range(m)]
+        out += [(FOLLOWER.format(j), S.message(sig.name, k), fol, S.neighbor(j, sig.name, k))
+                for j in neighbors[a] for sig in S.MESSAGE for k in range(m)]
+    return out
+
+
+def _fmu_variables(path: Path) -> list:
+    from fmpy import read_model_description
+
+    return read_model_description(str(path)).modelVariables
+
+
+def ssd_xml(cfg, fmus: dict[str, Path], connections, h: float) -> bytes:
+    """The system structure: one component per FMU (its inputs, outputs and parameters as connectors,
+    the parameters' values bound), the connections, and the fixed communication step."""
+    for prefix, ns in SSD_NAMESPACES.items():
+        ET.register_namespace(prefix, ns)
+    q = {k: (lambda tag, _ns=v: f"{{{_ns}}}{tag}") for k, v in SSD_NAMESPACES.items()}
+    root = ET.Element(q["ssd"]("SystemStructureDescription"), {
+        "name": f"noisesel-{Path(str(getattr(cfg, '_source', None) or 'scenario')).stem}", "version": "1.0",
+        "generationTool": f"noisesel {__version__}"})
+    system = ET.SubElement(root, q["ssd"]("System"), {
+        "name": "scenario", "description": f"{len(cfg.graph.leader)} followers of a leader, their plants and the "
+                                           "leader (noisesel export-ssp)"})
+    elements = ET.SubElement(system, q["ssd"]("Elements"))
+    for name, path in fmus.items():
+        comp = ET.SubElement(elements, q["ssd"]("Component"), {
+            "name": name, "type": "application/x-fmu-sharedlibrary", "source": f"resources/{path.name}"})
+        conns = ET.SubElement(comp, q["ssd"]("Connectors"))
+        params = []
+        for v in _fmu_variables(path):
+            kind = v.causality
+            if kind not in ("input", "output", "parameter"):
+                continue
+            c = ET.SubElement(conns, q["ssd"]("Connector"), {"name": v.name, "kind": kind})
+            ET.SubElement(c, q["ssc"]("Integer" if v.type == "Integer" else "Real"))
+            if kind == "parameter":
+                params.append(v)
+        if params:
+            pset = ET.SubElement(ET.SubElement(ET.SubElement(ET.SubElement(comp, q["ssd"]("ParameterBindings")),
+                                                             q["ssd"]("ParameterBinding")),
+                                               q["ssd"]("ParameterValues")),
+                                 q["ssv"]("ParameterSet"), {"version": "1.0", "name": "config"})
+            plist = ET.SubElement(pset, q["ssv"]("Parameters"))
+            for v in params:
+                par = ET.SubElement(plist, q["ssv"]("Parameter"), {"name": v.name})
+                if v.type == "Integer":
+                    ET.SubElement(par, q["ssv"]("Integer"), {"value": str(int(v.start))})
+                else:
+                    ET.SubElement(par, q["ssv"]("Real"), {"value": repr(float(v.start))})
+    links = ET.SubElement(system, q["ssd"]("Connections"))
+    for se, sc_, ee, ec in connections:
+        ET.SubElement(links, q["ssd"]("Connection"), {"startElement": se, "startConnector": sc_, "endElement": ee,
+                                                      "endConnector": ec})
+    exp = ET.SubElement(root, q["ssd"]("DefaultExperiment"), {"startTime": "0.0",
+                                                              "stopTime": repr(float(cfg.simulation.duration))})
+    ann = ET.SubElement(ET.SubElement(exp, q["ssd"]("Annotations")), q["ssc"]("Annotation"),
+                        {"type": "com.opensimulationplatform"})
+    ET.SubElement(ET.SubElement(ann, q["osp"]("Algorithm")), q["osp"]("FixedStepAlgorithm"),
+                  {"baseStepSize": repr(float(h))})
+    ET.indent(root)
+    return ET.tostring(root, encoding="utf-8", xml_declaration=True)
+
+
+def validate_ssd(xml: bytes) -> list[str]:
+    """The SSP 1.0 schema's complaints about ``xml`` (none when it is valid).  The schema is the
+    standard's XSD as fmpy ships it."""
+    import fmpy
+    from lxml import etree
+
+    xsd = Path(fmpy.__file__).parent / "ssp" / "schema" / "SystemStructureDescription.xsd"
+    schema = etree.XMLSchema(etree.parse(str(xsd)))
+    doc = etree.fromstring(xml)
+    return [] if schema.validate(doc) else [f"line {e.line}: {e.message}" for e in schema.error_log]
+
+
+def export_ssp(cfg, out: Path, variant: Optional[str] = None,
+               progress: Optional[Callable[[str], None]] = None) -> Path:
+    """Write the system of ``cfg`` (its variant ``variant``, or its first) to ``out`` (a ``.ssp`` file)."""
+    from .fmu_export import neighbors_of
+    from .fmu_native import export_native, people_resources
+    from .native.engine import scenario_inputs
+    from .sim import Scenario
+
+    vcfg, _ = system_config(cfg, variant)
+    out = Path(out)
+    sc = Scenario(vcfg)
+    n, m, p = sc.n, sc.m, sc.p
+    say = progress or (lambda _msg: None)
+    say("drawing the noise streams and the leader's reference")
+    inputs = scenario_inputs(sc, extra=EXTRA_POINTS)
+    neighbors = {a: neighbors_of(vcfg, a) for a in range(1, n + 1)}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="noisesel_ssp_") as tmp:
+        folder = Path(tmp)
+        fmus: dict[str, Path] = {}
+        say("the leader FMU")
+        fmus[LEADER] = export_leader(vcfg, sc, inputs, folder / "noisesel_leader.fmu")
+        for a in range(1, n + 1):
+            say(f"robot {a}: plant and follower FMUs")
+            fmus[PLANT.format(a)] = export_plant(vcfg, sc, inputs, a, folder / f"noisesel_plant{a}.fmu")
+            fmus[FOLLOWER.format(a)] = export_native(vcfg, a, folder / f"noisesel_follower{a}.fmu",
+                                                     feedthrough=False)
+        xml = ssd_xml(vcfg, fmus, _connections(n, m, p, neighbors), sc.h)
+        problems = validate_ssd(xml)
+        if problems:  # a bug of this module, not of the user's input
+            raise RuntimeError("the generated SystemStructure.ssd is not valid SSP 1.0: " + "; ".join(problems[:5]))
+        config_text = people_resources(vcfg, sc.robot)["config.toml"]
+        with tempfile.NamedTemporaryFile(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp",
+                                         delete=False) as tmpf:
+            part = Path(tmpf.name)
+        try:
+            with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as z:
+                z.writestr("SystemStructure.ssd", xml)
+                for path in fmus.values():
+                    z.write(path, f"resources/{path.name}")
+                z.writestr("resources/config.toml", config_text)
+            part.chmod(0o644)
+            part.replace(out)
+        finally:
+            part.unlink(missing_ok=True)
+    return out
+
+
+# ---------------------------------------------------------------- running it in libcosim
+def _libcosim():
+    try:
+        from libcosimpy.CosimEnums import CosimExecutionState, CosimVariableType
+        from libcosimpy.CosimExecution import CosimExecution
+        from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+        from libcosimpy.CosimObserver import CosimObserver
+    except ImportError:
+        raise ConfigError(Problem("--engine", "libcosim runs need its Python package: pip install libcosimpy "
+                                  "(or pip install 'noisesel[libcosim]')")) from None
+    return CosimExecution, CosimObserver, CosimVariableType, CosimExecutionState, CosimLogLevel, log_output_level
+
+
+def run_libcosim(cfg, variant: Optional[str] = None, progress: Optional[Callable[[float, float], None]] = None,
+                 ssp: Optional[Path] = None, chunk: int = 500):
+    """Run the system of ``cfg`` (its variant) in libcosim; a :class:`~noisesel.sim.SimulationResult`.
+
+    ``ssp``: an archive written by :func:`export_ssp` for this config and variant (else one is
+    written to a temporary folder).  The recorded arrays are those of the in-process run: the plants'
+    q, q̇ at t_k; the followers' estimate, torque, noise level and selection computed at t_k (read
+    after the step from t_k, as a generic master exchanges them).  s is not an FMU output (None).
+    """
+    from .sim import Scenario, SimulationResult
+
+    (CosimExecution, CosimObserver, CosimVariableType, CosimExecutionState, CosimLogLevel,
+     log_output_level) = _libcosim()
+    vcfg, name = system_config(cfg, variant)
+    sc = Scenario(vcfg)
+    n, m, h, K = sc.n, sc.m, sc.h, sc.steps
+    if progress is not None:
+        progress(0.0, 0.0)  # the export takes seconds: show the run has begun
+    with tempfile.TemporaryDirectory(prefix="noisesel_libcosim_") as tmp:
+        path = Path(ssp) if ssp is not None else export_ssp(cfg, Path(tmp) / "system.ssp", variant)
+        log_output_level(CosimLogLevel.ERROR)
+        ex = CosimExecution.from_ssp_file(str(path))
+        slave = {info.name.decode(): info.index for info in ex.slave_infos()}
+        vrs = {nm: {v.name.decode(): v.reference for v in ex.slave_variables(idx)} for nm, idx in slave.items()}
+        observer = CosimObserver.create_time_series(buffer_size=K + EXTRA_POINTS + 2)
+        ex.add_observer(observer)
+        watch = {"q": ("plant", "q[{}]"), "qd": ("plant", "qd[{}]"), "q_hat": ("follower", "estimate.q[{}]"),
+                 "qd_hat": ("follower", "estimate.qd[{}]"), "tau": ("follower", "tau[{}]"),
+                 "noise_level": ("follower", "message.noise_level[{}]")}
+        nbrs = {a: sorted({S.neighbor_of(v) for v in vrs[FOLLOWER.format(a)] if S.neighbor_of(v) is not None})
+                for a in range(1, n + 1)}
+        series = [(FOLLOWER.format(a), S.selection(j, k)) for a in range(1, n + 1) for j in nbrs[a] for k in range(m)]
+        series += [((PLANT if part == "plant" else FOLLOWER).format(a), pat.format(k + 1))
+                   for part, pat in watch.values() for a in range(1, n + 1) for k in range(m)]
+        for el, var in series:
+            observer.start_time_series(slave[el], vrs[el][var], CosimVariableType.REAL)
+        steps = K + EXTRA_POINTS   # the followers' outputs of point K come with the step from t_K
+        ns = round(h * 1e9)
+        wall0 = time.perf_counter()
+        done = 0
+        while done < steps:
+            done = min(done + chunk, steps)
+            if not ex.simulate_until(target_time=done * ns):
+                raise RuntimeError(f"libcosim stopped at step {done}: {ex.status()}")
+            if progress is not None:
+                progress(min(done, K) * h, time.perf_counter() - wall0)
+        wall = time.perf_counter() - wall0
+
+        def samples(el: str, var: str) -> np.ndarray:
+            _t, stp, vals = observer.time_series_real_samples(slave[el], vrs[el][var], from_step=0,
+                                                              sample_count=steps + 1)
+            out = np.full(steps + 1, np.nan)
+            out[np.asarray(stp, dtype=int)] = vals
+            if np.isnan(out[: K + 2]).any():
+                raise RuntimeError(f"libcosim recorded {len(stp)} samples of {el}.{var}, not {K + 2}")
+            return out
+
+        dec = vcfg.output.decimation
+        rows = np.arange(K // dec + 1) * dec
+        rec = {}
+        for key, (part, pat) in watch.items():
+            arr = np.empty((len(rows), n, m))
+            shift = 0 if part == "plant" else 1  # a follower's point-k outputs are read after its step from t_k
+            for a in range(1, n + 1):
+                el = (PLANT if part == "plant" else FOLLOWER).format(a)
+                for k in range(m):
+                    arr[:, a - 1, k] = samples(el, pat.format(k + 1))[rows + shift]
+            rec[key] = arr
+        # diag Ω_j as received: Σ_i A_ij Ω_ij / Σ_i A_ij in the phase of each point (1 where nobody listens)
+        omega = np.ones((len(rows), n, n, m))
+        for a in range(1, n + 1):
+            for j in nbrs[a]:
+                for k in range(m):
+                    omega[:, a - 1, j - 1, k] = samples(FOLLOWER.format(a), S.selection(j, k))[rows + 1]
+    inp_phase = np.searchsorted(sc.graph.times, rows * h, side="right") - 1
+    A = sc.graph.adjacency[inp_phase]                               # (T, n, n)
+    deg = A.sum(axis=1)                                              # (T, n): Σ_i A_ij
+    sel = np.einsum("tij,tijk->tjk", A, omega) / np.maximum(deg, 1e-300)[:, :, None]
+    sel = np.where(deg[:, :, None] > 0, sel, 1.0)
+    t = rows * h
+    leader = sc.leader(t[:, None])
+    noise_phase = np.searchsorted(sc.noise_times, t, side="right") - 1
+    res = SimulationResult(variant=name, t=t, **rec, selection=sel, R_true=sc.noise_R[noise_phase],
+                           q_leader=np.asarray(leader[0]), qd_leader=np.asarray(leader[1]), config=vcfg,
+                           wall_time=wall, sensor_period=h, joint_names=sc.robot.joint_names,
+                           effort_limit=sc.robot.limits.effort.copy(), s=None)
+    res.engine, res.engine_note = "libcosim", "an SSP system of native FMUs"
+    return res

@@ -1,0 +1,254 @@
+"""The scenario as an SSP system (noisesel export-ssp, noisesel.ssp): plant and leader FMUs, the SSD,
+and libcosim running it against the in-process run with simulation.exchange = "jacobi"."""
+
+from __future__ import annotations
+
+import csv
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import noisesel
+from noisesel.cli import app
+from noisesel.config import load_config, with_overrides
+from noisesel.native.engine import available
+from noisesel.sim import Scenario
+from noisesel import ssp
+
+from .conftest import CONFIGS
+
+# libcosimpy comes with the test extras (pyproject.toml): a missing one fails here, it is never skipped
+pytestmark = pytest.mark.skipif(not available(), reason="the compiled core is not built")
+
+FIELDS = ("q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection")
+
+
+def _paper(variant="with-selection", **overrides):
+    cfg = load_config(CONFIGS / "paper.toml").variant(variant)
+    return with_overrides(cfg, overrides) if overrides else cfg
+
+
+def _in_process(cfg):
+    vcfg, name = ssp.system_config(cfg)
+    return Scenario(vcfg).run(variant=name)
+
+
+def _assert_equal(a, b, tol):
+    for f in FIELDS:
+        x, y = getattr(a, f), getattr(b, f)
+        assert x.shape == y.shape, f
+        assert np.isfinite(x).all(), f
+        assert np.max(np.abs(x - y)) <= tol, (f, float(np.max(np.abs(x - y))))
+
+
+@pytest.fixture(scope="module")
+def short_ssp(tmp_path_factory):
+    cfg = _paper(**{"simulation.duration": 0.3})
+    return cfg, ssp.export_ssp(cfg, tmp_path_factory.mktemp("ssp") / "paper.ssp")
+
+
+def test_the_ssd_is_valid_ssp_and_wires_every_link(short_ssp):
+    cfg, path = short_ssp
+    from fmpy import read_model_description
+    from fmpy.ssp.ssd import read_ssd
+    from fmpy.validation import validate_fmu
+
+    with zipfile.ZipFile(path) as z:
+        xml = z.read("SystemStructure.ssd")
+        names = z.namelist()
+        tmp = path.parent / "unzipped"
+        z.extractall(tmp)
+    assert ssp.validate_ssd(xml) == []
+    fmus = sorted(n for n in names if n.endswith(".fmu"))
+    assert fmus == sorted(["resources/noisesel_leader.fmu"] + [f"resources/noisesel_{k}{a}.fmu"
+                                                                for k in ("plant", "follower") for a in range(1, 5)])
+    for f in fmus:
+        assert validate_fmu(str(tmp / f)) == [], f
+    # fmpy's own SSP reader (another tool) reads the system back
+    system = read_ssd(str(path), validate=True).system
+    elements = {e.name: e for e in system.elements}
+    assert set(elements) == {"leader"} | {f"{k}{a}" for k in ("plant", "follower") for a in range(1, 5)}
+    causality = {}
+    for name, e in elements.items():
+        md = read_model_description(str(tmp / e.source))
+        causality[name] = {v.name: v.causality for v in md.modelVariables}
+        assert {c.name for c in e.connectors} == {v for v, k in causality[name].items()
+                                                  if k in ("input", "output", "parameter")}
+    ends = set()
+    for c in system.connections:
+        assert causality[c.startElement][c.startConnector] == "output", c.startConnector
+        assert causality[c.endElement][c.endConnector] == "input", c.endConnector
+        ends.add((c.endElement, c.endConnector))
+    # every input of every FMU is driven, exactly once
+    inputs = {(e, v) for e, vs in causality.items() for v, k in vs.items() if k == "input"}
+    assert ends == inputs and len(system.connections) == len(inputs)
+    m, p, links = 3, 6, 0
+    for a in range(1, 5):
+        links += p + m + 3 * m + 4 * m * len(noisesel.fmu_export.neighbors_of(cfg, a))
+    assert len(system.connections) == links
+
+
+def test_the_schema_check_can_fail(short_ssp):
+    _, path = short_ssp
+    with zipfile.ZipFile(path) as z:
+        xml = z.read("SystemStructure.ssd").decode()
+    assert ssp.validate_ssd(xml.replace(' kind="input"', ' kind="sideways"', 1).encode())
+    assert ssp.validate_ssd(xml.replace('startElement="', 'beginElement="', 1).encode())
+
+
+def test_the_parts_need_no_python(short_ssp):
+    from noisesel.fmu_native import _dynamic
+
+    _, path = short_ssp
+    tmp = path.parent / "parts"
+    with zipfile.ZipFile(path) as z:
+        z.extractall(tmp)
+    for fmu in (tmp / "resources").glob("*.fmu"):
+        with zipfile.ZipFile(fmu) as z:
+            ident = fmu.stem
+            z.extract(f"binaries/linux64/{ident}.so", tmp / ident)
+            assert not any(n.startswith("resources/") and n.endswith(".py") for n in z.namelist())
+        needed, _ = _dynamic(tmp / ident / "binaries" / "linux64" / f"{ident}.so")
+        assert not any("python" in n for n in needed), (ident, needed)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", ["with-selection", "without-selection"])
+def test_libcosim_runs_the_paper_system_as_the_jacobi_exchange(variant):
+    """The 15 s paper scenario in libcosim: the in-process run with exchange = "jacobi", to 1e-9 rad."""
+    cfg = _paper(variant)
+    a, b = ssp.run_libcosim(cfg), _in_process(cfg)
+    _assert_equal(a, b, 1e-9)
+    assert a.engine == "libcosim" and a.config.simulation.exchange == "jacobi"
+
+
+#: options that change what the plant and leader FMUs tabulate or integrate
+SYSTEMS = {
+    "process-noise": {"noise.process": 1e-5, "estimator.process_noise.estimate": True},
+    "model-mismatch": {"robot.model_mass_scale": 1.2},
+    "position-only-rk4-plant": {"estimator": {"kind": "inverse-wishart", "ukf": {"measure": "position"}},
+                                "simulation.transmit": "estimate", "simulation.plant_integrator": "heun",
+                                "simulation.plant_substeps": 2},
+    "square-root": {"estimator.ukf.form": "square-root"},
+}
+
+
+@pytest.mark.parametrize("overrides", SYSTEMS.values(), ids=SYSTEMS.keys())
+def test_libcosim_runs_every_option_as_the_jacobi_exchange(overrides):
+    cfg = _paper(**{"simulation.duration": 0.4, **overrides})
+    _assert_equal(ssp.run_libcosim(cfg), _in_process(cfg), 1e-12)
+
+
+def test_a_switching_topology_and_a_sinusoid_leader():
+    cfg = with_overrides(load_config(CONFIGS / "omni_switching.toml"), {"simulation.duration": 0.8})
+    name = cfg.variant_names()[0] if cfg.variant_names() else None
+    a = ssp.run_libcosim(cfg, name)
+    b = _in_process(cfg.variant(name) if name else cfg)
+    _assert_equal(a, b, 1e-12)
+    assert len(Scenario(ssp.system_config(cfg, name)[0]).graph.times) > 1
+
+
+def test_a_system_run_equals_the_in_process_one_only_with_the_jacobi_exchange():
+    """The check above can fail: the ordered exchange differs from the system after its first step."""
+    cfg = _paper(**{"simulation.duration": 0.1})
+    ordered = Scenario(with_overrides(cfg, {"simulation.exchange": "ordered"})).run()
+    system = ssp.run_libcosim(cfg)
+    assert np.max(np.abs(system.q - ordered.q)) > 1e-9
+    assert np.array_equal(system.q[0], ordered.q[0])  # the same start; the ordered loop applies τ₀ at once
+
+
+@pytest.mark.slow
+def test_the_system_runs_in_a_venv_with_only_libcosimpy(short_ssp, tmp_path):
+    """No noisesel, no Pinocchio, no numpy: docs/examples/libcosim_system.py in a bare venv."""
+    cfg, path = short_ssp
+    venv = tmp_path / "lc"
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+    py = venv / "bin" / "python"
+    pip = subprocess.run([str(py), "-m", "pip", "install", "-q", "libcosimpy"], capture_output=True, text=True)
+    assert pip.returncode == 0, pip.stderr[-2000:]
+    shutil.copy(path, tmp_path / "system.ssp")
+    example = Path(__file__).resolve().parents[1] / "docs" / "examples" / "libcosim_system.py"
+    env = {"PATH": f"{venv / 'bin'}:/usr/bin:/bin", "HOME": str(tmp_path)}
+    run = subprocess.run([str(py), str(example), "system.ssp", "q.csv"], cwd=tmp_path, capture_output=True,
+                         text=True, env=env)
+    assert run.returncode == 0, run.stdout + run.stderr[-3000:]
+    with open(tmp_path / "q.csv") as fh:
+        rows = list(csv.reader(fh))
+    header, data = rows[0], np.array(rows[1:], dtype=float)
+    ref = _in_process(cfg)
+    assert data.shape == (ref.q.shape[0], 1 + 12)
+    for c, col in enumerate(header[1:], start=1):
+        plant, joint = col.split(".q[")
+        a, k = int(plant.removeprefix("plant")) - 1, int(joint.rstrip("]")) - 1
+        assert np.array_equal(data[:, c], ref.q[:, a, k]), col
+
+
+# ---------------------------------------------------------------- the command line
+runner = CliRunner()
+
+
+def test_export_ssp_writes_a_validated_archive(tmp_path):
+    res = runner.invoke(app, ["export-ssp", str(CONFIGS / "paper.toml"), "--set", "simulation.duration=0.1",
+                              "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "noisesel_paper.ssp").is_file()
+    assert "9 FMUs" in res.output and "jacobi" in res.output
+
+
+@pytest.mark.parametrize("args, field", [
+    (["--set", "simulation.message_delay=1"], "simulation.message_delay"),
+    (["--set", "estimator.kind=variational-bayes"], "estimator.kind"),
+    (["--variant", "nope"], "simulation.variants"),
+])
+def test_export_ssp_refuses_what_a_system_cannot_run(tmp_path, args, field):
+    res = runner.invoke(app, ["export-ssp", str(CONFIGS / "paper.toml"), "--out", str(tmp_path / "x.ssp"), *args])
+    assert res.exit_code == 2, res.output
+    assert field in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "x.ssp").exists()
+
+
+def test_export_ssp_leaves_a_file_that_is_not_an_ssp_untouched(tmp_path):
+    target = tmp_path / "notes.ssp"
+    target.write_text("mine")
+    res = runner.invoke(app, ["export-ssp", str(CONFIGS / "paper.toml"), "--out", str(target)])
+    assert res.exit_code == 2 and "not an SSP archive" in res.output
+    assert target.read_text() == "mine"
+
+
+def test_cosim_with_libcosim_writes_the_results(tmp_path):
+    out = tmp_path / "res"
+    res = runner.invoke(app, ["cosim", str(CONFIGS / "paper.toml"), "--engine", "libcosim", "--variant",
+                              "with-selection", "--set", "simulation.duration=0.2", "--no-figures", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "libcosim" in res.output and (out / "config.toml").is_file()
+    assert 'exchange = "jacobi"' in (out / "config.toml").read_text()
+
+
+@pytest.mark.parametrize("args, field", [
+    (["--engine", "openmodelica"], "--engine"),
+    (["--engine", "libcosim", "--fmu-dir", "."], "--fmu-dir"),
+    (["--engine", "libcosim", "--backend", "python"], "--backend"),
+])
+def test_cosim_engine_errors_name_the_option(tmp_path, args, field):
+    res = runner.invoke(app, ["cosim", str(CONFIGS / "paper.toml"), "--out", str(tmp_path / "r"), *args])
+    assert res.exit_code == 2, res.output
+    assert field in res.output and "Traceback" not in res.output
+
+
+def test_a_system_follower_is_refused_by_the_ordered_master(short_ssp, tmp_path):
+    """The followers inside an SSP publish one step late: noisesel's ordered master must not take them."""
+    from noisesel.cosim import cosimulate
+    from noisesel.errors import ConfigError
+
+    cfg, path = short_ssp
+    with zipfile.ZipFile(path) as z:
+        for a in range(1, 5):
+            (tmp_path / f"noisesel_follower{a}.fmu").write_bytes(z.read(f"resources/noisesel_follower{a}.fmu"))
+    with pytest.raises(ConfigError, match=r"--fmu-dir.*exported for an SSP system"):
+        cosimulate(cfg, fmu_dir=tmp_path)
