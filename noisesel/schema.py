@@ -154,7 +154,7 @@ class SimulationSection(Section):
         "ordered", description="'ordered': the paper's loop, measurement -> message -> torque within one "
         "instant; 'jacobi': as a generic fixed-step co-simulation master, every link between the parts "
         "carries the previous communication point's values (messages one step later, the torque applied "
-        "one step later; docs/fmu.md)")
+        "one step later; what the SSP systems of noisesel export-ssp run; docs/fmu.md)")
     variants: dict[str, dict[str, Any]] = param(
         default_factory=dict, description="named variants: overrides applied to this scenario, sharing its noise")
     engine: Literal["auto", "native", "python"] = param(
