@@ -747,7 +747,7 @@ def _cosim_libcosim(cfg, config: Path, out: Optional[Path], fmu_dir, variant: li
             res[v] = run_libcosim(cfg, v, progress=lambda ts, tw, _n=v: report(_n, ts, tw))
         return res
 
-    _simulate_write_report(cfg, config, out_dir, figures, simulate, label=" (libcosim)")
+    _simulate_write_report(cfg, config, out_dir, figures, simulate)
 
 
 def _check_ssp_out(dest: Path) -> bool:
@@ -755,12 +755,15 @@ def _check_ssp_out(dest: Path) -> bool:
     return _check_archive_out(dest, "--out", "SystemStructure.ssd", "an SSP archive", ".ssp")
 
 
-@app.command("export-ssp", epilog=_examples("export-ssp", variant=False))
+@app.command("export-ssp", epilog="Examples: noisesel export-ssp configs/paper.toml --out paper.ssp ; noisesel "
+             "export-ssp configs/paper.toml --variant without-selection --set simulation.duration=5 --out dir/ ; "
+             "then: noisesel cosim configs/paper.toml --engine libcosim, or docs/examples/libcosim_system.py "
+             "paper.ssp (libcosimpy alone).")
 @_user_errors
 def export_ssp(
     config: Path = typer.Argument(..., help="Scenario TOML."),
-    out: Optional[Path] = typer.Option(None, "--out", help="The .ssp file, or a folder (default: "
-                                       "noisesel_<config name>.ssp in the working directory)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="The .ssp file, or a folder (default: the working "
+                                       "directory) for noisesel_<config name>[_<variant>].ssp."),
     variant: Optional[str] = typer.Option(None, "--variant", help="Export this variant of the scenario "
                                           "(default: the first one)."),
     sets: list[str] = typer.Option([], "--set", help=SET_HELP),
@@ -775,12 +778,12 @@ def export_ssp(
     cfg = _load_with_overrides(config, sets, None)
     if variant is not None:
         cfg.variant(variant)
+    vcfg, name = system_config(cfg, variant)
     dest = out or Path.cwd()
     if dest.suffix != ".ssp":
         _check_folder_out(dest, "--out")
-        dest = dest / f"noisesel_{config.stem}.ssp"
+        dest = dest / (f"noisesel_{config.stem}_{name}.ssp" if cfg.variant_names() else f"noisesel_{config.stem}.ssp")
     replacing = _check_ssp_out(dest)
-    vcfg, name = system_config(cfg, variant)
     if cfg.simulation.exchange != "jacobi":
         console.print("[yellow]info:[/] a system's master exchanges values once per step, so the system "
                       "reproduces simulation.exchange = 'jacobi', which its config sets (docs/fmu.md, Systems)")

@@ -285,10 +285,18 @@ def model_description(cfg, ident: str, guid: str, description: str, variables: l
     ET.SubElement(root, "DefaultExperiment", startTime="0.0", stopTime=_num(cfg.simulation.duration),
                   stepSize=_num(h))
     mv = ET.SubElement(root, "ModelVariables")
+
+    def calculated(v) -> bool:
+        # without feedthrough, a follower's message and estimate before the first step are the filter's
+        # start at the y set in initialization mode (the torque and the selection stay at their starts)
+        return not feedthrough and v.causality == "output" and S.after_update(v.name)
+
     for vr, v in enumerate(variables):
         attrib = {"name": v.name, "valueReference": str(vr), "description": v.description, "causality": v.causality}
         if v.causality == "parameter":
             attrib.update(variability="fixed", initial="exact")
+        elif calculated(v):
+            attrib.update(variability="discrete", initial="calculated")
         elif v.causality == "output":
             # before the first communication point the outputs are their start values (0, Ω = 1):
             # the engine starts at exitInitializationMode, with the first measurement
@@ -299,7 +307,7 @@ def model_description(cfg, ident: str, guid: str, description: str, variables: l
         typ = {}
         if v.unit and not v.integer:
             typ["unit"] = v.unit
-        if v.start is not None:
+        if v.start is not None and not calculated(v):
             typ["start"] = str(int(v.start)) if v.integer else _num(v.start)
         ET.SubElement(sv, "Integer" if v.integer else "Real", typ)
     # structure: messages and estimates depend on y; torque and selection on every input
@@ -307,13 +315,19 @@ def model_description(cfg, ident: str, guid: str, description: str, variables: l
     y_in = [index[v.name] for v in variables if v.causality == "input" and S.is_measurement(v.name)]
     all_in = [index[v.name] for v in variables if v.causality == "input"]
     ms = ET.SubElement(root, "ModelStructure")
-    outputs = ET.SubElement(ms, "Outputs")   # no InitialUnknowns: every output has initial="exact"
+    outputs = ET.SubElement(ms, "Outputs")
     for v in variables:
         if v.causality != "output":
             continue
         deps = [] if not feedthrough else y_in if S.after_update(v.name) else all_in
         ET.SubElement(outputs, "Unknown", {"index": str(index[v.name]), "dependencies": " ".join(map(str, deps)),
                                            "dependenciesKind": " ".join(["dependent"] * len(deps))})
+    initial = [v for v in variables if calculated(v)]  # the others have initial="exact"
+    if initial:
+        unknowns = ET.SubElement(ms, "InitialUnknowns")
+        for v in initial:
+            ET.SubElement(unknowns, "Unknown", {"index": str(index[v.name]), "dependencies": " ".join(map(str, y_in)),
+                                                "dependenciesKind": " ".join(["dependent"] * len(y_in))})
     ET.indent(root)
     return ET.tostring(root, encoding="utf-8", xml_declaration=True)
 

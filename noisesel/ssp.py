@@ -24,11 +24,15 @@ reproduces the in-process run with ``simulation.exchange = "jacobi"``
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
-import shutil
+import os
+import re
+import sys
 import tempfile
 import time
 import uuid
+import warnings
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -72,10 +76,16 @@ def system_config(cfg, variant: Optional[str] = None):
         raise ConfigError(Problem("simulation.message_delay", f"= {vcfg.simulation.message_delay}: a system's "
                                   "connections carry exactly one step of delay (the master's exchange); export "
                                   "the SSP with message_delay = 0"))
+    h = float(vcfg.noise.sensor_period)
+    if abs(h * 1e9 - round(h * 1e9)) > 1e-6:
+        raise ConfigError(Problem("noise.sensor_period", f"= {h!r} s is not a whole number of nanoseconds, the "
+                                  "time resolution of libcosim's fixed-step master"))
     vcfg = with_jacobi(vcfg, getattr(cfg, "_source", None))
     why = unsupported(vcfg, follower_model(vcfg, load_robot(vcfg)))
     if why is not None:
-        raise ConfigError(Problem("estimator.kind", f"the system is made of native FMUs, and {why}"))
+        section = why.split()[0]
+        field = section if section in ("estimator", "selection", "controller") else "simulation.engine"
+        raise ConfigError(Problem(field, f"the system is made of native FMUs, and {why}"))
     return vcfg, variant or "base"
 
 
@@ -191,7 +201,7 @@ def _fmu_variables(path: Path) -> list:
     return read_model_description(str(path)).modelVariables
 
 
-def ssd_xml(cfg, fmus: dict[str, Path], connections, h: float) -> bytes:
+def ssd_xml(cfg, fmus: dict[str, Path], connections, h: float, variant: str = "base") -> bytes:
     """The system structure: one component per FMU (its inputs, outputs and parameters as connectors,
     the parameters' values bound), the connections, and the fixed communication step."""
     for prefix, ns in SSD_NAMESPACES.items():
@@ -202,7 +212,7 @@ def ssd_xml(cfg, fmus: dict[str, Path], connections, h: float) -> bytes:
         "generationTool": f"noisesel {__version__}"})
     system = ET.SubElement(root, q["ssd"]("System"), {
         "name": "scenario", "description": f"{len(cfg.graph.leader)} followers of a leader, their plants and the "
-                                           "leader (noisesel export-ssp)"})
+                                           f"leader: variant {variant!r} (noisesel export-ssp)"})
     elements = ET.SubElement(system, q["ssd"]("Elements"))
     for name, path in fmus.items():
         comp = ET.SubElement(elements, q["ssd"]("Component"), {
@@ -263,7 +273,7 @@ def export_ssp(cfg, out: Path, variant: Optional[str] = None,
     from .native.engine import scenario_inputs
     from .sim import Scenario
 
-    vcfg, _ = system_config(cfg, variant)
+    vcfg, name = system_config(cfg, variant)
     out = Path(out)
     sc = Scenario(vcfg)
     n, m, p = sc.n, sc.m, sc.p
@@ -282,11 +292,12 @@ def export_ssp(cfg, out: Path, variant: Optional[str] = None,
             fmus[PLANT.format(a)] = export_plant(vcfg, sc, inputs, a, folder / f"noisesel_plant{a}.fmu")
             fmus[FOLLOWER.format(a)] = export_native(vcfg, a, folder / f"noisesel_follower{a}.fmu",
                                                      feedthrough=False)
-        xml = ssd_xml(vcfg, fmus, _connections(n, m, p, neighbors), sc.h)
+        xml = ssd_xml(vcfg, fmus, _connections(n, m, p, neighbors), sc.h, name)
         problems = validate_ssd(xml)
         if problems:  # a bug of this module, not of the user's input
             raise RuntimeError("the generated SystemStructure.ssd is not valid SSP 1.0: " + "; ".join(problems[:5]))
-        config_text = people_resources(vcfg, sc.robot)["config.toml"]
+        config_text = (f"# the system's scenario: variant {name!r} of {getattr(cfg, '_source', None) or 'a config'}, "
+                       "with simulation.exchange = 'jacobi'\n" + people_resources(vcfg, sc.robot)["config.toml"])
         with tempfile.NamedTemporaryFile(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp",
                                          delete=False) as tmpf:
             part = Path(tmpf.name)
@@ -312,8 +323,67 @@ def _libcosim():
         from libcosimpy.CosimObserver import CosimObserver
     except ImportError:
         raise ConfigError(Problem("--engine", "libcosim runs need its Python package: pip install libcosimpy "
-                                  "(or pip install 'noisesel[libcosim]')")) from None
+                                  "(noisesel's extra 'libcosim' brings it)")) from None
     return CosimExecution, CosimObserver, CosimVariableType, CosimExecutionState, CosimLogLevel, log_output_level
+
+
+_FMI_LOG = re.compile(r"\[FMI status=(warning|error)[^\]]*\]\s*(.*)$")
+_REPAIR = re.compile(r"follower (\d+): filter covariance lost positive-definiteness at t=([-+0-9.eE]+) s")
+_FAILURE = re.compile(r"(follower|plant) ?(\d*): (.*?) at t ?= ?([-+0-9.eE]+) s")
+
+
+@contextlib.contextmanager
+def _fd1_captured():
+    """Everything written to file descriptor 1 inside the block (libcosim logs there), as a file to read."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    with tempfile.TemporaryFile() as f:
+        os.dup2(f.fileno(), 1)
+        try:
+            yield f
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+
+
+def _fmi_messages(f) -> list[tuple[str, str]]:
+    f.seek(0)
+    out = []
+    for line in f.read().decode("utf-8", "replace").splitlines():
+        hit = _FMI_LOG.search(line)
+        if hit:
+            out.append((hit.group(1), hit.group(2).strip()))
+    return out
+
+
+def _repairs(messages) -> tuple:
+    """The followers' logged covariance repairs as the in-process run's grouped NumericalEvents."""
+    from .diagnostics import capture_numerical
+    from .errors import NumericalWarning
+
+    with capture_numerical() as cap:
+        for level, text in messages:
+            hit = _REPAIR.search(text)
+            if level == "warning" and hit:
+                warnings.warn(NumericalWarning(f"agent {hit.group(1)}: {text.split(': ', 1)[1]}",
+                                               agent=int(hit.group(1)), t=float(hit.group(2)),
+                                               event="filter covariance lost positive definiteness (repaired)"))
+    return cap.events
+
+
+def _raise_failure(messages, status, h: float) -> None:
+    """The error of a system run that libcosim stopped: a DivergenceError worded as the in-process one."""
+    from .errors import DivergenceError
+
+    errors = [text for level, text in messages if level == "error"]
+    for text in errors:
+        hit = _FAILURE.search(text)
+        if hit and ("not finite" in text or "singular" in text):
+            who = f"agent {hit.group(2)}" if hit.group(1) == "follower" else f"robot {hit.group(2) or '?'}'s plant"
+            raise DivergenceError(f"{who}: {hit.group(3)} at t={float(hit.group(4)):.6g} s")
+    t = status.current_time * 1e-9
+    detail = "; ".join(errors[:3]) or "no FMU said why (libcosim's own log is at its error level)"
+    raise RuntimeError(f"libcosim stopped the system at t = {t:.6g} s: {detail}")
 
 
 def run_libcosim(cfg, variant: Optional[str] = None, progress: Optional[Callable[[float, float], None]] = None,
@@ -321,11 +391,16 @@ def run_libcosim(cfg, variant: Optional[str] = None, progress: Optional[Callable
     """Run the system of ``cfg`` (its variant) in libcosim; a :class:`~noisesel.sim.SimulationResult`.
 
     ``ssp``: an archive written by :func:`export_ssp` for this config and variant (else one is
-    written to a temporary folder).  The recorded arrays are those of the in-process run: the plants'
-    q, q̇ at t_k; the followers' estimate, torque, noise level and selection computed at t_k (read
-    after the step from t_k, as a generic master exchanges them).  s is not an FMU output (None).
+    written to a temporary folder; a given one is trusted to be of this config).  The recorded arrays
+    are those of the in-process run: the plants' q, q̇ at t_k; the followers' estimate, torque, noise
+    level and selection computed at t_k (read after the step from t_k, as a generic master exchanges
+    them).  s is not an FMU output (None).  As in-process, the followers' covariance repairs become
+    NumericalWarnings (``numerical_events``), the selection's Assumption 2 is checked on the recorded
+    weights (``selection_cuts``), and a divergence is a DivergenceError.
     """
-    from .sim import Scenario, SimulationResult
+    from .errors import DivergenceError
+    from .graph import CutLog
+    from .sim import Scenario, SimulationResult, _warn_run
 
     (CosimExecution, CosimObserver, CosimVariableType, CosimExecutionState, CosimLogLevel,
      log_output_level) = _libcosim()
@@ -336,7 +411,7 @@ def run_libcosim(cfg, variant: Optional[str] = None, progress: Optional[Callable
         progress(0.0, 0.0)  # the export takes seconds: show the run has begun
     with tempfile.TemporaryDirectory(prefix="noisesel_libcosim_") as tmp:
         path = Path(ssp) if ssp is not None else export_ssp(cfg, Path(tmp) / "system.ssp", variant)
-        log_output_level(CosimLogLevel.ERROR)
+        log_output_level(CosimLogLevel.WARNING)  # the FMUs' warnings and errors, read from the log below
         ex = CosimExecution.from_ssp_file(str(path))
         slave = {info.name.decode(): info.index for info in ex.slave_infos()}
         vrs = {nm: {v.name.decode(): v.reference for v in ex.slave_variables(idx)} for nm, idx in slave.items()}
@@ -356,10 +431,20 @@ def run_libcosim(cfg, variant: Optional[str] = None, progress: Optional[Callable
         ns = round(h * 1e9)
         wall0 = time.perf_counter()
         done = 0
+        messages: list[tuple[str, str]] = []
         while done < steps:
             done = min(done + chunk, steps)
-            if not ex.simulate_until(target_time=done * ns):
-                raise RuntimeError(f"libcosim stopped at step {done}: {ex.status()}")
+            with _fd1_captured() as log:
+                ok = ex.simulate_until(target_time=done * ns)
+                sys.stdout.flush()
+                os.fsync(1)
+                messages += _fmi_messages(log)
+            if not ok:
+                try:
+                    _raise_failure(messages, ex.status(), h)
+                except DivergenceError as exc:
+                    exc.events = _repairs(messages)  # what came before it, as in-process
+                    raise
             if progress is not None:
                 progress(min(done, K) * h, time.perf_counter() - wall0)
         wall = time.perf_counter() - wall0
@@ -384,17 +469,26 @@ def run_libcosim(cfg, variant: Optional[str] = None, progress: Optional[Callable
                 for k in range(m):
                     arr[:, a - 1, k] = samples(el, pat.format(k + 1))[rows + shift]
             rec[key] = arr
-        # diag Ω_j as received: Σ_i A_ij Ω_ij / Σ_i A_ij in the phase of each point (1 where nobody listens)
-        omega = np.ones((len(rows), n, n, m))
+        # the weights Ω_ij of every point (K + 1, n, n, m), read after the step from it
+        weights = np.ones((K + 1, n, n, m))
         for a in range(1, n + 1):
             for j in nbrs[a]:
                 for k in range(m):
-                    omega[:, a - 1, j - 1, k] = samples(FOLLOWER.format(a), S.selection(j, k))[rows + 1]
-    inp_phase = np.searchsorted(sc.graph.times, rows * h, side="right") - 1
-    A = sc.graph.adjacency[inp_phase]                               # (T, n, n)
+                    weights[:, a - 1, j - 1, k] = samples(FOLLOWER.format(a), S.selection(j, k))[1: K + 2]
+    phase = np.searchsorted(sc.graph.times, np.arange(K + 1) * h, side="right") - 1
+    # Assumption 2 on the selected graph, checked where the in-process loop checks it
+    cuts = CutLog(sc.graph.b, m)
+    every = sc.follower.selection_every
+    for k in range(K + 1):
+        if k % every == 0 or (k > 0 and phase[k] != phase[k - 1]):
+            cuts.check(k * h, int(phase[k]), sc.graph.adjacency[phase[k]], weights[k])
+    # diag Ω_j as received: Σ_i A_ij Ω_ij / Σ_i A_ij in the phase of each point (1 where nobody listens)
+    omega = weights[rows]
+    A = sc.graph.adjacency[phase[rows]]                              # (T, n, n)
     deg = A.sum(axis=1)                                              # (T, n): Σ_i A_ij
     sel = np.einsum("tij,tijk->tjk", A, omega) / np.maximum(deg, 1e-300)[:, :, None]
     sel = np.where(deg[:, :, None] > 0, sel, 1.0)
+    events = _repairs(messages)
     t = rows * h
     leader = sc.leader(t[:, None])
     noise_phase = np.searchsorted(sc.noise_times, t, side="right") - 1
@@ -403,4 +497,6 @@ def run_libcosim(cfg, variant: Optional[str] = None, progress: Optional[Callable
                            wall_time=wall, sensor_period=h, joint_names=sc.robot.joint_names,
                            effort_limit=sc.robot.limits.effort.copy(), s=None)
     res.engine, res.engine_note = "libcosim", "an SSP system of native FMUs"
+    res.numerical_events, res.selection_cuts = events, tuple(cuts.events)
+    _warn_run(name, res.selection_cuts, res.numerical_events)
     return res

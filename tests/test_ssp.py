@@ -197,13 +197,14 @@ def test_export_ssp_writes_a_validated_archive(tmp_path):
     res = runner.invoke(app, ["export-ssp", str(CONFIGS / "paper.toml"), "--set", "simulation.duration=0.1",
                               "--out", str(tmp_path)])
     assert res.exit_code == 0, res.output
-    assert (tmp_path / "noisesel_paper.ssp").is_file()
+    assert (tmp_path / "noisesel_paper_with-selection.ssp").is_file()
     assert "9 FMUs" in res.output and "jacobi" in res.output
 
 
 @pytest.mark.parametrize("args, field", [
     (["--set", "simulation.message_delay=1"], "simulation.message_delay"),
-    (["--set", "estimator.kind=variational-bayes"], "estimator.kind"),
+    (["--set", "estimator.kind=variational-bayes"], "estimator: "),
+    (["--set", "selection.readmit=0.005"], "selection: "),
     (["--variant", "nope"], "simulation.variants"),
 ])
 def test_export_ssp_refuses_what_a_system_cannot_run(tmp_path, args, field):
@@ -252,3 +253,80 @@ def test_a_system_follower_is_refused_by_the_ordered_master(short_ssp, tmp_path)
             (tmp_path / f"noisesel_follower{a}.fmu").write_bytes(z.read(f"resources/noisesel_follower{a}.fmu"))
     with pytest.raises(ConfigError, match=r"--fmu-dir.*exported for an SSP system"):
         cosimulate(cfg, fmu_dir=tmp_path)
+
+
+def test_selection_cuts_and_covariance_repairs_are_reported_as_in_process():
+    """ξ = 0.02 cuts agents 2 and 3 off on joint 2 at 6.1 s (tests/test_selection.py); the system reports the
+    same cuts as the in-process jacobi run, from the weights its followers output."""
+    import warnings
+
+    from noisesel.errors import SelectionWarning
+
+    cfg = _paper(**{"selection.xi": 0.02, "simulation.duration": 6.3})
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        a = ssp.run_libcosim(cfg)
+    b = _in_process(cfg)
+    assert a.selection_cuts == b.selection_cuts and a.selection_cuts
+    assert any(isinstance(w.message, SelectionWarning) for w in caught)
+    # the covariance repairs, logged by the FMUs, grouped as the in-process run groups them
+    cfg = _paper(**{"simulation.duration": 0.05, "estimator.ukf.measure": "position",
+                    "estimator.ukf.initial_velocity_variance": 1e4, "simulation.transmit": "estimate"})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a, b = ssp.run_libcosim(cfg), _in_process(cfg)
+    assert b.numerical_events
+    assert [(e.agent, e.event, e.count, e.first_t) for e in a.numerical_events] == \
+        [(e.agent, e.event, e.count, pytest.approx(e.first_t, abs=1e-6)) for e in b.numerical_events]
+
+
+def test_a_divergence_in_the_system_is_the_in_process_divergence():
+    from noisesel.errors import DivergenceError
+
+    cfg = _paper(**{"simulation.duration": 0.1, "controller.kappa": 1e14})
+    with pytest.raises(DivergenceError) as lc:
+        ssp.run_libcosim(cfg)
+    with pytest.raises(DivergenceError) as ip:
+        _in_process(cfg)
+    assert str(lc.value) == str(ip.value)
+
+
+def test_the_follower_of_a_system_declares_its_initial_outputs(short_ssp):
+    """message.* and estimate.* are calculated from y in initialization mode; a master that sets y and reads
+    them before leaving it gets the filter's start."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    _, path = short_ssp
+    tmp = path.parent / "init"
+    with zipfile.ZipFile(path) as z:
+        z.extract("resources/noisesel_follower2.fmu", tmp)
+    fmu = tmp / "resources" / "noisesel_follower2.fmu"
+    md = read_model_description(str(fmu))
+    by = {v.name: v for v in md.modelVariables}
+    assert by["message.q[1]"].initial == "calculated" and by["message.q[1]"].start is None
+    assert by["tau[1]"].initial == "exact"
+    unknowns = {u.variable.name: [d.name for d in u.dependencies] for u in md.initialUnknowns}
+    assert set(unknowns) == {n for n in by if n.startswith(("message.", "estimate."))}
+    assert unknowns["message.q[1]"] == [f"y[{k}]" for k in range(1, 7)]
+    assert all(not u.dependencies for u in md.outputs)
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)),
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName="init")
+    slave.instantiate()
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    y0 = [0.1, 0.9, -1.5, 0.0, 0.0, 0.0]
+    slave.setReal([by[f"y[{k}]"].valueReference for k in range(1, 7)], y0)
+    q_init = slave.getReal([by[f"message.q[{k}]"].valueReference for k in range(1, 4)])
+    slave.exitInitializationMode()
+    q_after = slave.getReal([by[f"message.q[{k}]"].valueReference for k in range(1, 4)])
+    assert q_init == y0[:3] == q_after
+    slave.terminate()
+    slave.freeInstance()
+
+
+def test_a_sensor_period_libcosim_cannot_step_is_refused():
+    from noisesel.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"noise\.sensor_period.*nanoseconds"):
+        ssp.system_config(_paper(**{"noise.sensor_period": 1 / 3000}))

@@ -329,7 +329,7 @@ std::vector<double> read_table(const std::string& path, size_t count) {
 struct Part {
   std::map<std::string, std::vector<double>> arrays;  // by group: inputs and outputs
   std::vector<std::string> inputs;                    // the groups that are inputs
-  long rows = 0;                                      // communication points in the tables (K + 1)
+  long rows = 0;                                      // communication points in the tables
   virtual ~Part() = default;
   virtual void restart() = 0;                   // the state at t0 (instantiate, reset)
   virtual std::string step(long k, double t) = 0;  // from point k to k + 1: "" or why not
@@ -611,8 +611,19 @@ struct Instance {
     }
     k = 0;
     observed = acted = obs_taken = act_taken = false;
+    before_observe.parts.clear();
+    before_act.parts.clear();
     mode = Mode::Stepping;
     return fmi2OK;
+  }
+
+  // Without feedthrough, message.* and estimate.* are calculated in initialization mode (the filter's
+  // start at the y set then, with the parameters set then): a provisional engine, which
+  // exitInitializationMode builds again.
+  bool initial_observe() {
+    if (configure() != fmi2OK) return false;
+    mode = Mode::Initialization;
+    return observe();
   }
 
   double now() const { return t0 + double(k) * h; }
@@ -893,6 +904,12 @@ std::string deserialize(const char* buf, size_t size, SavedState& st) {
   return "";
 }
 
+std::string precise(double x) {  // every digit a double needs
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.17g", x);
+  return buf;
+}
+
 std::string path_from_uri(const char* uri) {
   std::string s = uri ? uri : "";
   if (s.rfind("file://", 0) == 0) s = s.substr(7);
@@ -1004,6 +1021,8 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean, fmi2Real, fmi2Real 
     Instance* s = as_instance(c);
     if (s->mode != Mode::Instantiated) return s->error("fmi2SetupExperiment is allowed only after fmi2Instantiate");
     if (!std::isfinite(startTime)) return s->error("fmi2SetupExperiment: the start time is not finite");
+    if (s->part && startTime != 0.0)
+      return s->error("fmi2SetupExperiment: this FMU's tables start at t = 0, not " + std::to_string(startTime));
     s->t0 = startTime;
     return fmi2OK;
   } catch (...) {
@@ -1087,6 +1106,9 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     if (s->mode == Mode::Stepping) {
       if (need_act && s->feedthrough && !s->acted && !s->act()) return fmi2Error;
       if (need_obs && (s->feedthrough || s->k == 0) && !s->observed && !s->observe()) return fmi2Error;
+    } else if (s->mode == Mode::Initialization && !s->feedthrough && !s->part && need_obs && !s->observed &&
+               !s->initial_observe()) {
+      return fmi2Error;
     }
     for (size_t i = 0; i < nvr; ++i) {
       auto it = s->reals.find(vr[i]);
@@ -1136,6 +1158,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
       if (!std::isfinite(value[i]))
         return s->fail("parameter " + s->exported.params[pt->second].name + " is not finite");
       s->par[pt->second] = value[i];
+      s->observed = s->acted = false;  // a provisional start (initial_observe) is made again
     }
     // observed/acted flags were cleared: the engine is restored from the point's snapshot when recomputed
     return fmi2OK;
@@ -1173,6 +1196,7 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
       if (s->mode != Mode::Instantiated && s->mode != Mode::Initialization)
         return s->error("parameter " + s->exported.params[pt->second].name + " is fixed after initialization");
       s->par[pt->second] = double(value[i]);
+      s->observed = s->acted = false;
     }
     return fmi2OK;
   } catch (...) {
@@ -1331,7 +1355,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     const double steps = std::round(ratio);
     if (!(steps >= 1 && steps <= 1e9 && std::fabs(ratio - steps) <= 1e-9 * steps))
       return s->error("the communication step must be a whole multiple of the sensor period h = " +
-                      std::to_string(s->h) + " s, got " + std::to_string(communicationStepSize));
+                      precise(s->h) + " s, got " + precise(communicationStepSize));
     if (!(std::fabs(currentCommunicationPoint - s->now()) <= 1e-6 * s->h))
       return s->error("fmi2DoStep from t = " + std::to_string(currentCommunicationPoint) + " s, but the FMU is at t = " +
                       std::to_string(s->now()) + " s");
