@@ -128,14 +128,14 @@ def test_libcosim_runs_the_paper_system_as_the_jacobi_exchange(variant):
     assert a.engine == "libcosim" and a.config.simulation.exchange == "jacobi"
 
 
-#: options that change what the plant and leader FMUs tabulate or integrate
+#: options that change what the plant and leader FMUs tabulate or integrate (two systems, to keep exports few)
 SYSTEMS = {
-    "process-noise": {"noise.process": 1e-5, "estimator.process_noise.estimate": True},
-    "model-mismatch": {"robot.model_mass_scale": 1.2},
-    "position-only-rk4-plant": {"estimator": {"kind": "inverse-wishart", "ukf": {"measure": "position"}},
-                                "simulation.transmit": "estimate", "simulation.plant_integrator": "heun",
-                                "simulation.plant_substeps": 2},
-    "square-root": {"estimator.ukf.form": "square-root"},
+    "process-noise-mismatch-heun-plant": {"noise.process": 1e-5, "estimator.process_noise.estimate": True,
+                                          "robot.model_mass_scale": 1.2, "simulation.plant_integrator": "heun",
+                                          "simulation.plant_substeps": 2},
+    "square-root-position-only": {"estimator": {"kind": "inverse-wishart",
+                                                "ukf": {"measure": "position", "form": "square-root"}},
+                                  "simulation.transmit": "estimate"},
 }
 
 
@@ -266,7 +266,7 @@ def test_selection_cuts_and_covariance_repairs_are_reported_as_in_process():
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         a = ssp.run_libcosim(cfg)
-    b = _in_process(cfg)
+        b = _in_process(cfg)
     assert a.selection_cuts == b.selection_cuts and a.selection_cuts
     assert any(isinstance(w.message, SelectionWarning) for w in caught)
     # the covariance repairs, logged by the FMUs, grouped as the in-process run groups them
