@@ -394,7 +394,7 @@ def run_libcosim(cfg, variant: Optional[str] = None, progress: Optional[Callable
     written to a temporary folder; a given one is trusted to be of this config).  The recorded arrays
     are those of the in-process run: the plants' q, q̇ at t_k; the followers' estimate, torque, noise
     level and selection computed at t_k (read after the step from t_k, as a generic master exchanges
-    them).  s is not an FMU output (None).  As in-process, the followers' covariance repairs become
+    them).  s is not an FMU output: NaN, as in the fmpy co-simulation.  As in-process, the followers' covariance repairs become
     NumericalWarnings (``numerical_events``), the selection's Assumption 2 is checked on the recorded
     weights (``selection_cuts``), and a divergence is a DivergenceError.
     """
@@ -495,7 +495,7 @@ def run_libcosim(cfg, variant: Optional[str] = None, progress: Optional[Callable
     res = SimulationResult(variant=name, t=t, **rec, selection=sel, R_true=sc.noise_R[noise_phase],
                            q_leader=np.asarray(leader[0]), qd_leader=np.asarray(leader[1]), config=vcfg,
                            wall_time=wall, sensor_period=h, joint_names=sc.robot.joint_names,
-                           effort_limit=sc.robot.limits.effort.copy(), s=None)
+                           effort_limit=sc.robot.limits.effort.copy(), s=np.full_like(rec["q"], np.nan))
     res.engine, res.engine_note = "libcosim", "an SSP system of native FMUs"
     res.numerical_events, res.selection_cuts = events, tuple(cuts.events)
     _warn_run(name, res.selection_cuts, res.numerical_events)

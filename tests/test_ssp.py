@@ -126,6 +126,7 @@ def test_libcosim_runs_the_paper_system_as_the_jacobi_exchange(variant):
     a, b = ssp.run_libcosim(cfg), _in_process(cfg)
     _assert_equal(a, b, 1e-9)
     assert a.engine == "libcosim" and a.config.simulation.exchange == "jacobi"
+    assert a.s.shape == a.q.shape and np.isnan(a.s).all()  # no FMU outputs s (README.txt: NaN if not reported)
 
 
 #: options that change what the plant and leader FMUs tabulate or integrate (two systems, to keep exports few)
