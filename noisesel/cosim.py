@@ -222,7 +222,8 @@ def _check_exported(path: Path, cfg: Config, variant: str) -> None:
     except (OSError, KeyError, zipfile.BadZipFile, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(Problem("--fmu-dir", f"{path} is not a noisesel follower FMU (no readable "
                                                f"resources/config.toml: {exc})")) from None
-    if "\nio.feedthrough 0.0\n" in native:
+    feedthrough = [ln.split()[1:] for ln in native.splitlines() if ln.startswith("io.feedthrough ")]
+    if feedthrough and float(feedthrough[0][0]) == 0.0:
         raise ConfigError(Problem("--fmu-dir", f"{path.name} was exported for an SSP system (noisesel export-ssp): "
                                                "its outputs come one step late, which this master's ordered "
                                                "exchange does not expect; export it with noisesel export-fmu"))

@@ -41,7 +41,7 @@ from . import signals as S
 from .errors import ConfigError, Problem
 
 __all__ = ["library", "bundled_libraries", "unsupported", "export_native", "model_description", "write_fmu",
-           "people_resources", "SETTINGS_FORMAT"]
+           "people_resources", "content_guid", "SETTINGS_FORMAT"]
 
 #: the "format" line of resources/follower.txt that the library reads (kSettingsFormat in noisesel_fmu.cpp)
 SETTINGS_FORMAT = 1
@@ -359,14 +359,19 @@ def export_native(cfg, agent: int, dest: Path, *, feedthrough: bool = True) -> P
     model_text = robot.model.saveToString()
     # a GUID from the content: the same export gives the same FMU identity
     provisional = _settings(cfg, robot, agent, variables, neighbors, "-", feedthrough)
-    digest = hashlib.sha256((provisional + model_text + ident).encode()).hexdigest()
-    guid = "{" + str(uuid.UUID(digest[:32])) + "}"
+    guid = content_guid(provisional, model_text, ident)
     settings = _settings(cfg, robot, agent, variables, neighbors, guid, feedthrough)
     description = (f"noisesel follower {agent}: CD-UKF, online noise estimation, neighbour selection and "
                    "sliding-mode control (native)")
     md = model_description(cfg, ident, guid, description, variables, feedthrough=feedthrough)
     return write_fmu(dest, ident, md, {"model.txt": model_text, "follower.txt": settings,
                                        **people_resources(cfg, robot)})
+
+
+def content_guid(*parts: str) -> str:
+    """A GUID from an FMU's content: the same export gives the same FMU identity."""
+    digest = hashlib.sha256("".join(parts).encode()).hexdigest()
+    return "{" + str(uuid.UUID(digest[:32])) + "}"
 
 
 def people_resources(cfg, robot) -> dict:

@@ -31,7 +31,6 @@ import re
 import sys
 import tempfile
 import time
-import uuid
 import warnings
 import xml.etree.ElementTree as ET
 import zipfile
@@ -80,7 +79,7 @@ def system_config(cfg, variant: Optional[str] = None):
     if abs(h * 1e9 - round(h * 1e9)) > 1e-6:
         raise ConfigError(Problem("noise.sensor_period", f"= {h!r} s is not a whole number of nanoseconds, the "
                                   "time resolution of libcosim's fixed-step master"))
-    vcfg = with_jacobi(vcfg, getattr(cfg, "_source", None))
+    vcfg = with_jacobi(vcfg)
     why = unsupported(vcfg, follower_model(vcfg, load_robot(vcfg)))
     if why is not None:
         section = why.split()[0]
@@ -89,7 +88,7 @@ def system_config(cfg, variant: Optional[str] = None):
     return vcfg, variant or "base"
 
 
-def with_jacobi(cfg, source=None):
+def with_jacobi(cfg):
     """``cfg`` with ``simulation.exchange = "jacobi"`` (itself when it has it)."""
     from .loading import validate
 
@@ -97,23 +96,16 @@ def with_jacobi(cfg, source=None):
         return cfg
     data = cfg.model_dump(mode="python")
     data["simulation"]["exchange"] = "jacobi"
-    return validate(data, source=source if source is not None else getattr(cfg, "_source", None))
+    return validate(data, source=getattr(cfg, "_source", None))
 
 
 # ---------------------------------------------------------------- the plant and leader FMUs
-def _guid(*texts) -> str:
-    digest = hashlib.sha256("\0".join(texts).encode()).hexdigest()
-    return "{" + str(uuid.UUID(digest[:32])) + "}"
-
-
-def _settings_text(title: str, entries: list[tuple[str, object]], variables) -> str:
+def _settings_text(title: str, guid: str, entries: list[tuple[str, object]], variables) -> str:
     from .fmu_native import SETTINGS_FORMAT, _num
 
-    lines = [f"# noisesel {__version__}: {title} (docs/fmu.md, Systems)", f"format {SETTINGS_FORMAT}"]
+    lines = [f"# noisesel {__version__}: {title} (docs/fmu.md, Systems)", f"format {SETTINGS_FORMAT}",
+             f"guid {guid}"]
     for key, value in entries:
-        if key == "guid":
-            lines.append(f"guid {value}")
-            continue
         flat = np.atleast_1d(np.asarray(value, dtype=float)).ravel()
         lines.append(" ".join([key] + [_num(x) for x in flat]))
     lines += [f"var {vr} {v.group} {v.offset} {v.name}" for vr, v in enumerate(variables)]
@@ -123,13 +115,13 @@ def _settings_text(title: str, entries: list[tuple[str, object]], variables) -> 
 def _part_fmu(cfg, dest: Path, ident: str, description: str, settings_name: str, entries, variables,
               tables: dict[str, np.ndarray], extra: dict) -> Path:
     """A plant or leader FMU: settings, tables, model description, one library."""
-    from .fmu_native import model_description, write_fmu
+    from .fmu_native import content_guid, model_description, write_fmu
 
     blobs = {name: np.ascontiguousarray(a, dtype="<f8").tobytes() for name, a in tables.items()}
-    provisional = _settings_text(description, [("guid", "-")] + entries, variables)
-    guid = _guid(provisional, ident, *(hashlib.sha256(b).hexdigest() for b in blobs.values()),
-                 *(str(v) for v in extra.values() if isinstance(v, str)))
-    text = _settings_text(description, [("guid", guid)] + entries, variables)
+    guid = content_guid(_settings_text(description, "-", entries, variables), ident,
+                        *(hashlib.sha256(b).hexdigest() for b in blobs.values()),
+                        *(v for v in extra.values() if isinstance(v, str)))
+    text = _settings_text(description, guid, entries, variables)
     md = model_description(cfg, ident, guid, description, variables, feedthrough=False, can_save_state=False)
     return write_fmu(dest, ident, md, {settings_name: text, **blobs, **extra})
 
@@ -371,7 +363,7 @@ def _repairs(messages) -> tuple:
     return cap.events
 
 
-def _raise_failure(messages, status, h: float) -> None:
+def _raise_failure(messages, status) -> None:
     """The error of a system run that libcosim stopped: a DivergenceError worded as the in-process one."""
     from .errors import DivergenceError
 
@@ -441,7 +433,7 @@ def run_libcosim(cfg, variant: Optional[str] = None, progress: Optional[Callable
                 messages += _fmi_messages(log)
             if not ok:
                 try:
-                    _raise_failure(messages, ex.status(), h)
+                    _raise_failure(messages, ex.status())
                 except DivergenceError as exc:
                     exc.events = _repairs(messages)  # what came before it, as in-process
                     raise
@@ -479,9 +471,9 @@ def run_libcosim(cfg, variant: Optional[str] = None, progress: Optional[Callable
     # Assumption 2 on the selected graph, checked where the in-process loop checks it
     cuts = CutLog(sc.graph.b, m)
     every = sc.follower.selection_every
-    for k in range(K + 1):
-        if k % every == 0 or (k > 0 and phase[k] != phase[k - 1]):
-            cuts.check(k * h, int(phase[k]), sc.graph.adjacency[phase[k]], weights[k])
+    steps_checked = np.flatnonzero((np.arange(K + 1) % every == 0) | np.r_[False, phase[1:] != phase[:-1]])
+    for k in steps_checked:
+        cuts.check(k * h, int(phase[k]), sc.graph.adjacency[phase[k]], weights[k])
     # diag Ω_j as received: Σ_i A_ij Ω_ij / Σ_i A_ij in the phase of each point (1 where nobody listens)
     omega = weights[rows]
     A = sc.graph.adjacency[phase[rows]]                              # (T, n, n)
