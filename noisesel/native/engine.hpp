@@ -39,6 +39,7 @@
 #include <limits>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 #include <utility>
 #include <vector>
 
@@ -60,27 +61,45 @@ inline double spow(double x, double e) {  // sgn(x)|x|^e, as kernels._spow
 
 inline double sgn(double x) { return x > 0.0 ? 1.0 : (x < 0.0 ? -1.0 : 0.0); }
 
-// Lower Cholesky factor, row by row, as kernels.cholesky (the same operations in the same order).
-inline bool cholesky(const double* P, double* S, int L) {
-  for (int i = 0; i < L; ++i) {
-    for (int j = 0; j <= i; ++j) {
-      double s = P[i * L + j];
-      for (int k = 0; k < j; ++k) s -= S[i * L + k] * S[j * L + k];
-      if (i == j) {
-        if (!(s > 0.0)) return false;
-        S[i * L + i] = std::sqrt(s);
-      } else {
-        S[i * L + j] = s / S[j * L + j];
-      }
+// Sizes known at compile time: the hot kernels below take a template size (LC, PC, SIZE, M_) that is
+// either the runtime value's compile-time twin or 0 for "given at run time".  Their bodies are the
+// same code either way (the same operations in the same order, so the same rounding); a fixed size
+// only lets the compiler unroll the short loops.  Engine::sized dispatches the arms worth it.
+template <int C>
+constexpr int fixed_or(int runtime) { return C > 0 ? C : runtime; }
+
+// Lower Cholesky factor with kernels.cholesky's operations: every element S[i][j] is
+// P[i][j] - S[i][0] S[j][0] - ... - S[i][j-1] S[j][j-1], in that order, then its square root (i = j) or
+// that over S[j][j].  kernels.cholesky goes row by row; this goes column by column, so that the
+// entries below a diagonal, which do not depend on each other, overlap in the pipeline instead of
+// waiting on each other's sums.  The diagonals come in the same order, so it fails exactly when
+// kernels.cholesky does (a pivot <= 0 or not finite); S is then incomplete.
+template <int LC = 0>
+inline bool cholesky(const double* P, double* S, int L_) {
+  const int L = fixed_or<LC>(L_);
+  for (int j = 0; j < L; ++j) {
+    const double* sj = S + j * L;
+    double s = P[j * L + j];
+    for (int k = 0; k < j; ++k) s -= sj[k] * sj[k];
+    if (!(s > 0.0)) return false;
+    const double d = std::sqrt(s);
+    S[j * L + j] = d;
+    for (int i = j + 1; i < L; ++i) {
+      const double* si = S + i * L;
+      double x = P[i * L + j];
+      for (int k = 0; k < j; ++k) x -= si[k] * sj[k];
+      S[i * L + j] = x / d;
     }
-    for (int j = i + 1; j < L; ++j) S[i * L + j] = 0.0;
+    for (int i = 0; i < j; ++i) S[i * L + j] = 0.0;
   }
   return true;
 }
 
 // X = A^-1 B for SPD A (p, p) and B (p, L), as kernels.spd_solve
-inline bool spd_solve(const double* A, const double* B, double* G, double* X, int p, int L) {
-  if (!cholesky(A, G, p)) return false;
+template <int PC = 0, int LC = 0>
+inline bool spd_solve(const double* A, const double* B, double* G, double* X, int p_, int L_) {
+  const int p = fixed_or<PC>(p_), L = fixed_or<LC>(L_);
+  if (!cholesky<PC>(A, G, p)) return false;
   // Every column of X gets exactly kernels.spd_solve's operations in its order; the columns are
   // independent, so the innermost loop runs over them (contiguous rows, vectorizable).
   for (int i = 0; i < p; ++i) {  // forward substitution, G y = b
@@ -419,14 +438,41 @@ class Engine {
     return w;
   }
 
+  // f(std::integral_constant<int, M>) with M = m for the joint counts given compile-time kernels (the
+  // Omni's 3, the common 6), else M = 0 (sizes at run time): the same code, unrolled where it is fixed
+  template <class F>
+  decltype(auto) sized(F&& f) const {
+    switch (m) {
+      case 3: return f(std::integral_constant<int, 3>{});
+      case 6: return f(std::integral_constant<int, 6>{});
+      default: return f(std::integral_constant<int, 0>{});
+    }
+  }
+
+  // f(a) for every local agent, spread over the core's threads when there are several (no OpenMP
+  // region at all on one thread: even an inactive region costs the runtime an allocation)
+  template <class F>
+  void for_agents(F&& f) {
+#ifdef _OPENMP
+    if (threads > 1) {
+#pragma omp parallel for num_threads(threads) schedule(static)
+      for (int a = 0; a < n; ++a) f(a);
+      return;
+    }
+#endif
+    for (int a = 0; a < n; ++a) f(a);
+  }
+
   // ------------------------------------------------------------ ukf: sigma points (kernels.sigma_inputs)
   // Factor cov[a] (LLT); on failure repair it as safe_cholesky does and record the event.
   // Returns false if the covariance is not finite (a divergence).
+  template <int M_ = 0>
   bool factor(int a, double* P, double* S, double t) {
+    const int L = 2 * fixed_or<M_>(m);
     Eigen::Map<Mat> Pm(P, L, L);
     for (int i = 0; i < L * L; ++i)
       if (!std::isfinite(P[i])) return false;
-    if (cholesky(P, S, L)) return true;
+    if (cholesky<2 * M_>(P, S, L)) return true;
     // eigenvalue flooring (ukf.safe_cholesky)
     Mat Pa = 0.5 * (Pm + Pm.transpose());
     Eigen::SelfAdjointEigenSolver<Mat> es(Pa);
@@ -448,8 +494,10 @@ class Engine {
 
   // ------------------------------------------------------------ ukf: eqs. (8)-(9) at one stage
   // (CDUKF._derivatives: sigma_inputs + ABA of every sigma point + accel_moments), one agent.
+  template <int M_ = 0>
   bool derivatives(int a, const double* ma, double* Pa, const double* tau_a, const double* Va, double* dm,
                    double* dP, double* am, double* av, double t) {
+    const int m = fixed_or<M_>(this->m), L = 2 * m, N = 2 * L + 1;
     Scratch& sc = work();
     std::vector<double>& A = sc.A;
     std::vector<double>& cross = sc.cross;
@@ -461,7 +509,7 @@ class Engine {
       for (int i = 0; i < L * L; ++i)
         if (!std::isfinite(Pa[i])) return false;
       S = Pa;
-    } else if (!factor(a, Pa, sc.S.data(), t)) {
+    } else if (!factor<M_>(a, Pa, sc.S.data(), t)) {
       return false;
     }
     pinocchio::Data& d = data();
@@ -551,8 +599,10 @@ class Engine {
   // Per element, the operations of integrators.combine in its order: acc = k_s0 c_s0, then acc + k_s c_s
   // over the nonzero coefficients, then y + dt acc.  The stages are the outer loop, the elements the inner
   // one (contiguous, vectorizable), with out as the accumulator (out never aliases y or a stage here).
-  static void combine(const double* y, int size, double dt, const std::vector<double>& coeffs,
+  template <int SIZE = 0>
+  static void combine(const double* y, int size_, double dt, const std::vector<double>& coeffs,
                       const std::vector<std::vector<double>>& ks, double* out) {
+    const int size = fixed_or<SIZE>(size_);
     bool any = false;
     for (size_t s = 0; s < coeffs.size(); ++s) {
       const double cf = coeffs[s];
@@ -572,6 +622,11 @@ class Engine {
 
   // ------------------------------------------------------------ ukf: predict one agent over h (CDUKF.predict)
   bool predict_agent(int a, double t) {
+    return sized([&](auto M) { return predict_agent_<decltype(M)::value>(a, t); });
+  }
+  template <int M_>
+  bool predict_agent_(int a, double t) {
+    const int m = fixed_or<M_>(this->m), L = 2 * m;
     double* ma = &mean[a * L];
     double* Pa = &cov[a * L * L];
     const double dt = h / substeps;
@@ -592,11 +647,11 @@ class Engine {
           std::copy(ma, ma + L, sc.ms.begin());
           std::copy(Pa, Pa + L * L, sc.Ps.begin());
         } else {
-          combine(ma, L, dt, a_tab[s], sc.km, sc.ms.data());
-          combine(Pa, L * L, dt, a_tab[s], sc.kP, sc.Ps.data());
+          combine<2 * M_>(ma, L, dt, a_tab[s], sc.km, sc.ms.data());
+          combine<4 * M_ * M_>(Pa, L * L, dt, a_tab[s], sc.kP, sc.Ps.data());
         }
         // a repair changes only this stage's copy (as CDUKF._derivatives rebinds its local cov)
-        if (!derivatives(a, sc.ms.data(), sc.Ps.data(), &tau[a * m], Vrate, sc.km[s].data(), sc.kP[s].data(),
+        if (!derivatives<M_>(a, sc.ms.data(), sc.Ps.data(), &tau[a * m], Vrate, sc.km[s].data(), sc.kP[s].data(),
                          sc.am.data(), sc.av.data(), t0))
           return false;
         const double wgt = b_tab[s] / substeps;
@@ -605,8 +660,8 @@ class Engine {
           acc_var[kk] += wgt * sc.av[kk];
         }
       }
-      combine(ma, L, dt, b_tab, sc.km, sc.newm.data());
-      combine(Pa, L * L, dt, b_tab, sc.kP, sc.newP.data());
+      combine<2 * M_>(ma, L, dt, b_tab, sc.km, sc.newm.data());
+      combine<4 * M_ * M_>(Pa, L * L, dt, b_tab, sc.kP, sc.newP.data());
       std::copy(sc.newm.begin(), sc.newm.end(), ma);
       std::copy(sc.newP.begin(), sc.newP.end(), Pa);
       if (sqrt_form) linear_flow(ma, Pa, &V[a * L], half, L, sc.Gt.data(), sc.hv.data());
@@ -624,6 +679,16 @@ class Engine {
   bool update_agent(int a, const double* yk, std::vector<double>& innovation, std::vector<double>& correction,
                     std::vector<double>& hph) {
     if (sqrt_form) return sqrt_update_agent(a, yk, innovation, correction, hph);
+    return sized([&](auto M) {
+      constexpr int M_ = decltype(M)::value;
+      return p == L ? update_agent_<M_, 2 * M_>(a, yk, innovation, correction, hph)
+                    : update_agent_<M_, M_>(a, yk, innovation, correction, hph);
+    });
+  }
+  template <int M_, int P_>
+  bool update_agent_(int a, const double* yk, std::vector<double>& innovation, std::vector<double>& correction,
+                     std::vector<double>& hph) {
+    const int L = 2 * fixed_or<M_>(m), p = fixed_or<P_>(this->p);
     Scratch& sc = work();
     double* Pa = &cov[a * L * L];
     double* ma = &mean[a * L];
@@ -638,7 +703,7 @@ class Engine {
     }
     for (int i = 0; i < p; ++i)  // Pxy = P[:, :p], so Pxy^T[i, l] = P[l, i]
       for (int l = 0; l < L; ++l) PxyT[i * L + l] = Pa[l * L + i];
-    if (!spd_solve(Py, PxyT, sc.G.data(), Kt, p, L)) return false;  // Py K^T = Pxy^T
+    if (!spd_solve<P_, 2 * M_>(Py, PxyT, sc.G.data(), Kt, p, L)) return false;  // Py K^T = Pxy^T
     for (int i = 0; i < p; ++i) innovation[a * p + i] = yk[a * p + i] - ma[i];
     for (int l = 0; l < L; ++l) {
       double s = 0.0;
@@ -717,8 +782,7 @@ class Engine {
   // innovation covariance is singular
   int update(const double* yk, std::vector<double>& innovation, std::vector<double>& correction,
              std::vector<double>& hph, std::vector<char>& ok) {
-#pragma omp parallel for num_threads(threads) schedule(static) if (threads > 1)
-    for (int a = 0; a < n; ++a) ok[a] = update_agent(a, yk, innovation, correction, hph) ? 1 : 0;
+    for_agents([&](int a) { ok[a] = update_agent(a, yk, innovation, correction, hph) ? 1 : 0; });
     for (int a = 0; a < n; ++a)
       if (!ok[a]) return a;
     return -1;
@@ -726,6 +790,11 @@ class Engine {
 
   // ------------------------------------------------------------ one plant over [t, t + h], tau held (Plant.step)
   void plant_agent(int a) {
+    sized([&](auto M) { plant_agent_<decltype(M)::value>(a); });
+  }
+  template <int M_>
+  void plant_agent_(int a) {
+    const int m = fixed_or<M_>(this->m);
     const double pdt = h / p_substeps;
       const pinocchio::Model& pm = own_plant ? plant_model : model;
       pinocchio::Data& d = own_plant ? plant_datas[tid()] : data();
@@ -744,15 +813,15 @@ class Engine {
           if (s == 0) {
             for (int kk = 0; kk < m; ++kk) { qs[kk] = yq[kk]; vs[kk] = yv[kk]; }
           } else {
-            combine(yq, m, pdt, pa_tab[s], KQ, qs.data());
-            combine(yv, m, pdt, pa_tab[s], KV, vs.data());
+            combine<M_>(yq, m, pdt, pa_tab[s], KQ, qs.data());
+            combine<M_>(yv, m, pdt, pa_tab[s], KV, vs.data());
           }
           for (int kk = 0; kk < m; ++kk) KQ[s][kk] = vs[kk];
           pinocchio::aba(pm, d, qs, vs, ta, pinocchio::Convention::WORLD);  // as abaInParallel
           for (int kk = 0; kk < m; ++kk) KV[s][kk] = d.ddq[kk];
         }
-        combine(yq, m, pdt, pb_tab, KQ, nq);
-        combine(yv, m, pdt, pb_tab, KV, nv);
+        combine<M_>(yq, m, pdt, pb_tab, KQ, nq);
+        combine<M_>(yv, m, pdt, pb_tab, KV, nv);
         for (int kk = 0; kk < m; ++kk) { yq[kk] = nq[kk]; yv[kk] = nv[kk]; }
       }
       for (int kk = 0; kk < m; ++kk) {
@@ -1053,15 +1122,14 @@ class Engine {
         }
       int fail = -1;
       std::fill(ok.begin(), ok.end(), 1);
-#pragma omp parallel for num_threads(threads) schedule(static) if (threads > 1)
-      for (int a = 0; a < n; ++a) {
+      for_agents([&](int a) {
         law(a, A + size_t(a) * n, cols[ph][a].data(), int(cols[ph][a].size()), heard_q, heard_qd,
             heard_qdd, &self_q[a * m], &self_qd[a * m], b_lead[a], ld, &acc[a * m]);
         torque(a, &self_q[a * m], &self_qd[a * m], &acc[a * m]);
         ok[a] = predict_agent(a, t) ? 1 : 0;
         if (!final_step) plant_agent(a);
         if (torque_delay) std::copy(&tau[a * m], &tau[a * m] + m, &tau_applied[a * m]);
-      }
+      });
       for (int a = 0; a < n; ++a)
         if (!ok[a]) { fail = a; break; }
       if (record) {
