@@ -16,8 +16,11 @@ def test_bench_quick_writes_every_section(tmp_path):
     res = CliRunner().invoke(app, ["bench", "--quick", "--json", str(out)])
     assert res.exit_code == 0, res.output
     data = json.loads(out.read_text())
-    for key in ("aba", "paper", "components", "scaling", "robots", "memory", "system"):
+    for key in ("aba", "paper", "components", "scaling", "robots", "memory", "system", "native"):
         assert data[key], key
     assert {r["engine"] for r in data["system"]} == {"in-process (native)", "libcosim (SSP)"}
     assert {r["integrator"] for r in data["paper"]} == {"rk4", "heun", "euler"}
     assert all(r["rtf"] > 0 for r in data["paper"])
+    for r in data["native"]:  # the share of the bound is the median of paired timings
+        assert 0 < r["share_min"] <= r["share_of_bound"] <= r["share_max"], r
+        assert r["rtf_bound"] > 0 and r["abas_per_step"] > 0

@@ -232,16 +232,20 @@ def bench_memory(duration: float = 15.0, decimation: int = 10) -> dict:
             "samples": int(out[1]), "wall_s": time.perf_counter() - t0}
 
 
-def _native_rtf(cfg, threads: int = 1, shared_q: bool = False, repeats: int = 3) -> tuple[float, float]:
-    """(RTF, wall s) of the compiled core on ``cfg``: the best of ``repeats`` runs after a warm-up."""
+def _native_walls(cfg, threads: int = 1, repeats: int = 3, between=None) -> list[float]:
+    """Wall times (s) of ``repeats`` runs of the compiled core on ``cfg`` after a warm-up; ``between()``,
+    if given, is called before each timed run (so that another measurement alternates with them)."""
     from ..native.engine import run_native
     from ..sim import Scenario
 
     sc = Scenario(cfg)
-    run_native(sc, "bench", None, None, threads=threads, shared_q=shared_q)
-    walls = [run_native(sc, "bench", None, None, threads=threads, shared_q=shared_q).wall_time
-             for _ in range(repeats)]
-    return cfg.simulation.duration / min(walls), min(walls)
+    run_native(sc, "bench", None, None, threads=threads)
+    walls = []
+    for _ in range(repeats):
+        if between is not None:
+            between()
+        walls.append(run_native(sc, "bench", None, None, threads=threads).wall_time)
+    return walls
 
 
 def bench_native(duration: float = 3.0, repeats: int = 3) -> list[dict]:
@@ -251,10 +255,14 @@ def bench_native(duration: float = 3.0, repeats: int = 3) -> list[dict]:
     (``_native.bench_dynamics``).  Per agent and filter stage: with the shared-q
     saving (``estimator.ukf.shared_q``, the default) one ``computeMinverse``,
     ``2m + 1`` RNEAs and ``2m`` ABAs, else ``4m + 1`` ABAs; plus one ABA per
-    plant stage and one RNEA for the torque.  ``share_of_bound`` is the bound's
-    time per step over the measured time per step; both sides are the best of
-    ``repeats`` timings, so that a disturbance of this shared machine during
-    either one does not move the share.
+    plant stage and one RNEA for the torque.
+
+    ``share_of_bound`` is the bound's time per step over the measured time per
+    step.  The two are timed in pairs, the microbenchmark just before each run
+    of the core, and the share is the median of the pairs' shares: a pair sees
+    the same state of this shared machine, whose speed drifts by several per
+    cent over seconds.  ``rtf_native`` is the best of the runs; ``us_aba``,
+    ``us_rnea`` and ``us_minv`` are medians.
     """
     from ..config import with_overrides
     from ..integrators import tableau
@@ -266,33 +274,41 @@ def bench_native(duration: float = 3.0, repeats: int = 3) -> list[dict]:
              ("6 UR5 ring", network(6, "ring", "ur5")),
              ("64 Omnis, ring", network(64, "ring")),
              ("4 Omnis, ring", network(4, "ring"))]
+    pairs = max(repeats, 5)
     for name, cfg in cases:
         if name != "paper, with selection":
             cfg = with_overrides(cfg, {"simulation.duration": min(duration, 1.0)})
         sc = Scenario(cfg)
         n, m, steps = sc.n, sc.m, sc.steps
         model_text = sc.robot.model.saveToString()
-        # the bound and the step each take their best of `repeats` timings (the least disturbed)
-        us_aba, us_rnea, us_minv = np.min([_native.bench_dynamics(model_text, 100_000)
-                                           for _ in range(max(repeats, 3))], axis=0)
         f_stages = tableau(cfg.estimator.ukf.integrator).stages * cfg.estimator.ukf.substeps
         p_stages = tableau(cfg.simulation.plant_integrator).stages * cfg.simulation.plant_substeps
         if cfg.estimator.ukf.shared_q:
             abas, rneas, minvs = n * (f_stages * 2 * m + p_stages), n * (f_stages * (2 * m + 1) + 1), n * f_stages
         else:
             abas, rneas, minvs = n * (f_stages * (4 * m + 1) + p_stages), n, 0
-        bound_us = abas * us_aba + rneas * us_rnea + minvs * us_minv
+        calls = []  # (us_aba, us_rnea, us_minv) just before each timed run
+        walls = _native_walls(cfg, 1, pairs, between=lambda: calls.append(_native.bench_dynamics(model_text, 100_000)))
+        us = np.asarray(calls)
+        bounds = us @ np.array([abas, rneas, minvs], dtype=float)  # µs per step, per pair
+        steps_us = 1e6 * np.asarray(walls) / (steps + 1)
+        us_aba, us_rnea, us_minv = np.median(us, axis=0)
+        bound_us = float(np.median(bounds))
         py = with_overrides(cfg, {"simulation.engine": "python"})
         t_py = median_time(lambda: Scenario(py).run().wall_time, repeats=1)
         rtf_py = cfg.simulation.duration / t_py
-        rtf1, wall1 = _native_rtf(cfg, 1, repeats=repeats)
-        rtf2, _ = _native_rtf(cfg, 2, repeats=repeats)
+        wall1 = min(walls)
+        rtf1 = cfg.simulation.duration / wall1
+        rtf2 = cfg.simulation.duration / min(_native_walls(cfg, 2, repeats))
         step_us = 1e6 * wall1 / (steps + 1)
+        shares = bounds / steps_us
         rows.append({"scenario": name, "agents": n, "dof": m, "rtf_python": rtf_py, "rtf_native": rtf1,
                      "native_over_python": rtf1 / rtf_py, "us_per_step": step_us,
                      "us_per_agent_step": step_us / n, "us_aba": us_aba, "us_rnea": us_rnea, "us_minv": us_minv,
-                     "abas_per_step": abas, "rneas_per_step": rneas, "minvs_per_step": minvs, "rtf_bound": 1e6 * cfg.noise.sensor_period / bound_us,
-                     "share_of_bound": bound_us / step_us, "rtf_native_2_threads": rtf2,
+                     "abas_per_step": abas, "rneas_per_step": rneas, "minvs_per_step": minvs,
+                     "rtf_bound": 1e6 * cfg.noise.sensor_period / bound_us,
+                     "share_of_bound": float(np.median(shares)), "share_min": float(shares.min()),
+                     "share_max": float(shares.max()), "rtf_native_2_threads": rtf2,
                      "two_threads_over_one": rtf2 / rtf1})
     per4 = next(r["us_per_agent_step"] for r in rows if r["scenario"] == "4 Omnis, ring")
     for r in rows:  # the scaling target: the cost per agent-step at n = 64 against n = 4, same ring

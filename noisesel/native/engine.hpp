@@ -61,6 +61,14 @@ inline double spow(double x, double e) {  // sgn(x)|x|^e, as kernels._spow
 
 inline double sgn(double x) { return x > 0.0 ? 1.0 : (x < 0.0 ? -1.0 : 0.0); }
 
+// true when all of x[0 .. size) are finite: x - x is 0 for a finite x and NaN otherwise, and one NaN
+// makes the sum NaN (a branch-free loop, where testing each element would branch on each)
+inline bool all_finite(const double* x, int size) {
+  double acc = 0.0;
+  for (int i = 0; i < size; ++i) acc += x[i] - x[i];
+  return acc == 0.0;
+}
+
 // Sizes known at compile time: the hot kernels below take a template size (LC, PC, SIZE, M_) that is
 // either the runtime value's compile-time twin or 0 for "given at run time".  Their bodies are the
 // same code either way (the same operations in the same order, so the same rounding); a fixed size
@@ -418,6 +426,7 @@ class Engine {
   template <class F>
   void state_fields(F&& f) {
     f("q", q); f("v", v); f("mean", mean); f("cov", cov); f("qdd_hat", qdd_hat); f("qdd_var", qdd_var);
+    omega_dirty = true;  // a restore may change Omega
     f("R", R); f("V", V); f("omega", omega); f("tau", tau); f("y", y); f("k", k);
     iwR.state_fields([&](const char* nm, auto& x) { f((std::string("iwR.") + nm).c_str(), x); });
     iwV.state_fields([&](const char* nm, auto& x) { f((std::string("iwV.") + nm).c_str(), x); });
@@ -470,8 +479,7 @@ class Engine {
   bool factor(int a, double* P, double* S, double t) {
     const int L = 2 * fixed_or<M_>(m);
     Eigen::Map<Mat> Pm(P, L, L);
-    for (int i = 0; i < L * L; ++i)
-      if (!std::isfinite(P[i])) return false;
+    if (!all_finite(P, L * L)) return false;
     if (cholesky<2 * M_>(P, S, L)) return true;
     // eigenvalue flooring (ukf.safe_cholesky)
     Mat Pa = 0.5 * (Pm + Pm.transpose());
@@ -506,8 +514,7 @@ class Engine {
     const double* S = sc.S.data();
     const double* P = Pa;
     if (sqrt_form) {
-      for (int i = 0; i < L * L; ++i)
-        if (!std::isfinite(Pa[i])) return false;
+      if (!all_finite(Pa, L * L)) return false;
       S = Pa;
     } else if (!factor<M_>(a, Pa, sc.S.data(), t)) {
       return false;
@@ -853,6 +860,7 @@ class Engine {
       for (int a = 0; a < n; ++a) std::copy(V0.begin(), V0.end(), V.begin() + a * L);
     }
     std::fill(omega.begin(), omega.end(), 1.0);
+    omega_dirty = true;
     std::fill(tau.begin(), tau.end(), 0.0);
     std::fill(qdd_hat.begin(), qdd_hat.end(), 0.0);
     std::fill(qdd_var.begin(), qdd_var.end(), 0.0);
@@ -872,9 +880,7 @@ class Engine {
   // y holds the measurement y_k (k > 0).  Returns 0, or the event kind of a failure (in events.back()).
   int observe(double t) {
     for (int a = 0; a < n; ++a) {
-      bool fin = true;
-      for (int i = 0; i < L * L; ++i) fin &= std::isfinite(cov[a * L * L + i]);
-      if (!fin) { events.push_back({3, a, t, 0.0}); return 3; }
+      if (!all_finite(&cov[a * L * L], L * L)) { events.push_back({3, a, t, 0.0}); return 3; }
     }
     const int bad = update(y.data(), innovation, correction, hph, ok);
     if (bad >= 0) { events.push_back({2, bad, t, 0.0}); return 2; }
@@ -915,7 +921,8 @@ class Engine {
           const double x = nl[j * stride + kk];
           om = (1.0 - x) * (sgn(xi[kk] - x) + 1.0) / 2.0;
         }
-        omega[(size_t(i) * n_net + j) * m + kk] = om;
+        double& held = omega[(size_t(i) * n_net + j) * m + kk];
+        if (!(held == om)) { held = om; omega_dirty = true; }
       }
   }
 
@@ -925,17 +932,19 @@ class Engine {
   // is logged as (step, joint, the followers cut off (1-based), empty when all are reached again).
   struct Cut { long k; int joint; std::vector<int> agents; };
   std::vector<Cut> cuts;
-  std::vector<double> omega_checked;
+  bool omega_dirty = true;        // Omega changed since the last check (or may have: a start, a restore)
+  std::vector<char> reached;      // (n) the search's scratch
+  std::vector<int> queue;         // (n)
   int phase_checked = -1;
   std::vector<char> cut_state;  // (m, n): 1 where cut off at the last check
 
   void check_cuts(long k_now, int ph, const double* A) {
-    if (ph == phase_checked && omega_checked == omega) return;
+    if (ph == phase_checked && !omega_dirty) return;
     phase_checked = ph;
-    omega_checked = omega;
+    omega_dirty = false;
     if (cut_state.empty()) cut_state.assign(size_t(m) * n, 0);
-    std::vector<char> reached(n);
-    std::vector<int> queue(n);
+    reached.resize(n);
+    queue.resize(n);
     for (int kk = 0; kk < m; ++kk) {
       std::fill(reached.begin(), reached.end(), 0);
       int head = 0, tail = 0;
