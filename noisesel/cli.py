@@ -802,7 +802,8 @@ def bench(
     json_out: Optional[Path] = typer.Option(None, "--json", help="Also write the results as JSON here (a new "
                                             "file, or an earlier JSON file it replaces)."),
     repeats: int = typer.Option(5, min=1, help="Timed runs per figure (the median is reported; the best for "
-                                "the native and forms benchmarks)."),
+                                "the forms and the engines' RTF; the native share of the bound is the "
+                                "median of at least 5 paired timings)."),
     quick: bool = typer.Option(False, help="Tiny runs: checks that the harness works, numbers are meaningless."),
     memory: bool = typer.Option(True, "--memory/--no-memory", help="Measure peak memory of 64 agents over 15 s."),
     only: Optional[str] = typer.Option(None, help="Run only this benchmark: native, aba, paper, components, "

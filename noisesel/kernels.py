@@ -37,26 +37,31 @@ _OPTS = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
 
 @njit(**_OPTS)
 def cholesky(P, S):
-    """Lower Cholesky factor ``S`` of the symmetric ``P`` (L, L), row by row (Cholesky–Banachiewicz).
+    """Lower Cholesky factor ``S`` of the symmetric ``P`` (L, L), column by column (Cholesky–Crout).
 
     Written out, rather than LAPACK's, so that the compiled core
-    (``noisesel/native/core.cpp``) can run the very same operations in the
-    same order.  Returns False when ``P`` is not positive definite (a pivot
-    ``<= 0`` or not finite); ``S`` is then incomplete.
+    (``noisesel/native/engine.hpp``) can run the very same operations in the
+    same order: every ``S[i, j]`` is ``P[i, j] - S[i, 0] S[j, 0] - … - S[i, j-1] S[j, j-1]``,
+    then its square root (``i == j``) or that over ``S[j, j]``.  The entries
+    below a diagonal do not depend on each other, so a column's sums can
+    overlap in the pipeline.  Returns False when ``P`` is not positive
+    definite (a pivot ``<= 0`` or not finite); ``S`` is then incomplete.
     """
     L = P.shape[0]
-    for i in range(L):
-        for j in range(i + 1):
-            s = P[i, j]
+    for j in range(L):
+        s = P[j, j]
+        for k in range(j):
+            s -= S[j, k] * S[j, k]
+        if not s > 0.0:
+            return False
+        d = np.sqrt(s)
+        S[j, j] = d
+        for i in range(j + 1, L):
+            x = P[i, j]
             for k in range(j):
-                s -= S[i, k] * S[j, k]
-            if i == j:
-                if not s > 0.0:
-                    return False
-                S[i, i] = np.sqrt(s)
-            else:
-                S[i, j] = s / S[j, j]
-        for j in range(i + 1, L):
+                x -= S[i, k] * S[j, k]
+            S[i, j] = x / d
+        for i in range(j):
             S[i, j] = 0.0
     return True
 

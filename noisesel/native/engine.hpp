@@ -76,12 +76,11 @@ inline bool all_finite(const double* x, int size) {
 template <int C>
 constexpr int fixed_or(int runtime) { return C > 0 ? C : runtime; }
 
-// Lower Cholesky factor with kernels.cholesky's operations: every element S[i][j] is
+// Lower Cholesky factor, column by column, as kernels.cholesky: every element S[i][j] is
 // P[i][j] - S[i][0] S[j][0] - ... - S[i][j-1] S[j][j-1], in that order, then its square root (i = j) or
-// that over S[j][j].  kernels.cholesky goes row by row; this goes column by column, so that the
-// entries below a diagonal, which do not depend on each other, overlap in the pipeline instead of
-// waiting on each other's sums.  The diagonals come in the same order, so it fails exactly when
-// kernels.cholesky does (a pivot <= 0 or not finite); S is then incomplete.
+// that over S[j][j].  The entries below a diagonal do not depend on each other, so their sums overlap
+// in the pipeline (a row-by-row order would chain them).  False when a pivot is <= 0 or not finite;
+// S is then incomplete.
 template <int LC = 0>
 inline bool cholesky(const double* P, double* S, int L_) {
   const int L = fixed_or<LC>(L_);
