@@ -21,6 +21,10 @@ def test_bench_quick_writes_every_section(tmp_path):
     assert {r["engine"] for r in data["system"]} == {"in-process (native)", "libcosim (SSP)"}
     assert {r["integrator"] for r in data["paper"]} == {"rk4", "heun", "euler"}
     assert all(r["rtf"] > 0 for r in data["paper"])
-    for r in data["native"]:  # the share of the bound is the median of paired timings
+    native = {r["scenario"]: r for r in data["native"]}
+    for r in native.values():  # the share of the bound: the median of paired timings, and their range
         assert 0 < r["share_min"] <= r["share_of_bound"] <= r["share_max"], r
-        assert r["rtf_bound"] > 0 and r["abas_per_step"] > 0
+    # the bound counts the paper step's calls: 4 agents, 2 Heun stages of 2m ABAs, 2m + 1 RNEAs and one
+    # M^-1 each (shared q), 4 RK4 plant ABAs, one RNEA for the torque
+    paper = native["paper, with selection"]
+    assert (paper["abas_per_step"], paper["rneas_per_step"], paper["minvs_per_step"]) == (64, 60, 8)

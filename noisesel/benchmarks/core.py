@@ -261,8 +261,10 @@ def bench_native(duration: float = 3.0, repeats: int = 3) -> list[dict]:
     step.  The two are timed in pairs, the microbenchmark just before each run
     of the core, and the share is the median of the pairs' shares: a pair sees
     the same state of this shared machine, whose speed drifts by several per
-    cent over seconds.  ``rtf_native`` is the best of the runs; ``us_aba``,
-    ``us_rnea`` and ``us_minv`` are medians.
+    cent over seconds.  ``rtf_native`` (and ``rtf_native_2_threads``) is the
+    best of the runs; ``us_aba``, ``us_rnea``, ``us_minv`` and ``rtf_bound``
+    are medians, so ``rtf_native / rtf_bound`` is close to the share but not
+    it.
     """
     from ..config import with_overrides
     from ..integrators import tableau
@@ -299,7 +301,7 @@ def bench_native(duration: float = 3.0, repeats: int = 3) -> list[dict]:
         rtf_py = cfg.simulation.duration / t_py
         wall1 = min(walls)
         rtf1 = cfg.simulation.duration / wall1
-        rtf2 = cfg.simulation.duration / min(_native_walls(cfg, 2, repeats))
+        rtf2 = cfg.simulation.duration / min(_native_walls(cfg, 2, pairs))  # as many runs as one thread's
         step_us = 1e6 * wall1 / (steps + 1)
         shares = bounds / steps_us
         rows.append({"scenario": name, "agents": n, "dof": m, "rtf_python": rtf_py, "rtf_native": rtf1,

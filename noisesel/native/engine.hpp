@@ -921,7 +921,8 @@ class Engine {
           om = (1.0 - x) * (sgn(xi[kk] - x) + 1.0) / 2.0;
         }
         double& held = omega[(size_t(i) * n_net + j) * m + kk];
-        if (!(held == om)) { held = om; omega_dirty = true; }
+        if (!(held == om)) omega_dirty = true;
+        held = om;  // stored even when equal, so that its bits (the sign of a zero) are the reference's
       }
   }
 
