@@ -232,13 +232,12 @@ def bench_memory(duration: float = 15.0, decimation: int = 10) -> dict:
             "samples": int(out[1]), "wall_s": time.perf_counter() - t0}
 
 
-def _native_walls(cfg, threads: int = 1, repeats: int = 3, between=None) -> list[float]:
-    """Wall times (s) of ``repeats`` runs of the compiled core on ``cfg`` after a warm-up; ``between()``,
-    if given, is called before each timed run (so that another measurement alternates with them)."""
+def _native_walls(sc, threads: int = 1, repeats: int = 3, between=None) -> list[float]:
+    """Wall times (s) of ``repeats`` runs of the compiled core on scenario ``sc`` after a warm-up;
+    ``between()``, if given, is called before each timed run (so that another measurement alternates
+    with them)."""
     from ..native.engine import run_native
-    from ..sim import Scenario
 
-    sc = Scenario(cfg)
     run_native(sc, "bench", None, None, threads=threads)
     walls = []
     for _ in range(repeats):
@@ -290,7 +289,7 @@ def bench_native(duration: float = 3.0, repeats: int = 3) -> list[dict]:
         else:
             abas, rneas, minvs = n * (f_stages * (4 * m + 1) + p_stages), n, 0
         calls = []  # (us_aba, us_rnea, us_minv) just before each timed run
-        walls = _native_walls(cfg, 1, pairs, between=lambda: calls.append(_native.bench_dynamics(model_text, 100_000)))
+        walls = _native_walls(sc, 1, pairs, between=lambda: calls.append(_native.bench_dynamics(model_text, 100_000)))
         us = np.asarray(calls)
         bounds = us @ np.array([abas, rneas, minvs], dtype=float)  # µs per step, per pair
         steps_us = 1e6 * np.asarray(walls) / (steps + 1)
@@ -301,7 +300,7 @@ def bench_native(duration: float = 3.0, repeats: int = 3) -> list[dict]:
         rtf_py = cfg.simulation.duration / t_py
         wall1 = min(walls)
         rtf1 = cfg.simulation.duration / wall1
-        rtf2 = cfg.simulation.duration / min(_native_walls(cfg, 2, pairs))  # as many runs as one thread's
+        rtf2 = cfg.simulation.duration / min(_native_walls(sc, 2, pairs))  # as many runs as one thread's
         step_us = 1e6 * wall1 / (steps + 1)
         shares = bounds / steps_us
         rows.append({"scenario": name, "agents": n, "dof": m, "rtf_python": rtf_py, "rtf_native": rtf1,

@@ -424,8 +424,8 @@ class Engine {
   // (the plants' q, v are included: a simulation restores them, an FMU leaves them unused)
   template <class F>
   void state_fields(F&& f) {
+    omega_dirty = true;  // a restore may change Omega: the next Assumption 2 check runs in full
     f("q", q); f("v", v); f("mean", mean); f("cov", cov); f("qdd_hat", qdd_hat); f("qdd_var", qdd_var);
-    omega_dirty = true;  // a restore may change Omega
     f("R", R); f("V", V); f("omega", omega); f("tau", tau); f("y", y); f("k", k);
     iwR.state_fields([&](const char* nm, auto& x) { f((std::string("iwR.") + nm).c_str(), x); });
     iwV.state_fields([&](const char* nm, auto& x) { f((std::string("iwV.") + nm).c_str(), x); });
