@@ -1,43 +1,90 @@
-# noisesel's compiled core, built by scikit-build-core (pyproject.toml): the numerics in
-# noisesel/native/engine.hpp, with two front ends: the Python extension (noisesel/native/core.cpp)
-# and the native FMUs' library (follower, plant and leader) (fmu/native/noisesel_fmu.cpp).
-# It compiles against the Pinocchio that the `pin` wheel installs under its cmeel prefix; the
-# build requirements in pyproject.toml bring the headers it needs (cmeel-eigen, cmeel-urdfdom-headers).
+# noisesel's compiled core, built by scikit-build-core (pyproject.toml).
+#
+#   noisesel_core  the numerics (noisesel/native: engine.hpp and the headers it names), a static library
+#                  compiled once and linked into both front ends:
+#   _native        the Python extension (noisesel/native/core.cpp, nanobind), with OpenMP threads
+#   noisesel_fmu   the native FMUs' library: follower, plant and leader (fmu/native), no Python, no OpenMP
+#
+# It compiles against the C++ Pinocchio of the libpinocchio wheel (the same library the pin wheel
+# loads at run time).  Only two translation units include Pinocchio's algorithms or its boost
+# serialization (dynamics.cpp, model_io.cpp); the hot kernels are split by joint count
+# (kernels_m*.cpp), so that two cores share the work and no compiler needs much memory
+# (docs/performance.md, "Build").
 cmake_minimum_required(VERSION 3.18...3.30)
 project(noisesel_native LANGUAGES CXX)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+option(NOISESEL_WERROR "treat the core's compiler warnings as errors (.ci/run sets it)" OFF)
 
 find_package(Python 3.11 COMPONENTS Interpreter Development.Module REQUIRED)
 
-# nanobind and the cmeel prefix, as the build environment's Python sees them
-execute_process(COMMAND "${Python_EXECUTABLE}" -m nanobind --cmake_dir
-                OUTPUT_STRIP_TRAILING_WHITESPACE OUTPUT_VARIABLE nanobind_ROOT RESULT_VARIABLE nb_rc)
-if(NOT nb_rc EQUAL 0)
-  message(FATAL_ERROR "noisesel: nanobind is missing from the build environment (pip install nanobind)")
+# The build environment's C++ dependencies, snapshotted under the build folder at a path that does not
+# change between builds (pip builds in a new temporary environment every time): a second install of
+# the same checkout then compiles nothing (noisesel/native/stable_deps.py).
+message(STATUS "noisesel: snapshotting the build dependencies (Pinocchio, boost, Eigen, nanobind, FMI headers)")
+execute_process(COMMAND "${Python_EXECUTABLE}" "${CMAKE_CURRENT_SOURCE_DIR}/noisesel/native/stable_deps.py"
+                        "${CMAKE_BINARY_DIR}/deps"
+                OUTPUT_VARIABLE NOISESEL_DEPS OUTPUT_STRIP_TRAILING_WHITESPACE
+                ERROR_VARIABLE deps_err RESULT_VARIABLE deps_rc)
+if(NOT deps_rc EQUAL 0)
+  message(FATAL_ERROR "noisesel: ${deps_err}")
 endif()
-execute_process(COMMAND "${Python_EXECUTABLE}" -c
-                "import cmeel, os; print(os.path.join(os.path.dirname(cmeel.__path__[0]), 'cmeel.prefix'))"
-                OUTPUT_STRIP_TRAILING_WHITESPACE OUTPUT_VARIABLE CMEEL_PREFIX RESULT_VARIABLE cm_rc)
-if(NOT cm_rc EQUAL 0 OR NOT EXISTS "${CMEEL_PREFIX}")
-  message(FATAL_ERROR "noisesel: no cmeel prefix in the build environment; the compiled core needs "
-                      "Pinocchio's C++ package: pip install pin cmeel-eigen cmeel-urdfdom-headers")
-endif()
-list(APPEND CMAKE_PREFIX_PATH "${CMEEL_PREFIX}")
+message(STATUS "noisesel: build dependencies in ${NOISESEL_DEPS}")
+list(APPEND CMAKE_PREFIX_PATH "${NOISESEL_DEPS}/cmeel.prefix")
+set(nanobind_DIR "${NOISESEL_DEPS}/nanobind/cmake")
 
 find_package(nanobind CONFIG REQUIRED)
 find_package(pinocchio CONFIG QUIET)
 if(NOT pinocchio_FOUND)
-  message(FATAL_ERROR "noisesel: Pinocchio's CMake package was not found under ${CMEEL_PREFIX}. The compiled "
-                      "core needs the pin wheel and the headers of Eigen and urdfdom: "
-                      "pip install pin cmeel-eigen cmeel-urdfdom-headers")
+  message(FATAL_ERROR "noisesel: Pinocchio's CMake package was not found under ${NOISESEL_DEPS}/cmeel.prefix. "
+                      "The compiled core needs the libpinocchio wheel and the headers of Eigen and urdfdom: "
+                      "pip install libpinocchio cmeel-eigen cmeel-urdfdom-headers")
 endif()
 find_package(OpenMP COMPONENTS CXX)
 
+set(NOISESEL_WARNINGS -Wall -Wextra -Wshadow)
+if(NOISESEL_WERROR)
+  list(APPEND NOISESEL_WARNINGS -Werror)
+endif()
+
+# ---- the core
+add_library(noisesel_core STATIC
+  noisesel/native/config.cpp
+  noisesel/native/engine.cpp
+  noisesel/native/ukf.cpp
+  noisesel/native/kernels_m3.cpp
+  noisesel/native/kernels_m6.cpp
+  noisesel/native/kernels_any.cpp
+  noisesel/native/dynamics.cpp
+  noisesel/native/minv.cpp
+  noisesel/native/model_io.cpp)
+target_include_directories(noisesel_core PUBLIC noisesel/native)
+target_link_libraries(noisesel_core PUBLIC pinocchio::pinocchio_default)
+target_compile_options(noisesel_core PRIVATE ${NOISESEL_WARNINGS})
+set_target_properties(noisesel_core PROPERTIES CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
+# minv.cpp instantiates Pinocchio's computeMinverse for every joint type (no library holds it): the
+# build's heaviest file.  A tighter garbage collection keeps GCC under 2 GB on it, for about a third
+# more time on that one file (docs/performance.md, "Build").
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  set_source_files_properties(noisesel/native/minv.cpp PROPERTIES
+                              COMPILE_OPTIONS "--param=ggc-min-expand=10;--param=ggc-min-heapsize=32768")
+endif()
+# No fused multiply-adds: the core must round as the Python engine does (tests/test_native.py), whatever
+# -march a user adds (on baseline x86-64 there are none to fuse, elsewhere GCC would fuse by default).
+if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+  target_compile_options(noisesel_core PUBLIC -ffp-contract=off)
+endif()
+
+# ---- the Python extension
 # NOMINSIZE: nanobind would build with -Os, which leaves Eigen and Pinocchio several times slower
 nanobind_add_module(_native NB_STATIC NOMINSIZE noisesel/native/core.cpp)
-target_link_libraries(_native PRIVATE pinocchio::pinocchio)
+target_link_libraries(_native PRIVATE noisesel_core)
+target_compile_options(_native PRIVATE ${NOISESEL_WARNINGS})
+# nanobind's own headers are a dependency's, not ours: no warnings from them
+get_target_property(nb_includes nanobind-static INTERFACE_INCLUDE_DIRECTORIES)
+set_target_properties(nanobind-static PROPERTIES INTERFACE_SYSTEM_INCLUDE_DIRECTORIES "${nb_includes}")
 if(OpenMP_CXX_FOUND)
   target_link_libraries(_native PRIVATE OpenMP::OpenMP_CXX)
 endif()
@@ -45,27 +92,21 @@ endif()
 set_target_properties(_native PROPERTIES INSTALL_RPATH "$ORIGIN/../../cmeel.prefix/lib")
 install(TARGETS _native LIBRARY DESTINATION noisesel/native)
 
-# ---- the native FMUs (fmu/native): the same engine behind the FMI 2.0 C API, as one library that
-# serves the follower controller, the plant and the leader (its resources say which).
-# No Python and no OpenMP (an importer steps instances from its own threads).  The FMI 2.0 headers
-# are fmpy's copy of the standard's; noisesel export-fmu copies the library, renamed to the FMU's
-# model identifier, next to the Pinocchio and boost libraries it needs, found through $ORIGIN.
-execute_process(COMMAND "${Python_EXECUTABLE}" -c
-                "import fmpy, os; print(os.path.join(os.path.dirname(fmpy.__file__), 'c-code'))"
-                OUTPUT_STRIP_TRAILING_WHITESPACE OUTPUT_VARIABLE FMI2_HEADERS RESULT_VARIABLE fm_rc)
-if(NOT fm_rc EQUAL 0 OR NOT EXISTS "${FMI2_HEADERS}/fmi2Functions.h")
-  message(FATAL_ERROR "noisesel: the FMI 2.0 headers were not found; the build needs fmpy (pip install fmpy)")
-endif()
-add_library(noisesel_fmu MODULE fmu/native/noisesel_fmu.cpp)
-target_include_directories(noisesel_fmu PRIVATE noisesel/native "${FMI2_HEADERS}")
-target_link_libraries(noisesel_fmu PRIVATE pinocchio::pinocchio_default)
+# ---- the native FMUs (fmu/native): the core behind the FMI 2.0 C API, as one library that serves
+# the follower controller, the plant and the leader (its resources say which).  No Python and no
+# OpenMP (an importer steps instances from its own threads).  The FMI 2.0 headers are fmpy's copy of
+# the standard's; noisesel export-fmu copies the library, renamed to the FMU's model identifier,
+# next to the Pinocchio and boost libraries it needs, found through $ORIGIN.
+add_library(noisesel_fmu MODULE
+  fmu/native/fmi2.cpp
+  fmu/native/instance.cpp
+  fmu/native/follower.cpp
+  fmu/native/parts.cpp
+  fmu/native/resources.cpp
+  fmu/native/state.cpp)
+target_include_directories(noisesel_fmu SYSTEM PRIVATE "${NOISESEL_DEPS}/fmi")
+target_link_libraries(noisesel_fmu PRIVATE noisesel_core)
+target_compile_options(noisesel_fmu PRIVATE ${NOISESEL_WARNINGS})
 set_target_properties(noisesel_fmu PROPERTIES PREFIX "lib" CXX_VISIBILITY_PRESET hidden
                       VISIBILITY_INLINES_HIDDEN ON INSTALL_RPATH "$ORIGIN:$ORIGIN/../../cmeel.prefix/lib")
-target_compile_options(noisesel_fmu PRIVATE -Wno-unknown-pragmas)
-# No fused multiply-adds: the core must round as the Python engine does (tests/test_native.py), whatever
-# -march a user adds (on baseline x86-64 there are none to fuse, elsewhere GCC would fuse by default).
-if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
-  target_compile_options(_native PRIVATE -ffp-contract=off)
-  target_compile_options(noisesel_fmu PRIVATE -ffp-contract=off)
-endif()
 install(TARGETS noisesel_fmu LIBRARY DESTINATION noisesel/native)

@@ -128,10 +128,11 @@ class Component(BaseModel):
         return []
 
     def native_spec(self, ctx: "BuildContext") -> Optional[dict]:
-        """The numbers the compiled core needs to run this kind, or ``None`` if it has no native twin.
+        """This kind's part of the compiled core's configuration, or ``None`` if it has no native twin.
 
-        Built-in kinds return a dict (``noisesel/native/engine.py`` reads it); a
-        config with a kind that returns ``None`` runs on the Python engine.
+        Built-in kinds return a dict keyed by the core's ``EngineConfig`` keys (their TOML paths,
+        ``noisesel/native/config.hpp``), which ``noisesel.native.engine.engine_config`` joins
+        with the scenario's; a config with a kind that returns ``None`` runs on the Python engine.
         """
         return None
 

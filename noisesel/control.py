@@ -82,6 +82,9 @@ def parse_odd_ratio(v) -> Fraction:
     """Read α = p/q from ``"7/5"``, ``[7, 5]`` or ``1.4``; check p, q odd and 1 < α < 2."""
     if isinstance(v, str):
         frac = Fraction(v.strip())
+        if frac.denominator > 99:
+            raise ValueError(f"α = {v}: the denominator must be at most 99 (the compiled core and the FMU "
+                             "read α as a number)")
     elif isinstance(v, (list, tuple)) and len(v) == 2:
         frac = Fraction(int(v[0]), int(v[1]))
     else:
@@ -121,10 +124,10 @@ class NTSMConfig(Component):
         "std", description="B^ae from the agent's own predicted acceleration covariance: "
         "'std' Σ_k D_k σ_k (dimensionally an acceleration), 'variance' Σ_k D_k σ_k² (as printed), 'zero'")
     bae_scale: NonNegativeFloat = param(1.0, description="multiplier of B^ae (e.g. 3 for a 3σ bound)", unit="1",
-                                        fmu="scalar")
+                                        fmu="scalar", allow_inf_nan=False)
     boundary_layer: NonNegativeFloat = param(
         0.0, description="φ: use sat(s/φ) instead of sgn(s) against chattering; 0 = sgn, as in the paper",
-        unit="rad", fmu="scalar")
+        unit="rad", fmu="scalar", allow_inf_nan=False)
     no_reference: Literal["all-neighbors", "coast"] = param(
         "all-neighbors", description="what a joint does when no neighbour is selected and there is no "
         "leader link (D = 0): use all neighbours unweighted, or coast (compensate C q̇ + g only)")
@@ -173,9 +176,10 @@ class NTSMConfig(Component):
 
     def native_spec(self, ctx: BuildContext) -> dict:
         rt = self.build(ctx)
-        return {"alpha": rt.alpha, "beta": rt.beta, "kappa": rt.kappa, "bae_mode": NTSM._BAE[rt.bae],
-                "bae_scale": rt.bae_scale, "phi": rt.phi, "fallback_all": rt.no_reference == "all-neighbors",
-                "ff_gain": rt.ff_gain}
+        return {"controller.alpha": rt.alpha, "controller.beta": rt.beta, "controller.kappa": rt.kappa,
+                "controller.bae": self.bae, "controller.bae_scale": self.bae_scale,
+                "controller.boundary_layer": self.boundary_layer, "controller.no_reference": self.no_reference,
+                "controller.neighbor_acceleration": self.neighbor_acceleration}
 
     def parameter_array(self, path: str, n: int, m: int) -> np.ndarray:
         return self.alphas(n) if path == "alpha" else super().parameter_array(path, n, m)

@@ -51,12 +51,12 @@ FALLBACK_PRIOR_SCALE = 0.03
 class UKFSettings(Section):
     """Settings of the CD-UKF (section 3.1)."""
 
-    kappa: float = param(0.0, description="ϰ of eq. (5)", unit="1", fmu="scalar")
-    mu: PositiveFloat = param(1e-3, description="μ of eq. (5)", unit="1", fmu="scalar")
-    varsigma: float = param(2.0, description="ς of eq. (5)", unit="1", fmu="scalar")
+    kappa: float = param(0.0, description="ϰ of eq. (5)", unit="1", fmu="scalar", allow_inf_nan=False)
+    mu: PositiveFloat = param(1e-3, description="μ of eq. (5)", unit="1", fmu="scalar", allow_inf_nan=False)
+    varsigma: float = param(2.0, description="ς of eq. (5)", unit="1", fmu="scalar", allow_inf_nan=False)
     integrator: Literal["euler", "heun", "rk4"] = param(
         "rk4", description="explicit Runge-Kutta scheme for the moment ODEs (8)-(9)")
-    substeps: PositiveInt = param(1, description="integrator steps per sensor interval", unit="1")
+    substeps: PositiveInt = param(1, le=10_000, description="integrator steps per sensor interval", unit="1")
     measure: Literal["full", "position"] = param(
         "full", description="'full': Y = X + r (eq. 4); 'position': only q is measured")
     initial_velocity_variance: PositiveFloat = param(
@@ -90,9 +90,10 @@ class ProcessNoise(Section):
 class _InverseWishartBase(Component):
     """Shared fields of the inverse-Wishart estimator kinds (section 3.2)."""
 
-    p: PositiveFloat = param(1.0, description="the constant p of the mode, eq. (15)", unit="1", fmu="scalar")
+    p: PositiveFloat = param(1.0, description="the constant p of the mode, eq. (15)", unit="1", fmu="scalar",
+                             allow_inf_nan=False)
     prior_shape: NonNegativeFloat = param(1.0, description="ε₀, the prior shape of eq. (11)", unit="1",
-                                          fmu="scalar")
+                                          fmu="scalar", allow_inf_nan=False)
     prior_scale: Optional[ScalarOrList] = param(
         None, description="Diag(Φ₀), the prior scale of eq. (12), for the measured channels: a scalar or "
         "one value per channel (rad² for positions, (rad/s)² for velocities); the initial estimate is "
@@ -100,7 +101,8 @@ class _InverseWishartBase(Component):
         "first noise phase (velocities × noise.velocity_factor)", unit="rad2")
     bias_correction: bool = param(
         False, description="subtract diag(H P⁻ Hᵀ) from the innovation samples (Sage–Husa style)")
-    floor: PositiveFloat = param(1e-12, description="smallest variance an estimate may take", unit="rad2")
+    floor: PositiveFloat = param(1e-12, description="smallest variance an estimate may take", unit="rad2",
+                                 allow_inf_nan=False)
     ukf: UKFSettings = param(default_factory=UKFSettings, description="the CD-UKF (section 3.1)")
     process_noise: ProcessNoise = param(default_factory=ProcessNoise, description="V of eq. (3)")
 
@@ -169,30 +171,35 @@ class _InverseWishartBase(Component):
                           "the filter's acceleration spread, which B^ae adds to κ" if risky else ""), risky=risky)]
 
     def native_spec(self, ctx: BuildContext) -> dict:
-        """The filter and the two inverse-Wishart estimators, as the compiled core runs them."""
-        rt = self.build(ctx)
+        """The filter and the inverse-Wishart estimators as the compiled core runs them: the
+        ``estimator.*`` keys of its ``EngineConfig`` (``noisesel/native/config.hpp``).
+
+        The core derives what follows from these (the weights of eqs. 5-6, Φ₀ when ``prior_scale``
+        is unset, V's prior), as :meth:`build_for` does here.
+        """
+        from .integrators import tableau
+
+        m, L = ctx.m, 2 * ctx.m
+        p = 2 * m if self.ukf.measure == "full" else m
         n = len(ctx.receivers)
-
-        def iw(est: InverseWishart, d: int, base) -> dict:
-            # prior_base: Φ₀ = prior_base (ε₀ + 1 + p) when the prior is derived (prior_scale_for), so
-            # that a native FMU re-derives it when ε₀ or p are tuned; None when it is given
-            return {"memory": {"cumulative": 0, "window": 1, "forgetting": 2}[est.memory],
-                    "lam": est.forgetting or 0.0, "p": est.p, "floor": est.floor, "bias_correction":
-                    est.bias_correction, "window": est.window or 1, "prior_shape": est.prior_shape,
-                    "prior": np.ascontiguousarray(np.broadcast_to(est.prior_scale, (n, d)), dtype=float),
-                    "prior_base": None if base is None else np.ascontiguousarray(np.broadcast_to(base, (n, d)),
-                                                                                 dtype=float)}
-
-        nominal = None if ctx.nominal_noise is None else ctx.nominal_noise[list(ctx.receivers)][:, :rt.p]
-        base_R = None if self.prior_scale is not None or nominal is None else np.maximum(nominal, self.floor)
-        base_V = np.maximum(rt.V0 * ctx.sensor_period, self.floor)
-
-        w = rt.ukf.weights
-        return {"p": rt.p, "shared_q": rt.ukf.robot is not None, "form": rt.ukf.form, "c": w.c, "w": float(w.wm[1]), "wc0": float(w.wc[0]), "tableau": rt.ukf.tableau,
-                "substeps": rt.ukf.substeps, "h": rt.h, "ivv": rt.initial_velocity_variance,
-                "V0": np.ascontiguousarray(rt.V0, dtype=float), "R": iw(rt.noise_R, rt.p, base_R),
-                "V": None if rt.noise_V is None else iw(rt.noise_V, rt.ukf.L, base_V),
-                "ukf": {"kappa": self.ukf.kappa, "mu": self.ukf.mu, "varsigma": self.ukf.varsigma}}
+        nominal = None if ctx.nominal_noise is None else ctx.nominal_noise[list(ctx.receivers)][:, :p]
+        if self.prior_scale is not None or nominal is None:
+            prior, nominal_R = np.broadcast_to(self.prior_scale_for(p), (n, p)), np.zeros((0,))
+        else:
+            prior, nominal_R = np.zeros((0,)), nominal
+        a, b = tableau(self.ukf.integrator).dense()
+        return {"estimator.ukf.kappa": self.ukf.kappa, "estimator.ukf.mu": self.ukf.mu,
+                "estimator.ukf.varsigma": self.ukf.varsigma, "estimator.ukf.form": self.ukf.form,
+                "estimator.ukf.measure": self.ukf.measure, "estimator.ukf.shared_q": self.ukf.shared_q,
+                "estimator.ukf.a": a, "estimator.ukf.b": b, "estimator.ukf.substeps": self.ukf.substeps,
+                "estimator.ukf.initial_velocity_variance": self.ukf.initial_velocity_variance,
+                "estimator.process_noise.density": _channels(self.process_noise.density, L, "process_noise.density"),
+                "estimator.process_noise.estimate": self.process_noise.estimate,
+                "estimator.kind": self.kind, "estimator.p": self.p, "estimator.prior_shape": self.prior_shape,
+                "estimator.floor": self.floor, "estimator.window": int(getattr(self, "window", 1)),
+                "estimator.forgetting": float(getattr(self, "forgetting", 0.99)),
+                "estimator.bias_correction": self.bias_correction, "estimator.prior_scale": prior,
+                "estimator.nominal_R": nominal_R}
 
     # memory of the kind: overridden by subclasses
     def _memory(self) -> dict:
@@ -275,7 +282,8 @@ class WindowedInverseWishartConfig(_InverseWishartBase):
     """Eqs. (11)-(12) over a sliding window of the last ``window`` samples."""
 
     kind: Literal["inverse-wishart-window"] = "inverse-wishart-window"
-    window: PositiveInt = param(100, description="N, the number of samples remembered", unit="1", fmu="scalar")
+    window: PositiveInt = param(100, le=1_000_000, description="N, the number of samples remembered", unit="1",
+                                fmu="scalar")
 
     def _memory(self) -> dict:
         return {"memory": "window", "window": self.window}

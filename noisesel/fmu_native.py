@@ -10,19 +10,21 @@ Archive layout::
     binaries/linux64/<id>.so      the library, renamed to the model identifier
     binaries/linux64/lib*.so*     the non-system libraries it needs (Pinocchio, boost), found via $ORIGIN
     resources/model.txt           Pinocchio's text serialization of the reduced robot model
-    resources/follower.txt        the agent's resolved settings, variables and tunable parameters
+    resources/engine.txt          the core's EngineConfig for this agent, written by the core itself
+    resources/follower.txt        the FMU's own settings: the agent, its neighbours, its variables and
+                                  tunable parameters (each names the engine key it sets)
     resources/config.toml, *.urdf the scenario and the robot, for people
 
 The variable names come from :mod:`noisesel.signals`, the tunable parameters
-from each component's declared fields (``Component.fmu_parameters``); the
-library is asked whether it applies each one (``noisesel_fmu_tunable``), so
-that a field without a native rule is an export error, never a parameter
-without effect.
+from each component's declared fields (``Component.fmu_parameters``).  A
+parameter's name is its TOML path, which is also the key of the engine setting
+it changes; a declared field that is not a key of the core's ``EngineConfig``
+is an export error, never a parameter without effect.  The library validates
+the tuned values with the core's own rules (``EngineConfig::problems``).
 """
 
 from __future__ import annotations
 
-import ctypes
 import datetime
 import hashlib
 import shutil
@@ -43,8 +45,8 @@ from .errors import ConfigError, Problem
 __all__ = ["library", "bundled_libraries", "unsupported", "export_native", "model_description", "write_fmu",
            "people_resources", "content_guid", "SETTINGS_FORMAT"]
 
-#: the "format" line of resources/follower.txt that the library reads (kSettingsFormat in noisesel_fmu.cpp)
-SETTINGS_FORMAT = 1
+#: the "format" line of resources/follower.txt, plant.txt and leader.txt (kSettingsFormat in fmu/native/fmu.hpp)
+SETTINGS_FORMAT = 2
 LIBRARY_NAME = "libnoisesel_fmu.so"
 #: the libraries every glibc Linux importer has (never bundled): the C and C++ runtimes
 _SYSTEM_LIBS = ("libc.so", "libm.so", "libdl.so", "librt.so", "libpthread.so", "libstdc++.so", "libgcc_s.so",
@@ -172,17 +174,20 @@ def _variables(cfg, agent: int, m: int, p: int, neighbors: list[int]) -> list[_V
     return out
 
 
-def _check_tunables(lib: Path, variables: list[_Var]) -> None:
-    """Every declared parameter must be one the library applies."""
-    handle = ctypes.CDLL(str(lib))
-    query = handle.noisesel_fmu_tunable
-    query.restype = ctypes.c_int
-    query.argtypes = [ctypes.c_char_p]
-    missing = sorted({v.name.split("[")[0] for v in variables if v.causality == "parameter"
-                      and not query(v.name.split("[")[0].encode())})
+def _check_tunables(variables: list[_Var]) -> None:
+    """Every declared parameter must set a setting of the core (its name, without a joint index)."""
+    from .native.engine import _native
+
+    keys = set(_native.EngineConfig.keys())
+    missing = sorted({_engine_key(v.name) for v in variables if v.causality == "parameter"} - keys)
     if missing:
         raise ConfigError(Problem("--backend", "the native FMU has no rule for the tunable parameter(s) "
                                   f"{', '.join(missing)}; export with --backend python"))
+
+
+def _engine_key(name: str) -> str:
+    """The engine setting an FMU parameter sets: its name without a joint index."""
+    return name.split("[")[0]
 
 
 # ---------------------------------------------------------------- resources/follower.txt
@@ -190,63 +195,26 @@ def _num(x) -> str:
     return repr(float(x))
 
 
-def _settings(cfg, robot, agent: int, variables: list[_Var], neighbors: list[int], guid: str,
-              feedthrough: bool = True) -> str:
-    """The agent's resolved settings as the library reads them (see read_settings in noisesel_fmu.cpp)."""
+def engine_text(cfg, robot, agent: int) -> str:
+    """Follower ``agent``'s (1-based) ``resources/engine.txt``: the core's EngineConfig, in the core's own
+    text form (the library reads it with the same visitor)."""
     from .build import build_context, build_graph
+    from .native.engine import _native, engine_config
 
-    n, m, i = len(cfg.graph.leader), robot.nv, agent - 1
-    h = float(cfg.noise.sensor_period)
-    ctx = build_context(cfg, robot, receivers=[i])
-    est, sel, ctl = (getattr(cfg, s).native_spec(ctx) for s in ("estimator", "selection", "controller"))
-    lines = [f"# noisesel {__version__}: follower {agent}'s native FMU settings (docs/fmu.md)"]
+    ctx = build_context(cfg, robot, receivers=[agent - 1])
+    return _native.EngineConfig(engine_config(cfg, ctx, build_graph(cfg))).to_text()
 
-    def put(key: str, *values) -> None:
-        flat = np.concatenate([np.atleast_1d(np.asarray(v, dtype=float)).ravel() for v in values]) if values else []
-        lines.append(" ".join([key] + [_num(x) for x in flat]))
 
-    put("format", SETTINGS_FORMAT)
-    lines.append(f"guid {guid}")
-    put("agent", agent); put("n_net", n); put("m", m); put("p", est["p"]); put("h", h)
-    put("shared_q", est["shared_q"])
-    put("io.feedthrough", feedthrough)  # 0: the outputs are those of the last doStep (a generic master)
-    put("ukf.form", est["form"] == "square-root")  # 1: the square-root form
-    for key in ("kappa", "mu", "varsigma"):
-        put(f"ukf.{key}", est["ukf"][key])
-    tab = est["tableau"]
-    put("ukf.stages", len(tab.b))
-    for s, row in enumerate(tab.a):
-        put(f"ukf.a{s}", *row) if len(row) else lines.append(f"ukf.a{s}")
-    put("ukf.b", tab.b); put("ukf.substeps", est["substeps"]); put("ivv", est["ivv"]); put("V0", est["V0"])
-    for name in ("R", "V"):
-        spec = est[name]
-        put(f"{name}.present", spec is not None)
-        if spec is None:
-            continue
-        for key in ("memory", "lam", "p", "floor", "bias_correction", "window", "prior_shape"):
-            put(f"{name}.{key}", spec[key])
-        put(f"{name}.prior", spec["prior"][0])
-        put(f"{name}.prior_derived", spec["prior_base"] is not None)
-        put(f"{name}.prior_base", spec["prior"][0] if spec["prior_base"] is None else spec["prior_base"][0])
-    put("sel.kind", sel["kind"]); put("sel.every", sel["every"]); put("sel.xi", sel["xi"])
-    put("ctl.alpha", ctl["alpha"][0]); put("ctl.beta", ctl["beta"][0]); put("ctl.kappa", ctl["kappa"][0])
-    for key in ("bae_mode", "bae_scale", "phi", "fallback_all", "ff_gain"):
-        put(f"ctl.{key}", ctl[key])
-    from .native.engine import transmitted_measurements
-
-    tq, tqd = transmitted_measurements(cfg.simulation.transmit)
-    put("sig.transmit_q_meas", tq)
-    put("sig.transmit_qd_meas", tqd)
-    put("sig.self_meas", cfg.simulation.self_signal == "measurement")
-    put("b", cfg.graph.leader[i])
-    g = build_graph(cfg)
-    put("graph.times", g.times)
-    for s in range(len(g.times)):
-        put(f"graph.row{s}", g.adjacency[s, i])
-    put("neighbors", *neighbors) if neighbors else lines.append("neighbors")
+def _settings(agent: int, m: int, variables: list[_Var], neighbors: list[int], guid: str,
+              feedthrough: bool = True) -> str:
+    """The FMU's own settings (resources/follower.txt; read_settings in fmu/native/resources.cpp)."""
+    lines = [f"# noisesel {__version__}: follower {agent}'s native FMU (docs/fmu.md); its engine: engine.txt",
+             f"format {SETTINGS_FORMAT}", f"guid {guid}", f"agent {agent}", f"m {m}",
+             # 0: the outputs are those of the last doStep (a generic master)
+             f"io.feedthrough {int(feedthrough)}", " ".join(["neighbors"] + [str(j) for j in neighbors])]
     for vr, v in enumerate(variables):
         if v.causality == "parameter":
-            lines.append(f"param {vr} {int(v.integer)} {_num(v.start)} {v.name}")
+            lines.append(f"param {vr} {int(v.integer)} {_num(v.start)} {v.name} {_engine_key(v.name)}")
         else:
             lines.append(f"var {vr} {v.group} {v.offset} {v.name}")
     return "\n".join(lines) + "\n"
@@ -347,24 +315,23 @@ def export_native(cfg, agent: int, dest: Path, *, feedthrough: bool = True) -> P
     if why is not None:
         raise ConfigError(Problem("--backend", f"a native FMU cannot run this config: {why}; export with "
                                   "--backend python"))
-    lib = library()
+    library()
     ident = f"noisesel_follower{agent}"   # a C identifier, whatever the file is called
     m = robot.nv
     neighbors = neighbors_of(cfg, agent)
-    from .build import build_context
-
-    p = cfg.estimator.native_spec(build_context(cfg, robot))["p"]
+    p = 2 * m if cfg.estimator.ukf.measure == "full" else m
     variables = _variables(cfg, agent, m, p, neighbors)
-    _check_tunables(lib, variables)
+    _check_tunables(variables)
     model_text = robot.model.saveToString()
+    engine = engine_text(cfg, robot, agent)
     # a GUID from the content: the same export gives the same FMU identity
-    provisional = _settings(cfg, robot, agent, variables, neighbors, "-", feedthrough)
-    guid = content_guid(provisional, model_text, ident)
-    settings = _settings(cfg, robot, agent, variables, neighbors, guid, feedthrough)
+    provisional = _settings(agent, m, variables, neighbors, "-", feedthrough)
+    guid = content_guid(provisional, engine, model_text, ident)
+    settings = _settings(agent, m, variables, neighbors, guid, feedthrough)
     description = (f"noisesel follower {agent}: CD-UKF, online noise estimation, neighbour selection and "
                    "sliding-mode control (native)")
     md = model_description(cfg, ident, guid, description, variables, feedthrough=feedthrough)
-    return write_fmu(dest, ident, md, {"model.txt": model_text, "follower.txt": settings,
+    return write_fmu(dest, ident, md, {"model.txt": model_text, "engine.txt": engine, "follower.txt": settings,
                                        **people_resources(cfg, robot)})
 
 

@@ -41,6 +41,14 @@ class Tableau:
     def stages(self) -> int:
         return len(self.b)
 
+    def dense(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(a (s, s), b (s,))``: ``a`` as a strictly lower-triangular matrix (the compiled core's form)."""
+        s = self.stages
+        a = np.zeros((s, s))
+        for r, row in enumerate(self.a):
+            a[r, :len(row)] = row
+        return a, np.array(self.b, dtype=float)
+
 
 #: the explicit schemes a config may name
 TABLEAUS: dict[str, Tableau] = {

@@ -140,7 +140,7 @@ class SimulationSection(Section):
         unit="rad")
     plant_integrator: Literal["euler", "heun", "rk4"] = param("rk4", description="explicit Runge-Kutta scheme "
                                                               "of the true plants")
-    plant_substeps: PositiveInt = param(1, description="integrator steps per sensor period for the plants")
+    plant_substeps: PositiveInt = param(1, le=10_000, description="integrator steps per sensor period for the plants")
     transmit: Literal["estimate", "measurement", "measured-position"] = param(
         "estimate", description="q, q̇ in each message: the filter 'estimate', the raw 'measurement', or "
         "'measured-position' (the measured q with the filter's q̇)")

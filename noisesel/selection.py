@@ -125,7 +125,7 @@ class _Threshold(Component):
     xi: Union[float, list[float]] = param(0.2, description="ξ, the noise-level threshold per joint, in [0, 1)",
                                           unit="rad2", fmu="joint")
     period: PositiveFloat = param(0.1, description="T_ns, the time between selection updates; a multiple "
-                                  "of the sensor period", unit="s", fmu="scalar")
+                                  "of the sensor period", unit="s", fmu="scalar", allow_inf_nan=False)
 
     @field_validator("xi")
     @classmethod
@@ -171,8 +171,7 @@ class NoiseThresholdConfig(_Threshold):
     def native_spec(self, ctx: BuildContext) -> Optional[dict]:
         if self.readmit is not None:
             return None  # hysteresis runs in the Python engine
-        return {"kind": 1, "every": max(1, int(round(self.period / ctx.sensor_period))),
-                "xi": self.noise_threshold(ctx.m)}
+        return {"selection.kind": self.kind, "selection.period": self.period, "selection.xi": self.noise_threshold(ctx.m)}
 
     def build(self, ctx: BuildContext) -> _ThresholdPolicy:
         xi = self.noise_threshold(ctx.m)
@@ -327,7 +326,7 @@ class AllNeighborsConfig(Component):
         return _AllPolicy()
 
     def native_spec(self, ctx: BuildContext) -> dict:
-        return {"kind": 0, "every": 1, "xi": np.zeros(ctx.m)}
+        return {"selection.kind": self.kind, "selection.period": ctx.sensor_period, "selection.xi": np.zeros(ctx.m)}
 
 
 BUILTIN_SELECTION = (NoiseThresholdConfig, AllNeighborsConfig, ConnectivityPreservingConfig, OracleSelectionConfig,

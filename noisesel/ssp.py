@@ -129,8 +129,7 @@ def _part_fmu(cfg, dest: Path, ident: str, description: str, settings_name: str,
 def export_plant(cfg, sc, inputs, agent: int, dest: Path) -> Path:
     """Robot ``agent``'s (1-based) plant FMU: the URDF's model, integrated as the in-process plant, and
     its measurement noise (and process noise) tabulated."""
-    from .fmu_native import _Var
-    from .integrators import tableau
+    from .fmu_native import _Var, engine_text
 
     i, m, p = agent - 1, sc.m, sc.p
     q0, y0 = inputs.q0[i], inputs.y0[i]
@@ -143,19 +142,16 @@ def export_plant(cfg, sc, inputs, agent: int, dest: Path) -> Path:
                        0.0) for k in range(m)]
     variables += [_Var(S.y(k), "output", f"robot {agent}'s measurement [q; qd], component {k + 1}", units_y[k], "y",
                        k, float(y0[k])) for k in range(p)]
-    tab = tableau(cfg.simulation.plant_integrator)
-    entries = [("m", m), ("p", p), ("h", sc.h), ("rows", inputs.zs.shape[0]), ("q0", q0),
-               ("plant.stages", len(tab.b))]
-    entries += [(f"plant.a{s}", row) for s, row in enumerate(tab.a)]
-    entries += [("plant.b", tab.b), ("plant.substeps", cfg.simulation.plant_substeps),
-                ("process", inputs.w.size > 0)]
+    # the plant's settings are the core's (engine.txt: its tableau, substeps, h, measured channels)
+    entries = [("rows", inputs.zs.shape[0]), ("q0", q0), ("process", inputs.w.size > 0)]
     tables = {"measurement_noise.f64": inputs.zs[:, i]}
     if inputs.w.size:
         tables["process_noise.f64"] = inputs.w[:, i]
     model_text = sc.robot.model.saveToString()
+    engine = engine_text(cfg, sc.robot, agent)
     return _part_fmu(cfg, dest, f"noisesel_plant{agent}", f"noisesel plant {agent}: {sc.robot.name}'s forward "
                      "dynamics (Pinocchio ABA) and its noisy measurement (native)", "plant.txt",
-                     entries, variables, tables, {"model.txt": model_text})
+                     entries, variables, tables, {"model.txt": model_text, "engine.txt": engine})
 
 
 def export_leader(cfg, sc, inputs, dest: Path) -> Path:

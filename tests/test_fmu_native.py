@@ -163,8 +163,8 @@ def test_nan_input_is_fmi2error_and_the_instance_refuses_until_reset(fmus, what)
     ("controller.kappa", -1.0, "positive"),
     ("selection.period", 0.0015, "multiple"),
     ("selection.xi[2]", 1.2, "[0, 1)"),
-    ("estimator.window", 0, "positive integer"),
-    ("estimator.window", 10**9, "at most 1e6"),
+    ("estimator.window", 0, "must lie in [1, 1000000]"),
+    ("estimator.window", 10**9, "must lie in [1, 1000000]"),
     ("selection.period", 1e12, "multiple"),
 ])
 def test_invalid_parameter_is_fmi2error_at_exit_initialization(fmus, name, value, says):

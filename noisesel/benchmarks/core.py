@@ -268,6 +268,7 @@ def bench_native(duration: float = 3.0, repeats: int = 3) -> list[dict]:
     from ..config import with_overrides
     from ..integrators import tableau
     from ..native import _native
+    from ..native.engine import model as native_model
     from ..sim import Scenario
 
     rows = []
@@ -281,7 +282,7 @@ def bench_native(duration: float = 3.0, repeats: int = 3) -> list[dict]:
             cfg = with_overrides(cfg, {"simulation.duration": min(duration, 1.0)})
         sc = Scenario(cfg)
         n, m, steps = sc.n, sc.m, sc.steps
-        model_text = sc.robot.model.saveToString()
+        model = native_model(sc.robot)
         f_stages = tableau(cfg.estimator.ukf.integrator).stages * cfg.estimator.ukf.substeps
         p_stages = tableau(cfg.simulation.plant_integrator).stages * cfg.simulation.plant_substeps
         if cfg.estimator.ukf.shared_q:
@@ -289,7 +290,7 @@ def bench_native(duration: float = 3.0, repeats: int = 3) -> list[dict]:
         else:
             abas, rneas, minvs = n * (f_stages * (4 * m + 1) + p_stages), n, 0
         calls = []  # (us_aba, us_rnea, us_minv) just before each timed run
-        walls = _native_walls(sc, 1, pairs, between=lambda: calls.append(_native.bench_dynamics(model_text, 100_000)))
+        walls = _native_walls(sc, 1, pairs, between=lambda: calls.append(_native.bench_dynamics(model, 100_000)))
         us = np.asarray(calls)
         bounds = us @ np.array([abas, rneas, minvs], dtype=float)  # µs per step, per pair
         steps_us = 1e6 * np.asarray(walls) / (steps + 1)

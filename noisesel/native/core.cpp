@@ -1,143 +1,295 @@
 // noisesel's compiled core as a Python extension module (nanobind): the bindings only.
 //
-// The numerics are in engine.hpp, which the native FMU (fmu/native/noisesel_fmu.cpp) includes too.
-// The boundary is crossed once per chunk of steps, with numpy arrays whose shapes are documented
-// in noisesel/native/engine.py.
+// The numerics are the core library (engine.hpp and the headers it names), which the native FMU
+// links too.  The boundary is crossed once per chunk of steps, with numpy arrays whose shapes are
+// documented in noisesel/native/engine.py.  EngineConfig crosses as a dict keyed by its visitor's
+// keys; choices cross by name.  This file also gives the engine its threads (OpenMP), which the FMU
+// has none of.
 
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
+#include <nanobind/stl/pair.h>
+#include <nanobind/stl/shared_ptr.h>
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/tuple.h>
 #include <nanobind/stl/vector.h>
 
-#include <chrono>
+#include <set>
 #include <stdexcept>
-#include <cstdio>
 #include <tuple>
+#include <type_traits>
+
+#ifdef _OPENMP
+#include <omp.h>
+#endif
 
 #include "engine.hpp"
+#include "linalg.hpp"
 
 namespace nb = nanobind;
-using noisesel::Engine;
-using noisesel::IW;
-using noisesel::Vec;
+using namespace noisesel;
 using Arr = nb::ndarray<double, nb::numpy, nb::c_contig, nb::device::cpu>;
-using IArr = nb::ndarray<int64_t, nb::numpy, nb::c_contig, nb::device::cpu>;
+using NpArr = nb::ndarray<nb::numpy, double>;
 
-// ------------------------------------------------------------------ bindings
-static std::vector<double> vec(Arr a) { return std::vector<double>(a.data(), a.data() + a.size()); }
+using namespace nb::literals;
+
+namespace {
+
+// ------------------------------------------------------------------ EngineConfig <-> dict
+nb::object as_array(const std::vector<double>& v) {
+  auto* data = new std::vector<double>(v);
+  nb::capsule owner(data, [](void* p) noexcept { delete static_cast<std::vector<double>*>(p); });
+  return nb::cast(NpArr(data->data(), {data->size()}, owner));
+}
+
+std::vector<double> flat(const nb::handle& obj) {
+  // any numeric array or nested sequence, flattened in C order (numpy does the conversion)
+  nb::module_ np = nb::module_::import_("numpy");
+  nb::object a = np.attr("ascontiguousarray")(obj, "dtype"_a = "float64").attr("ravel")();
+  return nb::cast<std::vector<double>>(a.attr("tolist")());
+}
+
+struct FromDict {
+  nb::dict d;
+  std::vector<Problem>* problems;
+  std::set<std::string> seen;
+
+  nb::object get(const char* key) {
+    if (!d.contains(key)) {
+      problems->push_back({key, "missing"});
+      return nb::none();
+    }
+    seen.insert(key);
+    return nb::borrow(d[key]);
+  }
+  void type_error(const char* key, const char* want, const nb::handle& v) {
+    problems->push_back({key, std::string("must be ") + want + ", got " +
+                                  nb::cast<std::string>(nb::repr(v))});
+  }
+  void operator()(const char* key, int& x, const char*) {
+    nb::object v = get(key);
+    if (v.is_none()) return;
+    if (nb::isinstance<nb::bool_>(v) || !nb::isinstance<nb::int_>(v)) return type_error(key, "an integer", v);
+    try { x = nb::cast<int>(v); } catch (const std::exception&) { type_error(key, "an integer that fits", v); }
+  }
+  void operator()(const char* key, double& x, const char*) {
+    nb::object v = get(key);
+    if (v.is_none()) return;
+    if (nb::isinstance<nb::bool_>(v) || !(nb::isinstance<nb::float_>(v) || nb::isinstance<nb::int_>(v))) {
+      try { x = nb::cast<double>(nb::module_::import_("builtins").attr("float")(v)); return; }
+      catch (const std::exception&) { return type_error(key, "a number", v); }
+    }
+    x = nb::cast<double>(v);
+  }
+  void operator()(const char* key, bool& x, const char*) {
+    nb::object v = get(key);
+    if (v.is_none()) return;
+    try { x = nb::cast<bool>(nb::module_::import_("builtins").attr("bool")(v)); }
+    catch (const std::exception&) { type_error(key, "true or false", v); }
+  }
+  void operator()(const char* key, std::vector<double>& x, const char*) {
+    nb::object v = get(key);
+    if (v.is_none()) return;
+    try { x = flat(v); } catch (const std::exception&) { type_error(key, "an array of numbers", v); }
+  }
+  template <class E, class = std::enable_if_t<std::is_enum_v<E>>>
+  void operator()(const char* key, E& e, const char*) {
+    nb::object v = get(key);
+    if (v.is_none()) return;
+    if (!nb::isinstance<nb::str>(v) || !parse_enum(nb::cast<std::string>(v), e)) {
+      std::string names;
+      for (const char* nm : EnumNames<E>::names) names += std::string(names.empty() ? "" : ", ") + "'" + nm + "'";
+      type_error(key, ("one of " + names).c_str(), v);
+    }
+  }
+};
+
+struct ToDict {
+  nb::dict d;
+  void operator()(const char* key, const int& x, const char*) { d[key] = x; }
+  void operator()(const char* key, const double& x, const char*) { d[key] = x; }
+  void operator()(const char* key, const bool& x, const char*) { d[key] = x; }
+  void operator()(const char* key, const std::vector<double>& x, const char*) { d[key] = as_array(x); }
+  template <class E, class = std::enable_if_t<std::is_enum_v<E>>>
+  void operator()(const char* key, const E& e, const char*) { d[key] = name_of(e); }
+};
+
+[[noreturn]] void raise_problems(const std::vector<Problem>& problems) {
+  throw std::invalid_argument(describe(problems));
+}
+
+EngineConfig config_from_dict(const nb::dict& d) {
+  EngineConfig c;
+  std::vector<Problem> problems;
+  FromDict r{d, &problems, {}};
+  EngineConfig::visit(c, r);
+  for (auto item : d) {
+    const std::string key = nb::cast<std::string>(nb::str(item.first));
+    if (!r.seen.count(key)) problems.push_back({key, "is not a setting of the engine"});
+  }
+  if (!problems.empty()) raise_problems(problems);
+  return c;
+}
+
+nb::list problems_list(const std::vector<Problem>& ps) {
+  nb::list out;
+  for (const auto& p : ps) out.append(nb::make_tuple(p.key, p.message));
+  return out;
+}
+
+// ------------------------------------------------------------------ threads
+void openmp_for(int n, int threads, const std::function<void(int, int)>& body) {
+#ifdef _OPENMP
+#pragma omp parallel for num_threads(threads) schedule(static)
+  for (int a = 0; a < n; ++a) body(a, omp_get_thread_num());
+#else
+  (void)threads;
+  for (int a = 0; a < n; ++a) body(a, 0);
+#endif
+}
+
+// ------------------------------------------------------------------ argument checks
+void need(const Arr& a, std::initializer_list<size_t> shape, const char* what) {
+  bool ok = a.ndim() == shape.size();
+  size_t i = 0;
+  for (size_t s : shape) ok = ok && a.shape(i++) == s;
+  if (!ok) throw std::invalid_argument(std::string(what) + " has the wrong shape");
+}
+
+struct Owned {  // a numpy array the binding returns, owning its buffer
+  static nb::object make(std::vector<double> v, std::vector<size_t> shape) {
+    auto* data = new std::vector<double>(std::move(v));
+    nb::capsule owner(data, [](void* p) noexcept { delete static_cast<std::vector<double>*>(p); });
+    return nb::cast(NpArr(data->data(), shape.size(), shape.data(), owner));
+  }
+};
+
+std::vector<double> vec(const Arr& a) { return std::vector<double>(a.data(), a.data() + a.size()); }
+
+}  // namespace
 
 NB_MODULE(_native, mod) {
-  mod.doc() = "noisesel's compiled simulation core (see noisesel/native/__init__.py)";
+  mod.doc() = "noisesel's compiled simulation core (see noisesel/native/engine.py)";
+
+  // ---- the configuration contract
+  nb::class_<EngineConfig>(mod, "EngineConfig", "every setting of the core (noisesel/native/config.hpp)")
+      .def("__init__", [](EngineConfig* self, const nb::dict& d) { new (self) EngineConfig(config_from_dict(d)); },
+           nb::arg("settings"), "from a dict with exactly the visitor's keys (ValueError: every problem)")
+      .def_static("keys", []() {
+             std::vector<std::string> out;
+             EngineConfig c;
+             EngineConfig::visit(c, [&](const char* key, auto&, const char*) { out.emplace_back(key); });
+             return out;
+           }, "the visitor's keys, in order")
+      .def_static("docs", []() {
+             nb::dict out;
+             EngineConfig c;
+             EngineConfig::visit(c, [&](const char* key, auto&, const char* doc) { out[key] = doc; });
+             return out;
+           })
+      .def_static("from_text", [](const std::string& text) {
+             EngineConfig c;
+             const auto problems = from_text(text, c, "engine settings");
+             if (!problems.empty()) raise_problems(problems);
+             return c;
+           })
+      .def("to_dict", [](const EngineConfig& c) {
+             ToDict w;
+             EngineConfig::visit(c, w);
+             return w.d;
+           })
+      .def("to_text", [](const EngineConfig& c) { return to_text(c); })
+      .def("problems", [](const EngineConfig& c, int m) { return problems_list(c.problems(m)); }, nb::arg("m"),
+           "every problem of these values for m joints: [(key, message)]");
+
+  nb::class_<dyn::Model>(mod, "Model", "a robot model (Pinocchio's text serialization)")
+      .def_static("from_text", &dyn::Model::from_text)
+      .def_prop_ro("nv", &dyn::Model::nv);
+
+  mod.def("unscented_weights", [](int L, double kappa, double mu, double varsigma) {
+    const auto w = unscented_weights(L, kappa, mu, varsigma);
+    return std::make_tuple(w.lambda, w.spread, w.weight, w.central_cov);
+  }, "eqs. (5)-(6): (lambda, c, W_i, W^c_0)");
+
+  // ---- the engine
   nb::class_<Engine>(mod, "Engine")
-      .def(nb::init<const std::string&, int, int, int, int>(), nb::arg("model"), nb::arg("n"), nb::arg("m"),
-           nb::arg("p"), nb::arg("threads"))
-      .def("set_filter",
-           [](Engine& e, double c, double w, double wc0, std::vector<std::vector<double>> a, std::vector<double> b,
-              int substeps, double h, double ivv, Arr V0) {
-             e.c = c; e.w = w; e.wc0 = wc0; e.a_tab = a; e.b_tab = b; e.stages = int(b.size());
-             e.substeps = substeps; e.h = h; e.ivv = ivv; e.V0 = vec(V0);
+      .def("__init__", [](Engine* self, std::shared_ptr<const dyn::Model> model, const EngineConfig& cfg,
+                          std::shared_ptr<const dyn::Model> plant_model) {
+             new (self) Engine(std::move(model), cfg, std::move(plant_model));
+             self->set_parallel(openmp_for);
+           }, nb::arg("model"), nb::arg("config"), nb::arg("plant_model").none() = nb::none())
+      .def("start", [](Engine& e, Arr q0, Arr y0) {
+             need(q0, {size_t(e.n()), size_t(e.m())}, "q0");
+             need(y0, {size_t(e.n()), size_t(e.p())}, "y0");
+             e.start(q0.data(), y0.data());
            })
-      .def("set_noise",
-           [](Engine& e, bool which_V, int memory, double lam, double p, double floor_, bool bias_corr, int N,
-              Arr prior) {
-             IW& iw = which_V ? e.iwV : e.iwR;
-             iw.memory = memory; iw.lam = lam; iw.p = p; iw.floor_ = floor_; iw.bias_correction = bias_corr;
-             iw.N = std::max(1, N); iw.n = e.n; iw.d = int(prior.shape(1));
-             iw.prior = vec(prior);
-             iw.scale = iw.prior;
-             iw.shape.assign(e.n, 0.0);
-             iw.bias.assign(size_t(e.n) * iw.d, 0.0);
-             iw.ring.assign(memory == 1 ? size_t(iw.N) * e.n * iw.d : 0, 0.0);
-             iw.ring_bias = iw.ring;
-             iw.head = 0; iw.filled = 0;
-             if (which_V) e.estimate_V = true;
-           })
-      .def("set_prior_shape", [](Engine& e, bool which_V, double s) {
-             IW& iw = which_V ? e.iwV : e.iwR;
-             std::fill(iw.shape.begin(), iw.shape.end(), s);
-           })
-      .def("set_selection", [](Engine& e, int kind, int every, Arr xi) { e.sel_kind = kind; e.sel_every = every;
-             e.xi = vec(xi); })
-      .def("set_controller",
-           [](Engine& e, Arr alpha, Arr beta, Arr kappa, int bae_mode, double bae_scale, double phi, bool fallback_all,
-              double ff_gain) {
-             e.alpha = vec(alpha); e.beta = vec(beta); e.kappa = vec(kappa); e.bae_mode = bae_mode;
-             e.bae_scale = bae_scale; e.phi = phi; e.fallback_all = fallback_all; e.ff_gain = ff_gain;
-           })
-      .def("set_plant", [](Engine& e, std::vector<std::vector<double>> a, std::vector<double> b, int substeps,
-                           bool transmit_q_meas, bool transmit_qd_meas, bool self_meas, Arr b_lead) {
-             e.pa_tab = a; e.pb_tab = b; e.p_stages = int(b.size()); e.p_substeps = substeps;
-             e.transmit_q_meas = transmit_q_meas; e.transmit_qd_meas = transmit_qd_meas; e.self_meas = self_meas;
-             e.b_lead = vec(b_lead);
-           })
-      .def("set_plant_model", &Engine::set_plant_model, nb::arg("model"),
-           "the plants' model (Pinocchio's serialization), when it is not the followers' (model mismatch)")
-      .def_rw("message_delay", &Engine::message_delay, "simulation.message_delay, in steps")
-      .def_rw("torque_delay", &Engine::torque_delay, "simulation.exchange = 'jacobi': the plants apply the torque "
-              "of the previous step")
-      .def("start", [](Engine& e, Arr q0, Arr y0) { e.start(q0.data(), y0.data()); })
-      .def("run",
-           [](Engine& e, long k1, bool last, int dec, Arr zs, Arr w, Arr lead, IArr gphase, Arr adj, Arr t_all,
-              Arr rq, Arr rqd, Arr rqh, Arr rqdh, Arr rtau, Arr rnl, Arr rsel, Arr rs) {
+      .def("run", [](Engine& e, long k1, bool last, int dec, Arr zs, Arr w, Arr lead, Arr rq, Arr rqd, Arr rqh,
+                     Arr rqdh, Arr rtau, Arr rnl, Arr rsel, Arr rs) {
+             const size_t n = size_t(e.n()), m = size_t(e.m()), p = size_t(e.p());
+             if (dec < 1 || k1 < e.k()) throw std::invalid_argument("run: bad step range or decimation");
+             const size_t K = size_t(k1) + 1, T = size_t(k1) / size_t(dec) + 1;
+             if (zs.ndim() != 3 || zs.shape(0) < K + (last ? 0 : 1) || zs.shape(1) != n || zs.shape(2) != p)
+               throw std::invalid_argument("zs must have the shape (K+1, n, p)");
+             // the last step adds no process noise; every other step k adds w[k]
+             if (w.size() > 0 && (w.ndim() != 3 || w.shape(0) < K - (last ? 1 : 0) || w.shape(1) != n ||
+                                  w.shape(2) != 2 * m))
+               throw std::invalid_argument("w must have the shape (K, n, 2m) or be empty");
+             if (lead.ndim() != 3 || lead.shape(0) < K || lead.shape(1) != 3 || lead.shape(2) != m)
+               throw std::invalid_argument("lead must have the shape (K+1, 3, m)");
+             for (const Arr* r : {&rq, &rqd, &rqh, &rqdh, &rtau, &rnl, &rsel, &rs})
+               if (r->ndim() != 3 || r->shape(0) < T || r->shape(1) != n || r->shape(2) != m)
+                 throw std::invalid_argument("the records must have the shape (T, n, m)");
              const Engine::Record rec{rq.data(), rqd.data(), rqh.data(), rqdh.data(), rtau.data(), rnl.data(),
                                       rsel.data(), rs.data()};
              nb::gil_scoped_release release;
-             if (adj.ndim() != 3 || adj.shape(1) != size_t(e.n) || adj.shape(2) != size_t(e.n))
-               throw std::invalid_argument("adj must have the shape (phases, n, n)");
-             auto r = e.run(k1, last, dec, zs.data(), w.size() > 0 ? w.data() : nullptr, lead.data(),
-                            gphase.data(), adj.data(), int(adj.shape(0)), t_all.data(), rec);
-             return std::make_tuple(r.first, r.second);
+             return e.run(k1, last, dec, zs.data(), w.size() > 0 ? w.data() : nullptr, lead.data(), rec);
            })
       .def("filter_steps", [](Engine& e, Arr ys) {
-             if (ys.ndim() != 3 || ys.shape(1) != size_t(e.n) || ys.shape(2) != size_t(e.p))
+             if (ys.ndim() != 3 || ys.shape(1) != size_t(e.n()) || ys.shape(2) != size_t(e.p()))
                throw std::invalid_argument("ys must have the shape (steps, n, p)");
              nb::gil_scoped_release release;
              return e.filter_steps(ys.data(), long(ys.shape(0)));
            }, "the filters alone over ys (steps, n, p), torque held (for noisesel bench); 0 or a failure kind")
-      .def("state", [](Engine& e, Arr q, Arr v, Arr tau) {
-             std::copy(e.q.begin(), e.q.end(), q.data()); std::copy(e.v.begin(), e.v.end(), v.data());
-             std::copy(e.tau.begin(), e.tau.end(), tau.data());
+      .def("get", [](Engine& e, const std::string& name) {
+             auto* a = e.array(name);
+             if (!a) throw std::invalid_argument("the engine has no state array " + name);
+             return Owned::make(*a, {a->size()});
+           }, "a copy of a state array (flat), by its name in Engine::state_fields")
+      .def("set", [](Engine& e, const std::string& name, Arr value) {
+             auto* a = e.array(name);
+             if (!a) throw std::invalid_argument("the engine has no state array " + name);
+             if (value.size() != a->size()) throw std::invalid_argument(name + " has " + std::to_string(a->size()) +
+                                                                        " entries");
+             std::copy(value.data(), value.data() + value.size(), a->begin());
            })
+      .def("received_selection", [](Engine& e, int s) {
+             if (s < 0 || s >= e.topology().S) throw std::invalid_argument("no such phase");
+             std::vector<double> out(size_t(e.n_net()) * e.m());
+             e.received_selection(s, out.data());
+             return Owned::make(std::move(out), {size_t(e.n_net()), size_t(e.m())});
+           }, "diag Omega_j as received in phase s, (n_net, m)")
       .def("events", [](Engine& e) {
-             std::vector<std::tuple<int, int, double, double>> out;
-             for (auto& ev : e.events) out.emplace_back(ev.kind, ev.agent, ev.t, ev.value);
+             std::vector<std::tuple<std::string, int, double, double>> out;
+             for (const auto& ev : e.events().list()) out.emplace_back(name_of(ev.kind), ev.agent, ev.t, ev.value);
              return out;
            })
-      .def("clear_events", [](Engine& e) { e.events.clear(); })
+      .def("clear_events", [](Engine& e) { e.events().clear(); })
       .def("cuts", [](Engine& e) {
              std::vector<std::tuple<long, int, std::vector<int>>> out;
-             for (auto& c : e.cuts) out.emplace_back(c.k, c.joint, c.agents);
-             e.cuts.clear();
+             for (auto& c : e.cuts()) out.emplace_back(c.k, c.joint, c.agents);
+             e.cuts().clear();
              return out;
            }, "the selection's Assumption 2 changes since the last call: (step, joint, cut-off agents)")
-      .def_prop_ro("k", [](Engine& e) { return e.k; })
-      .def_rw("shared_q", &Engine::shared_q)
-      .def_rw("sqrt_form", &Engine::sqrt_form);
-  mod.def("bench_dynamics", [](const std::string& model_text, long iters) {
-    // µs per call of the dynamics the step makes: aba, rnea, computeMinverse (random states, one Data)
-    pinocchio::Model model;
-    model.loadFromString(model_text);
-    pinocchio::Data d(model);
-    const int m = model.nv;
-    std::vector<Vec> q(64, Vec(m)), v(64, Vec(m)), t(64, Vec(m));
-    unsigned s = 12345u;
-    auto rnd = [&s]() { s = s * 1664525u + 1013904223u; return double(s) / 4294967296.0 - 0.5; };
-    for (int i = 0; i < 64; ++i)
-      for (int k = 0; k < m; ++k) { q[i][k] = rnd(); v[i][k] = rnd(); t[i][k] = rnd(); }
-    double sink = 0.0;
-    auto time = [&](auto&& fn) {
-      auto t0 = std::chrono::steady_clock::now();
-      for (long it = 0; it < iters; ++it) fn(int(it & 63));
-      auto t1 = std::chrono::steady_clock::now();
-      return std::chrono::duration<double, std::micro>(t1 - t0).count() / double(iters);
-    };
-    const double us_aba = time([&](int i) { pinocchio::aba(model, d, q[i], v[i], t[i], pinocchio::Convention::WORLD); sink += d.ddq[0]; });
-    const double us_rnea = time([&](int i) { pinocchio::rnea(model, d, q[i], v[i], t[i]); sink += d.tau[0]; });
-    const double us_minv = time([&](int i) { pinocchio::computeMinverse(model, d, q[i]); sink += d.Minv(0, 0); });
-    if (sink == 12345.678) std::printf(" ");
-    return std::make_tuple(us_aba, us_rnea, us_minv);
-  });
+      .def_prop_ro("k", &Engine::k)
+      .def_prop_ro("n", &Engine::n)
+      .def_prop_ro("m", &Engine::m)
+      .def_prop_ro("p", &Engine::p);
+
+  mod.def("bench_dynamics", [](std::shared_ptr<const dyn::Model> model, long iters) {
+    nb::gil_scoped_release release;
+    const auto t = dyn::time_calls(model, iters);
+    return std::make_tuple(t.aba, t.rnea, t.minv);
+  }, "us per call of the dynamics the step makes: aba, rnea, computeMinverse (random states, one Data)");
   mod.def("threads_available", []() {
 #ifdef _OPENMP
     return omp_get_max_threads();
@@ -145,4 +297,121 @@ NB_MODULE(_native, mod) {
     return 1;
 #endif
   });
+
+  // ---- the kernels, one by one, for the twin tests against noisesel/kernels.py (tests/test_native.py)
+  nb::module_ k = mod.def_submodule("kernels", "the core's kernels on single inputs (for identity tests)");
+  k.def("cholesky", [](Arr P) {
+    const int L = int(P.shape(0));
+    std::vector<double> S(size_t(L) * L, 0.0);
+    const bool ok = cholesky(P.data(), S.data(), L);
+    return nb::make_tuple(ok, Owned::make(std::move(S), {size_t(L), size_t(L)}));
+  });
+  k.def("spd_solve", [](Arr A, Arr B) {
+    const int p = int(A.shape(0)), L = int(B.shape(1));
+    std::vector<double> G(size_t(p) * p, 0.0), X(size_t(p) * L, 0.0);
+    const bool ok = spd_solve(A.data(), B.data(), G.data(), X.data(), p, L);
+    return nb::make_tuple(ok, Owned::make(std::move(X), {size_t(p), size_t(L)}));
+  });
+  k.def("tria", [](Arr G) {
+    const int r = int(G.shape(0)), c = int(G.shape(1));
+    std::vector<double> out = vec(G), v(size_t(c), 0.0);
+    tria(out.data(), r, c, v.data());
+    return Owned::make(std::move(out), {size_t(r), size_t(c)});
+  });
+  k.def("linear_flow", [](Arr mean, Arr S, Arr Vd, double tau) {
+    const int L = int(mean.shape(0));
+    std::vector<double> mo = vec(mean), so = vec(S), G(size_t(L) * 2 * L), v(size_t(2 * L));
+    linear_flow(mo.data(), so.data(), Vd.data(), tau, L, G.data(), v.data());
+    return nb::make_tuple(Owned::make(std::move(mo), {size_t(L)}), Owned::make(std::move(so), {size_t(L), size_t(L)}));
+  });
+  k.def("sqrt_rate", [](Arr S, Arr dP) {
+    const int L = int(S.shape(0));
+    std::vector<double> dS(size_t(L) * L), Y(size_t(L) * L), M(size_t(L) * L);
+    sqrt_rate(S.data(), dP.data(), dS.data(), L, Y.data(), M.data());
+    return Owned::make(std::move(dS), {size_t(L), size_t(L)});
+  });
+  k.def("select_weights", [](const std::string& kind, Arr xi, Arr nl, std::vector<int> cols, Arr omega_row) {
+    SelectionKind sk{};
+    if (!parse_enum(kind, sk)) throw std::invalid_argument("unknown selection kind " + kind);
+    const int m = int(xi.shape(0));
+    std::vector<double> out = vec(omega_row);
+    select_weights(sk, xi.data(), m, nl.data(), m, cols.data(), int(cols.size()), out.data());
+    return Owned::make(std::move(out), {size_t(omega_row.shape(0)), size_t(m)});
+  }, "eq. (16) for one receiver: nl (n_net, m), the senders it hears, its held weights (n_net, m)");
+  k.def("ntsm_law", [](const EngineConfig& cfg, int i, Arr Arow, Arr omega_row, Arr msg_q, Arr msg_qd, Arr nb_qdd,
+                       Arr q, Arr qd, Arr qdd_var, double b, Arr lead) {
+    const int m = int(q.shape(0)), n_net = int(Arow.shape(0));
+    std::vector<int> cols;
+    for (int j = 0; j < n_net; ++j)
+      if (Arow.data()[j] != 0.0) cols.push_back(j);
+    const LawSettings ls(cfg);
+    LawInputs in{Arow.data(), cols.data(), int(cols.size()), omega_row.data(), msg_q.data(), msg_qd.data(),
+                 nb_qdd.data(), q.data(), qd.data(), qdd_var.data(), b, lead.data(), cfg.controller_alpha.at(size_t(i)),
+                 cfg.controller_beta.at(size_t(i)), cfg.controller_kappa.at(size_t(i))};
+    std::vector<double> acc(static_cast<size_t>(m)), s(static_cast<size_t>(m));
+    ntsm_law(ls, m, in, acc.data(), s.data());
+    return nb::make_tuple(Owned::make(std::move(acc), {size_t(m)}), Owned::make(std::move(s), {size_t(m)}));
+  }, "eqs. (18)-(21) for receiver i of cfg: (D^-1 u, s)");
+  k.def("predict", [](std::shared_ptr<const dyn::Model> model, const EngineConfig& cfg, Arr mean, Arr cov, Arr tau,
+                      Arr V, double t) {
+    // one agent's prediction over h (eqs. 8-9): (mean, cov, qdd_hat, qdd_var), or None if not finite
+    cfg.validate(model->nv());
+    const Filter f(cfg, model->nv());
+    dyn::Data d(model);
+    Scratch sc;
+    sc.resize(f.m, f.L, f.N, f.tab.stages(), cfg.plant_tableau.stages());
+    Events ev;
+    std::vector<double> mo = vec(mean), co = vec(cov), qh(size_t(f.m)), qv(size_t(f.m));
+    const AgentFilter af{mo.data(), co.data(), tau.data(), V.data(), qh.data(), qv.data(), 0};
+    const bool ok = with_size(f.m, [&](auto M) { return predict<decltype(M)::value>(f, d, sc, ev, af, t); });
+    if (!ok) return nb::object(nb::none());
+    const size_t L = size_t(f.L), m = size_t(f.m);
+    return nb::object(nb::make_tuple(Owned::make(std::move(mo), {L}), Owned::make(std::move(co), {L, L}),
+                                     Owned::make(std::move(qh), {m}), Owned::make(std::move(qv), {m}), ev.list().size()));
+  }, "one agent's CD-UKF prediction over the sensor period (ukf.CDUKF.predict)");
+  k.def("update", [](int m, const EngineConfig& cfg, Arr mean, Arr cov, Arr y, Arr R) {
+    // one agent's update: (mean, cov, innovation, correction, hph), or None when singular
+    const Filter f(cfg, m);
+    Scratch sc;
+    sc.resize(f.m, f.L, f.N, f.tab.stages(), 1);
+    const size_t L = size_t(f.L), p = size_t(f.p);
+    std::vector<double> mo = vec(mean), co = vec(cov), inn(p), cor(L), hph(p);
+    bool ok = false;
+    if (f.sqrt_form) ok = sqrt_update(f, sc, mo.data(), co.data(), y.data(), R.data(), inn.data(), cor.data(), hph.data());
+    else
+      ok = with_size(m, [&](auto M) {
+        constexpr int M_ = decltype(M)::value;
+        return f.p == f.L ? update<M_, 2 * M_>(f, sc, mo.data(), co.data(), y.data(), R.data(), inn.data(), cor.data(),
+                                               hph.data())
+                          : update<M_, M_>(f, sc, mo.data(), co.data(), y.data(), R.data(), inn.data(), cor.data(),
+                                           hph.data());
+      });
+    if (!ok) return nb::object(nb::none());
+    return nb::object(nb::make_tuple(Owned::make(std::move(mo), {L}), Owned::make(std::move(co), {L, L}),
+                                     Owned::make(std::move(inn), {p}), Owned::make(std::move(cor), {L}),
+                                     Owned::make(std::move(hph), {p})));
+  }, "one agent's measurement update (kernels.linear_update / kernels.sqrt_update)");
+  k.def("plant_step", [](std::shared_ptr<const dyn::Model> model, const EngineConfig& cfg, Arr q, Arr v, Arr tau) {
+    const int m = model->nv();
+    const PlantSettings ps(cfg.plant_tableau, cfg.simulation_plant_substeps, cfg.sensor_period);
+    dyn::Data d(model);
+    Scratch sc;
+    sc.resize(m, 2 * m, 4 * m + 1, 1, ps.tab.stages());
+    std::vector<double> qo = vec(q), vo = vec(v);
+    with_size(m, [&](auto M) { plant_step<decltype(M)::value>(ps, d, sc, qo.data(), vo.data(), tau.data(), m); });
+    return nb::make_tuple(Owned::make(std::move(qo), {size_t(m)}), Owned::make(std::move(vo), {size_t(m)}));
+  }, "one plant over the sensor period, the torque held (plant.Plant.step)");
+  k.def("iw_run", [](const EngineConfig& cfg, Arr prior, bool derived, Arr samples, Arr biases) {
+    // the estimator over samples (T, n, d) with biases (T, n, d): its estimate after each, (T, n, d)
+    const int T = int(samples.shape(0)), n = int(samples.shape(1)), d = int(samples.shape(2));
+    IW iw;
+    iw.configure(cfg, n, d, vec(prior), derived);
+    iw.bias_correction = cfg.estimator_bias_correction;
+    std::vector<double> out(size_t(T) * n * d);
+    for (int t = 0; t < T; ++t) {
+      iw.step(samples.data() + size_t(t) * n * d, biases.data() + size_t(t) * n * d);
+      iw.estimate(out.data() + size_t(t) * n * d);
+    }
+    return Owned::make(std::move(out), {size_t(T), size_t(n), size_t(d)});
+  }, "the inverse-Wishart estimator of cfg (eqs. 11-15) over a sample sequence");
 }

@@ -2,21 +2,25 @@
 
 The Python engine (``Scenario._run`` and the modules it calls) is the
 reference; this module hands the same scenario to ``_native.Engine``
-(``core.cpp``), which mirrors it function by function.  Everything that
-depends only on time is computed here, exactly as the Python engine computes
-it, and passed in: the leader's reference, the topology phase of every step,
-the measurement noise (the same streams, scaled by the scheduled standard
+(``core.cpp``), which mirrors it function by function.
+
+The settings cross once, as the core's ``EngineConfig`` (``config.hpp``): a
+dict whose keys are the visitor's (:func:`engine_config`; the components give
+their parts through :meth:`noisesel.base.Component.native_spec`).  The native
+FMU reads the same configuration from its ``resources/engine.txt``, written by
+the core itself (``EngineConfig.to_text``).
+
+Everything that depends only on time and the seed is computed here, exactly
+as the Python engine computes it, and passed in: the leader's reference, the
+measurement noise (the same streams, scaled by the scheduled standard
 deviations) and the process-noise increments.  The core crosses the boundary
 once per chunk of :data:`CHUNK` steps, so that the progress bar moves.
 
 Arrays handed to the core (C order, float64): ``zs (K+1, n, p)``,
-``w (K, n, 2m)`` (or empty), ``lead (K+1, 3, m)``, ``gphase (K+1,)`` int64,
-``adj (S, n, n)``, ``t_all (K+1,)``; recorded ``(T, n, m)`` arrays (q, q̇,
-their estimates, τ, ω, diag Ω, s) are written in place.
+``w (K, n, 2m)`` (or empty), ``lead (K+1, 3, m)``; recorded ``(T, n, m)``
+arrays (q, q̇, their estimates, τ, ω, diag Ω, s) are written in place.
 
-A component says whether it has a native twin through
-:meth:`noisesel.base.Component.native_spec`; :func:`unsupported` gives the
-reason a config must run in Python.
+:func:`unsupported` gives the reason a config must run in Python.
 """
 
 from __future__ import annotations
@@ -30,8 +34,8 @@ import numpy as np
 
 from ..errors import DivergenceError, NumericalWarning
 
-__all__ = ["available", "unsupported", "unsupported_config", "run_native", "scenario_inputs", "ScenarioInputs",
-           "CHUNK"]
+__all__ = ["available", "unsupported", "unsupported_config", "engine_config", "build_engine", "model", "run_native",
+           "scenario_inputs", "ScenarioInputs", "CHUNK"]
 
 #: steps per call into the core (a progress report after each)
 CHUNK = 500
@@ -73,48 +77,55 @@ def unsupported(sc) -> Optional[str]:
     return unsupported_config(sc.cfg, sc.follower.ctx)
 
 
-def transmitted_measurements(transmit: str) -> tuple[bool, bool]:
-    """Whether the message carries the measured q, and the measured q̇ (else the filter's), for a
-    ``simulation.transmit`` reading."""
-    return {"estimate": (False, False), "measurement": (True, True), "measured-position": (True, False)}[transmit]
+def engine_config(cfg, ctx, graph, threads: int = 1) -> dict:
+    """The core's ``EngineConfig`` for the receivers of ``ctx`` (a :class:`~noisesel.base.BuildContext`)
+    in ``graph``: a dict with exactly the keys of ``_native.EngineConfig.keys()``.
 
-
-def _tableau(tab) -> tuple[list[list[float]], list[float]]:
-    """Row ``s`` of ``a`` holds the coefficients of stages ``0 .. s-1``; ``b`` the weights (integrators.Tableau)."""
-    return [list(row) for row in tab.a], list(tab.b)
-
-
-def build_engine(sc, threads: int = 1):
-    """A ``_native.Engine`` configured for scenario ``sc`` (its filter, estimators, policy, controller, plants)."""
+    The same dict makes the simulation's engine (every agent a receiver) and a native follower
+    FMU's ``resources/engine.txt`` (one receiver).
+    """
     from ..integrators import tableau
 
-    cfg, n, m = sc.cfg, sc.n, sc.m
-    ctx = sc.follower.ctx
-    est, sel, ctl = (getattr(cfg, s).native_spec(ctx) for s in ("estimator", "selection", "controller"))
-    eng = _native.Engine(ctx.robot.model.saveToString(), n, m, est["p"], threads)  # the followers' model
-    if ctx.robot is not sc.robot:  # model mismatch (robot.model_mass_scale): the plants keep the URDF's
-        eng.set_plant_model(sc.robot.model.saveToString())
-    eng.shared_q = bool(est["shared_q"])
-    eng.sqrt_form = est["form"] == "square-root"
-    jacobi = cfg.simulation.exchange == "jacobi"  # messages one step later, the torque applied one step later
-    eng.message_delay = int(cfg.simulation.message_delay) + int(jacobi)
-    eng.torque_delay = jacobi
-    a, b = _tableau(est["tableau"])
-    eng.set_filter(est["c"], est["w"], est["wc0"], a, b, est["substeps"], est["h"], est["ivv"], _own(est["V0"]))
-    for which, spec in ((False, est["R"]), (True, est["V"])):
+    rec = list(ctx.receivers)
+    sim = cfg.simulation
+    out = {"n": len(rec), "n_net": int(graph.n), "noise.sensor_period": float(ctx.sensor_period),
+           "robot.threads": int(threads)}
+    for section in ("estimator", "selection", "controller"):
+        spec = getattr(cfg, section).native_spec(ctx)
         if spec is None:
-            continue
-        eng.set_noise(which, spec["memory"], spec["lam"], spec["p"], spec["floor"], spec["bias_correction"],
-                      spec["window"], _own(spec["prior"]))
-        eng.set_prior_shape(which, spec["prior_shape"])
-    eng.set_selection(sel["kind"], sel["every"], _own(sel["xi"]))
-    eng.set_controller(*(_own(ctl[k]) for k in ("alpha", "beta", "kappa")),
-                       ctl["bae_mode"], ctl["bae_scale"], ctl["phi"], ctl["fallback_all"], ctl["ff_gain"])
-    pa, pb = _tableau(tableau(cfg.simulation.plant_integrator))
-    tq, tqd = transmitted_measurements(cfg.simulation.transmit)
-    eng.set_plant(pa, pb, cfg.simulation.plant_substeps, tq, tqd, cfg.simulation.self_signal == "measurement",
-                  _own(sc.graph.b))
-    return eng
+            raise ValueError(f"{section} kind {getattr(cfg, section).kind!r} has no native implementation")
+        out.update(spec)
+    a, b = tableau(sim.plant_integrator).dense()
+    out.update({"simulation.transmit": sim.transmit, "simulation.self_signal": sim.self_signal,
+                "simulation.message_delay": int(sim.message_delay), "simulation.exchange": sim.exchange,
+                "plant.a": a, "plant.b": b, "simulation.plant_substeps": int(sim.plant_substeps),
+                "graph.leader": np.asarray(graph.b, dtype=float)[rec],
+                "graph.times": np.asarray(graph.times, dtype=float),
+                "graph.adjacency": np.ascontiguousarray(np.asarray(graph.adjacency, dtype=float)[:, rec, :])})
+    return out
+
+
+def model(robot):
+    """The core's model of a :class:`~noisesel.robot.RobotModel` (its text serialization), made once per robot."""
+    cached = getattr(robot, "_native_model", None)
+    if cached is None:
+        cached = _native.Model.from_text(robot.model.saveToString())
+        try:
+            robot._native_model = cached
+        except AttributeError:  # pragma: no cover - a robot type without a __dict__
+            pass
+    return cached
+
+
+def build_engine(sc, threads: int = 1, shared_q: bool = False):
+    """A ``_native.Engine`` for scenario ``sc``: the followers' model, the plants' when it differs
+    (``robot.model_mass_scale``), and the configuration of :func:`engine_config`."""
+    ctx = sc.follower.ctx
+    settings = engine_config(sc.cfg, ctx, sc.graph, threads)
+    if shared_q:
+        settings["estimator.ukf.shared_q"] = True
+    plant = model(sc.robot) if ctx.robot is not sc.robot else None
+    return _native.Engine(model(ctx.robot), _native.EngineConfig(settings), plant)
 
 
 def _own(a) -> np.ndarray:
@@ -122,18 +133,22 @@ def _own(a) -> np.ndarray:
     return np.array(a, dtype=float, order="C", copy=True)
 
 
-def _raise(sc, eng, status: int) -> None:
-    """The DivergenceError the Python engine raises for the same failure."""
+#: the core's failures (config.hpp EventKind), as the Python engine words them
+_FAILURES = {"covariance-not-finite": "filter covariance is not finite",
+             "innovation-singular": "innovation covariance is singular",
+             "prior-not-finite": "filter prior covariance is not finite"}
+
+
+def _raise(sc, eng) -> None:
+    """The DivergenceError the Python engine raises for the same failure (the core's last event)."""
     from ..sim import _divergence
 
     kind, agent, t, _ = eng.events()[-1]
-    if status == 4:
-        q, v, tau = (np.empty((sc.n, sc.m)) for _ in range(3))
-        eng.state(q, v, tau)
+    if kind == "plant-not-finite":
+        m = sc.m
+        q, v, tau = (eng.get(name).reshape(sc.n, m) for name in ("q", "v", "tau"))
         _divergence(q, v, tau, t, sc.robot.joint_names)
-    what = {1: "filter covariance is not finite", 2: "innovation covariance is singular",
-            3: "filter prior covariance is not finite"}[status]
-    raise DivergenceError(f"agent {agent + 1}: {what} at t={t:.6g} s")
+    raise DivergenceError(f"agent {agent + 1}: {_FAILURES[kind]} at t={t:.6g} s")
 
 
 @dataclass
@@ -149,8 +164,6 @@ class ScenarioInputs:
     q0_leader: np.ndarray    # (K+1, m)
     qd0_leader: np.ndarray   # (K+1, m)
     noise_phase: np.ndarray  # (K+1,) the noise schedule's phase of every point
-    gphase: np.ndarray       # (K+1,) int64, the topology's phase of every point
-    adj: np.ndarray          # (S, n, n) the adjacency of every phase
     zs: np.ndarray           # (K+1, n, p) the measurement noise, scaled by the scheduled standard deviations
     w: np.ndarray            # (K, n, 2m) the process-noise increments, or empty
     q0: np.ndarray           # (n, m) the plants' start (at rest)
@@ -168,8 +181,6 @@ def scenario_inputs(sc, extra: int = 0) -> ScenarioInputs:
     Q0, QD0, QDD0 = (np.ascontiguousarray(x) for x in sc.leader(t_all[:, None]))
     lead = np.ascontiguousarray(np.stack([Q0, QD0, QDD0], axis=1))
     noise_phase = np.searchsorted(sc.noise_times, t_all, side="right") - 1
-    gphase = np.ascontiguousarray(np.searchsorted(sc.graph.times, t_all, side="right") - 1, dtype=np.int64)
-    adj = np.ascontiguousarray(sc.graph.adjacency, dtype=float)
     meas = _Stream(cfg.simulation.seed, STREAM_MEASUREMENT, n, 2 * m)
     std_phase = np.stack([np.sqrt(vp)[:, :p] for vp in sc.var_phase])
     z = np.stack([meas.next()[:, :p] for _ in range(K + 1)])
@@ -182,7 +193,7 @@ def scenario_inputs(sc, extra: int = 0) -> ScenarioInputs:
         w = np.zeros((0,))
     q0 = np.ascontiguousarray(sc.initial_positions())
     y0 = np.ascontiguousarray(np.concatenate([q0, np.zeros((n, m))], axis=1)[:, :p] + zs[0])
-    return ScenarioInputs(t_all, lead, Q0, QD0, noise_phase, gphase, adj, zs, w, q0, y0)
+    return ScenarioInputs(t_all, lead, Q0, QD0, noise_phase, zs, w, q0, y0)
 
 
 def run_native(sc, variant: str, progress: Optional[Callable[[float, float], None]], decimation: Optional[int],
@@ -203,23 +214,22 @@ def run_native(sc, variant: str, progress: Optional[Callable[[float, float], Non
     T = K // dec + 1
     inp = scenario_inputs(sc)
     t_all, Q0, QD0, zs, w, noise_phase = inp.t_all, inp.q0_leader, inp.qd0_leader, inp.zs, inp.w, inp.noise_phase
-    lead, gphase, adj = inp.lead, inp.gphase, inp.adj
+    lead = inp.lead
     rec = {k: np.zeros((T, n, m)) for k in ("q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection", "s")}
-    eng = build_engine(sc, threads)
-    eng.shared_q = bool(shared_q) or eng.shared_q
+    eng = build_engine(sc, threads, shared_q=shared_q)
     eng.start(np.ascontiguousarray(inp.q0), inp.y0)
     wall0 = time.perf_counter()
     k = 0
     while k <= K:
         k1 = min(k + CHUNK - 1, K)
-        status, _ = eng.run(k1, k1 == K, dec, zs, w, lead, gphase, adj, t_all, rec["q"], rec["qd"], rec["q_hat"],
+        status, _ = eng.run(k1, k1 == K, dec, zs, w, lead, rec["q"], rec["qd"], rec["q_hat"],
                             rec["qd_hat"], rec["tau"], rec["noise_level"], rec["selection"], rec["s"])
         _warn(eng, status)
         for step, joint, agents in eng.cuts():
             if cuts is not None:
                 cuts.add(float(t_all[step]), joint, tuple(agents))
         if status:
-            _raise(sc, eng, status)
+            _raise(sc, eng)
         k = k1 + 1
         if progress is not None:
             progress(min(k, K) * h, time.perf_counter() - wall0)
@@ -233,7 +243,7 @@ def run_native(sc, variant: str, progress: Optional[Callable[[float, float], Non
 def _warn(eng, status: int) -> None:
     """Issue the core's covariance repairs as the Python engine's NumericalWarnings (then forget them)."""
     for kind, agent, t, value in eng.events():
-        if kind == 0:
+        if kind == "covariance-repaired":
             warnings.warn(NumericalWarning(
                 f"agent {agent + 1}: filter covariance lost positive-definiteness at t={t:.6g} s "
                 f"(smallest eigenvalue {value:.3g}); repaired by eigenvalue flooring",

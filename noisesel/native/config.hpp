@@ -1,0 +1,260 @@
+// The compiled core's one configuration contract: every setting of the engine, declared once.
+//
+// EngineConfig is what both front ends hand to an Engine: the Python extension fills it from the
+// dict that noisesel/native/engine.py builds (engine_config), the native FMU reads it from its
+// resources/engine.txt.  Both go through the same field visitor (EngineConfig::visit), as Drake's
+// *Config structs do with Serialize: a new setting is one line here and one key on the Python side
+// (tests/test_native.py holds the two key sets equal).
+//
+// Keys are the TOML paths of the config fields they come from wherever one exists
+// (controller.kappa, selection.xi, estimator.ukf.mu, ...), so that an FMU's tunable parameter of that
+// name sets exactly this field.  The others are values the scenario derives (n, n_net, the tableaus,
+// the graph's phases).
+//
+// Shapes, row-major: n local agents (the filters this engine runs), n_net agents in the network,
+// m joints (the model's nv), L = 2m states, p measured channels (m or 2m), S topology phases,
+// s Runge-Kutta stages.
+//
+// problems() is the one validator of these values; the pydantic models state the same rules for the
+// fields a user sets (tests/test_native.py holds them equal on sample values).
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace noisesel {
+
+// ------------------------------------------------------------------ named choices
+// Every choice is an enum class whose names are the config's own spellings.
+enum class EstimatorKind : int { Cumulative, Window, Forgetting };
+enum class UkfForm : int { Covariance, SquareRoot };
+enum class Measure : int { Full, Position };
+enum class SelectionKind : int { AllNeighbors, NoiseThreshold };
+enum class Bae : int { Zero, Std, Variance };
+enum class NoReference : int { AllNeighbors, Coast };
+enum class NeighborAcceleration : int { Estimate, None };
+enum class Transmit : int { Estimate, Measurement, MeasuredPosition };
+enum class SelfSignal : int { Estimate, Measurement };
+enum class Exchange : int { Ordered, Jacobi };
+
+template <class E>
+struct EnumNames;  // names: the spelling of each value, in the enum's order
+
+template <> struct EnumNames<EstimatorKind> {
+  static constexpr std::array<const char*, 3> names{"inverse-wishart", "inverse-wishart-window",
+                                                    "inverse-wishart-forgetting"};
+};
+template <> struct EnumNames<UkfForm> { static constexpr std::array<const char*, 2> names{"covariance", "square-root"}; };
+template <> struct EnumNames<Measure> { static constexpr std::array<const char*, 2> names{"full", "position"}; };
+template <> struct EnumNames<SelectionKind> {
+  static constexpr std::array<const char*, 2> names{"all-neighbors", "noise-threshold"};
+};
+template <> struct EnumNames<Bae> { static constexpr std::array<const char*, 3> names{"zero", "std", "variance"}; };
+template <> struct EnumNames<NoReference> { static constexpr std::array<const char*, 2> names{"all-neighbors", "coast"}; };
+template <> struct EnumNames<NeighborAcceleration> {
+  static constexpr std::array<const char*, 2> names{"estimate", "none"};
+};
+template <> struct EnumNames<Transmit> {
+  static constexpr std::array<const char*, 3> names{"estimate", "measurement", "measured-position"};
+};
+template <> struct EnumNames<SelfSignal> { static constexpr std::array<const char*, 2> names{"estimate", "measurement"}; };
+template <> struct EnumNames<Exchange> { static constexpr std::array<const char*, 2> names{"ordered", "jacobi"}; };
+
+template <class E>
+const char* name_of(E e) {
+  const auto i = static_cast<size_t>(e);
+  return i < EnumNames<E>::names.size() ? EnumNames<E>::names[i] : "?";
+}
+
+// the value called `name`; false when there is none
+template <class E>
+bool parse_enum(const std::string& name, E& out) {
+  for (size_t i = 0; i < EnumNames<E>::names.size(); ++i)
+    if (name == EnumNames<E>::names[i]) {
+      out = static_cast<E>(i);
+      return true;
+    }
+  return false;
+}
+
+// ------------------------------------------------------------------ problems
+struct Problem {
+  std::string key;      // the EngineConfig key (or the resource file's), as the user would name it
+  std::string message;
+};
+
+// A configuration that cannot make an engine: every problem, as "key: message" lines.
+class ConfigError : public std::invalid_argument {
+ public:
+  explicit ConfigError(std::vector<Problem> problems_);
+  const std::vector<Problem>& problems() const { return problems_; }
+
+ private:
+  std::vector<Problem> problems_;
+};
+
+// eqs. (5)-(6): the spread c = sqrt(L + lambda) and the weights (ukf.unscented_weights)
+struct UnscentedWeights {
+  double lambda = 0.0;
+  double spread = 0.0;        // c, the sigma points' distance in units of the factor's columns
+  double weight = 0.0;        // W^m_i = W^c_i = 1 / (2 (L + lambda)), i > 0
+  double central_cov = 0.0;   // W^c_0 = lambda / (L + lambda) + 1 - mu^2 + varsigma
+};
+UnscentedWeights unscented_weights(int L, double kappa, double mu, double varsigma);
+
+// A Butcher tableau: a (s, s) strictly lower triangular (row r: the coefficients of the stages
+// before r), b (s).  Zero coefficients are skipped in the stage sums (integrators.combine).
+struct Tableau {
+  std::vector<double> a, b;
+  int stages() const { return int(b.size()); }
+  double at(int row, int col) const { return a[size_t(row) * b.size() + size_t(col)]; }
+};
+
+// ====================================================================== the configuration
+struct EngineConfig {
+  // ---- dimensions and timing
+  int n = 1;                    // local agents
+  int n_net = 1;                // agents in the network (the inbox rows)
+  double sensor_period = 1e-3;  // h (s): the control and sensor period
+  int threads = 1;              // worker threads over the local agents (the extension's; an FMU uses 1)
+
+  // ---- the filter (section 3.1)
+  double ukf_kappa = 0.0, ukf_mu = 1e-3, ukf_varsigma = 2.0;  // eq. (5)
+  UkfForm ukf_form = UkfForm::Covariance;
+  Measure ukf_measure = Measure::Full;
+  bool ukf_shared_q = true;
+  Tableau ukf_tableau;          // the moment ODEs' scheme
+  int ukf_substeps = 1;
+  double ukf_initial_velocity_variance = 1.0;
+  std::vector<double> process_noise_density;  // (L) V, state^2/s
+  bool process_noise_estimate = false;
+
+  // ---- the noise estimators (section 3.2): R, and V when estimated, share these
+  EstimatorKind estimator_kind = EstimatorKind::Cumulative;
+  double estimator_p = 1.0;
+  double estimator_prior_shape = 1.0;
+  double estimator_floor = 1e-12;
+  int estimator_window = 1;           // the window's length (inverse-wishart-window)
+  double estimator_forgetting = 0.99; // lambda (inverse-wishart-forgetting)
+  bool estimator_bias_correction = false;   // R only
+  std::vector<double> estimator_prior_scale;  // (n, p) Diag(Phi0) of R, or empty: derived from nominal_R
+  std::vector<double> estimator_nominal_R;    // (n, p) the first noise phase's variances (a derived prior)
+
+  // ---- selection (eqs. 16-17)
+  SelectionKind selection_kind = SelectionKind::NoiseThreshold;
+  double selection_period = 0.1;      // T_ns (s): a whole multiple of h
+  std::vector<double> selection_xi;   // (m)
+
+  // ---- the controller (eqs. 18-21)
+  std::vector<double> controller_alpha, controller_beta, controller_kappa;  // (n)
+  Bae controller_bae = Bae::Std;
+  double controller_bae_scale = 1.0;
+  double controller_boundary_layer = 0.0;
+  NoReference controller_no_reference = NoReference::AllNeighbors;
+  NeighborAcceleration controller_neighbor_acceleration = NeighborAcceleration::Estimate;
+
+  // ---- signals, timing of the exchange, the plant
+  Transmit simulation_transmit = Transmit::Estimate;
+  SelfSignal simulation_self_signal = SelfSignal::Estimate;
+  int simulation_message_delay = 0;   // steps
+  Exchange simulation_exchange = Exchange::Ordered;
+  Tableau plant_tableau;
+  int simulation_plant_substeps = 1;
+
+  // ---- the graph
+  std::vector<double> graph_leader;     // (n) b_i
+  std::vector<double> graph_times;      // (S) the phases' start times, the first 0, increasing
+  std::vector<double> graph_adjacency;  // (S, n, n_net) the local agents' rows of A in each phase
+
+  // f(key, field, doc) for every setting, in a fixed order: the one list of keys.
+  template <class Self, class F>
+  static void visit(Self& c, F&& f) {
+    f("n", c.n, "local agents: the filters this engine runs");
+    f("n_net", c.n_net, "agents in the network");
+    f("noise.sensor_period", c.sensor_period, "h (s), the sensor and control period");
+    f("robot.threads", c.threads, "worker threads over the local agents");
+    f("estimator.ukf.kappa", c.ukf_kappa, "kappa of eq. (5)");
+    f("estimator.ukf.mu", c.ukf_mu, "mu of eq. (5)");
+    f("estimator.ukf.varsigma", c.ukf_varsigma, "varsigma of eq. (5)");
+    f("estimator.ukf.form", c.ukf_form, "propagate P, or its lower factor S");
+    f("estimator.ukf.measure", c.ukf_measure, "full: y = [q, qd] + r; position: y = q + r");
+    f("estimator.ukf.shared_q", c.ukf_shared_q, "one M^-1(q) for the sigma points that share the mean's q");
+    f("estimator.ukf.a", c.ukf_tableau.a, "(s, s) the moment ODEs' Runge-Kutta coefficients");
+    f("estimator.ukf.b", c.ukf_tableau.b, "(s) their weights");
+    f("estimator.ukf.substeps", c.ukf_substeps, "integrator steps per sensor period");
+    f("estimator.ukf.initial_velocity_variance", c.ukf_initial_velocity_variance,
+      "P0 of the unmeasured velocities (measure = position)");
+    f("estimator.process_noise.density", c.process_noise_density, "(L) the spectral density of V");
+    f("estimator.process_noise.estimate", c.process_noise_estimate, "estimate V online (eq. 13)");
+    f("estimator.kind", c.estimator_kind, "the inverse-Wishart memory");
+    f("estimator.p", c.estimator_p, "p of the mode, eq. (15)");
+    f("estimator.prior_shape", c.estimator_prior_shape, "epsilon0 of eq. (11)");
+    f("estimator.floor", c.estimator_floor, "the smallest variance an estimate takes");
+    f("estimator.window", c.estimator_window, "N, the samples remembered (inverse-wishart-window)");
+    f("estimator.forgetting", c.estimator_forgetting, "lambda (inverse-wishart-forgetting)");
+    f("estimator.bias_correction", c.estimator_bias_correction, "subtract diag(H P- H^T) from R's samples");
+    f("estimator.prior_scale", c.estimator_prior_scale, "(n, p) Diag(Phi0) of R, or empty");
+    f("estimator.nominal_R", c.estimator_nominal_R, "(n, p) the noise a derived Phi0 starts R at");
+    f("selection.kind", c.selection_kind, "the policy");
+    f("selection.period", c.selection_period, "T_ns (s), a whole multiple of h");
+    f("selection.xi", c.selection_xi, "(m) the threshold");
+    f("controller.alpha", c.controller_alpha, "(n) alpha = p/q, odd p and q, in (1, 2)");
+    f("controller.beta", c.controller_beta, "(n) beta > 0");
+    f("controller.kappa", c.controller_kappa, "(n) kappa > 0 (rad/s^2)");
+    f("controller.bae", c.controller_bae, "B^ae from the own acceleration spread");
+    f("controller.bae_scale", c.controller_bae_scale, "B^ae's multiplier");
+    f("controller.boundary_layer", c.controller_boundary_layer, "phi: sat(s/phi) for phi > 0, else sgn(s)");
+    f("controller.no_reference", c.controller_no_reference, "a joint with D = 0");
+    f("controller.neighbor_acceleration", c.controller_neighbor_acceleration,
+      "feed the neighbours' estimated accelerations forward");
+    f("simulation.transmit", c.simulation_transmit, "what the message carries as q and qd");
+    f("simulation.self_signal", c.simulation_self_signal, "what an agent uses as its own q and qd");
+    f("simulation.message_delay", c.simulation_message_delay, "the steps a message takes");
+    f("simulation.exchange", c.simulation_exchange, "jacobi: messages and torques one step later");
+    f("plant.a", c.plant_tableau.a, "(s, s) the plants' Runge-Kutta coefficients");
+    f("plant.b", c.plant_tableau.b, "(s) their weights");
+    f("simulation.plant_substeps", c.simulation_plant_substeps, "plant steps per sensor period");
+    f("graph.leader", c.graph_leader, "(n) the leader links b_i");
+    f("graph.times", c.graph_times, "(S) the topology phases' start times (s)");
+    f("graph.adjacency", c.graph_adjacency, "(S, n, n_net) the local agents' rows of A");
+  }
+
+  // ---- derived values (the one place each is computed)
+  int p(int m) const { return ukf_measure == Measure::Full ? 2 * m : m; }
+  int phases() const { return int(graph_times.size()); }
+  long selection_every() const;        // T_ns / h, at least 1
+  int heard_delay() const {            // the steps between a message and the step that acts on it
+    return simulation_message_delay + (simulation_exchange == Exchange::Jacobi ? 1 : 0);
+  }
+  bool torque_delay() const { return simulation_exchange == Exchange::Jacobi; }
+  double ff_gain() const { return controller_neighbor_acceleration == NeighborAcceleration::Estimate ? 1.0 : 0.0; }
+
+  // Every problem of these values for a model of m joints; empty when an Engine can be built.
+  std::vector<Problem> problems(int m) const;
+  // the same, thrown as a ConfigError when there is any
+  void validate(int m) const;
+};
+
+// The odd-ratio rule of eq. (20) for one alpha: "" and its value p/q in *out, or what is wrong.
+std::string odd_ratio_problem(double x, double* out);
+
+// ------------------------------------------------------------------ text form (the FMU's resources)
+// One line per key: the key, then its values (numbers with every digit a double needs, choices by
+// name, booleans as true/false); '#' starts a comment line.
+std::string to_text(const EngineConfig& cfg);
+
+// Read text into cfg: every key of the visitor exactly once, nothing else.  Returns the problems
+// (a line that does not parse, an unknown, repeated or missing key); cfg is complete only when empty.
+// `what` names the text in messages (e.g. "engine.txt").  Reads at most kMaxTextBytes.
+std::vector<Problem> from_text(const std::string& text, EngineConfig& cfg, const std::string& what);
+
+constexpr size_t kMaxTextBytes = size_t(64) << 20;  // a resource file larger than this is refused
+constexpr size_t kMaxValues = size_t(1) << 24;      // values of one key
+
+// "key: message" lines
+std::string describe(const std::vector<Problem>& problems);
+
+}  // namespace noisesel

@@ -1,0 +1,119 @@
+// Neighbour selection (eqs. 16-17) and the NTSM law (eqs. 18-21) for one receiver, as the Python engine's
+// noisesel/selection.py noise_threshold_weights and kernels.ntsm_law compute them.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+
+#include "config.hpp"
+#include "linalg.hpp"
+
+namespace noisesel {
+
+struct LawSettings {
+  Bae bae = Bae::Std;
+  double bae_scale = 1.0;
+  double phi = 0.0;          // the boundary layer
+  double ff_gain = 1.0;      // the neighbours' acceleration feedforward
+  bool fallback_all = true;  // a joint with D = 0 and no leader link uses every neighbour
+  explicit LawSettings(const EngineConfig& c)
+      : bae(c.controller_bae), bae_scale(c.controller_bae_scale), phi(c.controller_boundary_layer),
+        ff_gain(c.ff_gain()), fallback_all(c.controller_no_reference == NoReference::AllNeighbors) {}
+  LawSettings() = default;
+};
+
+// eq. (16): the weight of a neighbour's joint from its noise level x and the threshold xi,
+// (1 - x)(sgn(xi - x) + 1)/2 under the threshold policy, 1 for all neighbours
+inline double selection_weight(SelectionKind kind, double x, double xi) {
+  if (kind == SelectionKind::AllNeighbors) return 1.0;
+  return (1.0 - x) * (sgn(xi - x) + 1.0) / 2.0;
+}
+
+// The weights one receiver gives the senders cols[0 .. ncols) (those it hears in some phase) from
+// their noise levels nl[j * stride + k], into omega_row (n_net, m).  Returns whether any changed;
+// each is stored even when equal, so that its bits (the sign of a zero) are the reference's.
+inline bool select_weights(SelectionKind kind, const double* xi, int m, const double* nl, int stride, const int* cols,
+                           int ncols, double* omega_row) {
+  bool changed = false;
+  for (int ci = 0; ci < ncols; ++ci) {
+    const int j = cols[ci];
+    for (int kk = 0; kk < m; ++kk) {
+      const double om = selection_weight(kind, kind == SelectionKind::AllNeighbors ? 0.0 : nl[j * stride + kk],
+                                         kind == SelectionKind::AllNeighbors ? 0.0 : xi[kk]);
+      double& held = omega_row[size_t(j) * m + kk];
+      if (!(held == om)) changed = true;
+      held = om;
+    }
+  }
+  return changed;
+}
+
+// One receiver's inputs to the law.
+struct LawInputs {
+  const double* Arow;                 // (n_net) its row of A in this phase
+  const int* cols;                    // the nonzero entries of Arow, in index order
+  int ncols;
+  const double* omega_row;            // (n_net, m) the weights it holds
+  const double *msg_q, *msg_qd, *nb_qdd;  // (n_net, m) the messages it acts on
+  const double *q, *qd;               // (m) its own signals
+  const double* qdd_var;              // (m) its own predicted acceleration variance
+  double b;                           // its leader link
+  const double* lead;                 // (3m) the leader's q0, qd0, qdd0
+  double alpha, beta, kappa;
+};
+
+// The commanded acceleration D^-1 u (m) and the sliding variable s (m) of eqs. (18)-(21)
+// (kernels.ntsm_law).  The sums run over the nonzero links only, in index order: a zero link adds
+// exactly zero, so this is the dense sum of the reference without its O(n) scan.
+inline void ntsm_law(const LawSettings& ls, int m, const LawInputs& in, double* acc, double* s_out) {
+  const double *q0 = in.lead, *qd0 = in.lead + m, *qdd0 = in.lead + 2 * m;
+  double Dk[64], ek[64], edk[64], ffk[64], nbk[64];
+  bool dead[64];
+  const double* om = in.omega_row;
+  for (int kk = 0; kk < m; ++kk) {
+    double dsum = 0.0, e = 0.0, ed = 0.0, ff = 0.0;
+    for (int ci = 0; ci < in.ncols; ++ci) {
+      const int j = in.cols[ci];
+      const double wij = in.Arow[j] * om[j * m + kk];
+      dsum += wij;
+      e -= wij * in.msg_q[j * m + kk];
+      ed -= wij * in.msg_qd[j * m + kk];
+      ff += wij * in.nb_qdd[j * m + kk];
+    }
+    if (dsum <= 0.0 && in.b <= 0.0 && ls.fallback_all) {
+      for (int ci = 0; ci < in.ncols; ++ci) {
+        const int j = in.cols[ci];
+        const double wij = in.Arow[j];
+        dsum += wij;
+        e -= wij * in.msg_q[j * m + kk];
+        ed -= wij * in.msg_qd[j * m + kk];
+        ff += wij * in.nb_qdd[j * m + kk];
+      }
+    }
+    const double neighbours = dsum;
+    dsum += in.b;
+    ek[kk] = dsum * in.q[kk] + e - in.b * q0[kk];
+    edk[kk] = dsum * in.qd[kk] + ed - in.b * qd0[kk];
+    ffk[kk] = ls.ff_gain * ff + in.b * qdd0[kk];
+    Dk[kk] = dsum;
+    dead[kk] = dsum <= 0.0;
+    nbk[kk] = neighbours;
+  }
+  double bae = 0.0;
+  for (int kk = 0; kk < m; ++kk) {
+    if (!dead[kk]) {
+      if (ls.bae == Bae::Std) bae += nbk[kk] * std::sqrt(in.qdd_var[kk]);
+      else if (ls.bae == Bae::Variance) bae += nbk[kk] * in.qdd_var[kk];
+    }
+  }
+  const double bae_i = ls.bae_scale * bae;
+  for (int kk = 0; kk < m; ++kk) {
+    const double s = ek[kk] + in.beta * spow(edk[kk], in.alpha);       // eq. (20)
+    s_out[kk] = s;
+    const double sw = ls.phi > 0.0 ? std::min(1.0, std::max(-1.0, s / ls.phi)) : sgn(s);
+    const double u = -spow(edk[kk], 2.0 - in.alpha) / (in.alpha * in.beta) + ffk[kk] - (bae_i + in.kappa) * sw;
+    acc[kk] = dead[kk] ? 0.0 : u / Dk[kk];
+  }
+}
+
+}  // namespace noisesel
