@@ -6,10 +6,17 @@
 #   noisesel_fmu   the native FMUs' library: follower, plant and leader (fmu/native), no Python, no OpenMP
 #
 # It compiles against the C++ Pinocchio of the libpinocchio wheel (the same library the pin wheel
-# loads at run time).  Only two translation units include Pinocchio's algorithms or its boost
-# serialization (dynamics.cpp, model_io.cpp); the hot kernels are split by joint count
-# (kernels_m*.cpp), so that two cores share the work and no compiler needs much memory
-# (docs/performance.md, "Build").
+# loads at run time).  Pinocchio's ABA and RNEA come compiled from that library; only minv.cpp
+# (computeMinverse) and model_io.cpp (its boost serialization) instantiate its templates, and the
+# hot kernels are split by joint count (kernels_m*.cpp), so that two cores share the work and no
+# compiler needs much memory (docs/performance.md, "Build").
+#
+# The file runs in two roles.  scikit-build-core configures it as the outer project, which snapshots
+# the build environment's dependencies and builds the inner project, this same file with
+# NOISESEL_INNER, in ${CMAKE_BINARY_DIR}/native-<CMake version>.  pip builds in a new temporary
+# environment every time, and scikit-build-core then clears its own CMake cache and object files;
+# the inner build keeps its own, with paths that do not move, so a second install of a checkout
+# compiles only what changed.
 cmake_minimum_required(VERSION 3.18...3.30)
 project(noisesel_native LANGUAGES CXX)
 
@@ -17,21 +24,40 @@ set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_POSITION_INDEPENDENT_CODE ON)
 option(NOISESEL_WERROR "treat the core's compiler warnings as errors (.ci/run sets it)" OFF)
+option(NOISESEL_INNER "the inner build (set by the outer project)" OFF)
 
 find_package(Python 3.11 COMPONENTS Interpreter Development.Module REQUIRED)
 
-# The build environment's C++ dependencies, snapshotted under the build folder at a path that does not
-# change between builds (pip builds in a new temporary environment every time): a second install of
-# the same checkout then compiles nothing (noisesel/native/stable_deps.py).
-message(STATUS "noisesel: snapshotting the build dependencies (Pinocchio, boost, Eigen, nanobind, FMI headers)")
-execute_process(COMMAND "${Python_EXECUTABLE}" "${CMAKE_CURRENT_SOURCE_DIR}/noisesel/native/stable_deps.py"
-                        "${CMAKE_BINARY_DIR}/deps"
-                OUTPUT_VARIABLE NOISESEL_DEPS OUTPUT_STRIP_TRAILING_WHITESPACE
-                ERROR_VARIABLE deps_err RESULT_VARIABLE deps_rc)
-if(NOT deps_rc EQUAL 0)
-  message(FATAL_ERROR "noisesel: ${deps_err}")
+if(NOT NOISESEL_INNER)
+  # The build environment's C++ dependencies, snapshotted under the build folder at a path that does
+  # not change between builds (noisesel/native/stable_deps.py).
+  message(STATUS "noisesel: snapshotting the build dependencies (Pinocchio, boost, Eigen, nanobind, FMI headers)")
+  execute_process(COMMAND "${Python_EXECUTABLE}" "${CMAKE_CURRENT_SOURCE_DIR}/noisesel/native/stable_deps.py"
+                          "${CMAKE_BINARY_DIR}/deps"
+                  OUTPUT_VARIABLE deps OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_VARIABLE deps_err RESULT_VARIABLE deps_rc)
+  if(NOT deps_rc EQUAL 0)
+    message(FATAL_ERROR "noisesel: ${deps_err}")
+  endif()
+  message(STATUS "noisesel: build dependencies in ${deps}")
+  set(inner "${CMAKE_BINARY_DIR}/native-${CMAKE_VERSION}")
+  set(inner_args -S "${CMAKE_CURRENT_SOURCE_DIR}" -B "${inner}" -G "${CMAKE_GENERATOR}"
+      "-DCMAKE_MAKE_PROGRAM=${CMAKE_MAKE_PROGRAM}" "-DCMAKE_CXX_COMPILER=${CMAKE_CXX_COMPILER}"
+      "-DCMAKE_BUILD_TYPE=${CMAKE_BUILD_TYPE}" "-DPython_EXECUTABLE=${Python_EXECUTABLE}"
+      "-DNOISESEL_INNER=ON" "-DNOISESEL_DEPS=${deps}" "-DNOISESEL_WERROR=${NOISESEL_WERROR}"
+      "-DCMAKE_CXX_COMPILER_LAUNCHER=${CMAKE_CXX_COMPILER_LAUNCHER}")
+  add_custom_target(noisesel_inner ALL
+    COMMAND "${CMAKE_COMMAND}" -E echo "noisesel: compiling the core and the FMU library in ${inner}"
+    COMMAND "${CMAKE_COMMAND}" ${inner_args}
+    COMMAND "${CMAKE_COMMAND}" --build "${inner}"
+    USES_TERMINAL VERBATIM)
+  install(CODE "execute_process(COMMAND \"${CMAKE_COMMAND}\" --install \"${inner}\" --prefix \"\${CMAKE_INSTALL_PREFIX}\"
+                                RESULT_VARIABLE rc)
+                if(NOT rc EQUAL 0)
+                  message(FATAL_ERROR \"noisesel: installing the inner build failed\")
+                endif()")
+  return()
 endif()
-message(STATUS "noisesel: build dependencies in ${NOISESEL_DEPS}")
+
 list(APPEND CMAKE_PREFIX_PATH "${NOISESEL_DEPS}/cmeel.prefix")
 set(nanobind_DIR "${NOISESEL_DEPS}/nanobind/cmake")
 
@@ -50,16 +76,17 @@ if(NOISESEL_WERROR)
 endif()
 
 # ---- the core
+# the two heavy translation units first: ninja starts them first
 add_library(noisesel_core STATIC
-  noisesel/native/config.cpp
-  noisesel/native/engine.cpp
+  noisesel/native/minv.cpp
+  noisesel/native/model_io.cpp
+  noisesel/native/dynamics.cpp
   noisesel/native/ukf.cpp
+  noisesel/native/engine.cpp
+  noisesel/native/config.cpp
   noisesel/native/kernels_m3.cpp
   noisesel/native/kernels_m6.cpp
-  noisesel/native/kernels_any.cpp
-  noisesel/native/dynamics.cpp
-  noisesel/native/minv.cpp
-  noisesel/native/model_io.cpp)
+  noisesel/native/kernels_any.cpp)
 target_include_directories(noisesel_core PUBLIC noisesel/native)
 target_link_libraries(noisesel_core PUBLIC pinocchio::pinocchio_default)
 target_compile_options(noisesel_core PRIVATE ${NOISESEL_WARNINGS})

@@ -6,6 +6,7 @@ runtime objects never re-validate.
 
 from __future__ import annotations
 
+import threading
 from pathlib import Path
 from typing import Iterable, Optional
 
@@ -18,23 +19,49 @@ from .schema import Config
 __all__ = ["load_robot", "follower_model", "build_graph", "build_follower", "noise_variances", "check_context"]
 
 
+#: the robots this thread has loaded, by what they were loaded from (see :func:`load_robot`)
+_ROBOTS = threading.local()
+
+
 def load_robot(cfg: Config):
-    """The RobotModel a config names (relative URDF paths from the config's folder)."""
+    """The RobotModel a config names (relative URDF paths from the config's folder).
+
+    Loaded once per thread for the same file (path, size and modification time) and settings: a
+    RobotModel holds a Pinocchio workspace, so threads never share one.
+    """
     from .robot import RobotModel
 
     r = cfg.robot
     kw = dict(locked_joints=r.locked_joints, gravity=r.gravity, threads=r.threads)
+    p = None
     if r.urdf is not None:
         p = Path(r.urdf)
         if not p.is_absolute():
             p = (cfg.base_dir / p).resolve()
+    try:
+        st = (p.stat().st_size, p.stat().st_mtime_ns) if p is not None else None
+    except OSError:
+        st = None
+    key = (str(p) if p is not None else r.name, st, tuple(sorted(dict(r.locked_joints).items()))
+           if isinstance(r.locked_joints, dict) else tuple(r.locked_joints), repr(r.gravity), r.threads)
+    cache = getattr(_ROBOTS, "models", None)
+    if cache is None:
+        cache = _ROBOTS.models = {}
+    if (p is None or st is not None) and key in cache:
+        return cache[key]
+    if p is not None:
         try:
-            return RobotModel.from_urdf(p, **kw)
+            robot = RobotModel.from_urdf(p, **kw)
         except ConfigError as exc:
             raise ConfigError([Problem(pr.where if pr.where.startswith("robot.") else
                                        (f"robot.urdf ({pr.where})" if pr.where else "robot.urdf"), pr.message)
                                for pr in exc.problems]) from None
-    return RobotModel.from_example(r.name, **kw)
+    else:
+        robot = RobotModel.from_example(r.name, **kw)
+    if len(cache) > 32:  # a sweep over many robots: keep the memory bounded
+        cache.clear()
+    cache[key] = robot
+    return robot
 
 
 def build_graph(cfg: Config):
@@ -76,8 +103,13 @@ def build_context(cfg: Config, robot, receivers: Optional[Iterable[int]] = None)
 
 
 def follower_model(cfg: Config, robot):
-    """The followers' own model of ``robot`` (the plants'): its inertias times ``robot.model_mass_scale``."""
-    return robot.with_scaled_inertias(float(cfg.robot.model_mass_scale))
+    """The followers' own model of ``robot`` (the plants'): its inertias times ``robot.model_mass_scale``
+    (made once per robot and factor)."""
+    factor = float(cfg.robot.model_mass_scale)
+    twins = robot.__dict__.setdefault("_scaled_twins", {})
+    if factor not in twins:
+        twins[factor] = robot.with_scaled_inertias(factor)
+    return twins[factor]
 
 
 def build_follower(cfg: Config, robot, receivers: Optional[Iterable[int]] = None):

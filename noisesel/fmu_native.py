@@ -26,6 +26,7 @@ the tuned values with the core's own rules (``EngineConfig::problems``).
 from __future__ import annotations
 
 import datetime
+import functools
 import hashlib
 import shutil
 import tempfile
@@ -84,6 +85,13 @@ def _dynamic(path: Path) -> tuple[list[str], list[str]]:
 
 
 def bundled_libraries(lib: Path) -> list[Path]:
+    """The non-system shared libraries ``lib`` loads (see :func:`_bundled`), walked once per library file."""
+    st = lib.stat()
+    return list(_bundled(str(lib), st.st_size, st.st_mtime_ns))
+
+
+@functools.lru_cache(maxsize=8)
+def _bundled(lib_path: str, size: int, mtime_ns: int) -> tuple[Path, ...]:
     """The non-system shared libraries ``lib`` loads, which the FMU must carry.
 
     Every needed library but the C and C++ runtimes (:data:`_SYSTEM_LIBS`) is bundled, found
@@ -91,6 +99,7 @@ def bundled_libraries(lib: Path) -> list[Path]:
     expanded), and its own needs are followed.  A library that is needed but not found there
     is an export error, never an FMU that fails to load elsewhere.
     """
+    lib = Path(lib_path)
     found: dict[str, Path] = {}
     todo = [lib]
     while todo:
@@ -107,7 +116,7 @@ def bundled_libraries(lib: Path) -> list[Path]:
                                           f"({', '.join(map(str, dirs)) or 'none'}); reinstall noisesel"))
             found[name] = hit
             todo.append(hit)
-    return [found[k] for k in sorted(found)]
+    return tuple(found[k] for k in sorted(found))
 
 
 def unsupported(cfg, robot) -> Optional[str]:
@@ -355,14 +364,42 @@ def people_resources(cfg, robot) -> dict:
     return {"config.toml": tomli_w.dumps(toml_safe(data)), urdf_name: Path(robot.source)}
 
 
+#: archives written by this process, by a digest of everything in them but the model description's
+#: date (:func:`_archive_key`): the same export again is a copy, not a second compression of its libraries
+_ARCHIVES: dict[str, Path] = {}
+
+
+def _archive_key(ident: str, lib: Path, resources: dict) -> str:
+    h = hashlib.sha256(ident.encode())
+    st = lib.stat()
+    h.update(f"{lib}:{st.st_size}:{st.st_mtime_ns}".encode())
+    for name in sorted(resources):
+        content = resources[name]
+        data = content.read_bytes() if isinstance(content, Path) else (
+            content.encode() if isinstance(content, str) else bytes(content))
+        h.update(name.encode() + b"\0" + hashlib.sha256(data).digest())
+    return h.hexdigest()
+
+
 def write_fmu(dest: Path, ident: str, model_description_xml: bytes, resources: dict) -> Path:
     """Write a native FMU archive to ``dest``: the library as ``ident``, the libraries it needs, and
     ``resources`` (name -> text, bytes or a file's Path).  Written to a temporary file first, so that
-    nothing half-written is ever at ``dest``."""
+    nothing half-written is ever at ``dest``.  An archive this process already wrote with the same
+    content is copied."""
     lib = library()
     dest.parent.mkdir(parents=True, exist_ok=True)
+    key = _archive_key(ident, lib, resources)
     with tempfile.NamedTemporaryFile(dir=dest.parent, prefix=f".{dest.name}.", suffix=".tmp", delete=False) as tmpf:
         tmp = Path(tmpf.name)
+    cached = _ARCHIVES.get(key)
+    if cached is not None and cached.is_file():
+        try:
+            shutil.copyfile(cached, tmp)
+            tmp.chmod(0o644)
+            tmp.replace(dest)
+        finally:
+            tmp.unlink(missing_ok=True)
+        return dest
     try:
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml", model_description_xml)
@@ -378,4 +415,27 @@ def write_fmu(dest: Path, ident: str, model_description_xml: bytes, resources: d
         tmp.replace(dest)
     finally:
         tmp.unlink(missing_ok=True)
+    _remember(key, dest)
     return dest
+
+
+def _remember(key: str, dest: Path) -> None:
+    """Keep a copy of a written archive for :func:`write_fmu` (in a folder of this process's, removed at exit)."""
+    global _CACHE_DIR
+    if _CACHE_DIR is None:
+        import atexit
+
+        _CACHE_DIR = Path(tempfile.mkdtemp(prefix="noisesel-fmus-"))
+        atexit.register(shutil.rmtree, _CACHE_DIR, True)
+    if len(_ARCHIVES) >= 64:  # bounded: the oldest goes
+        old = _ARCHIVES.pop(next(iter(_ARCHIVES)))
+        old.unlink(missing_ok=True)
+    copy = _CACHE_DIR / f"{key}.fmu"
+    try:
+        shutil.copyfile(dest, copy)
+    except OSError:
+        return
+    _ARCHIVES[key] = copy
+
+
+_CACHE_DIR: Optional[Path] = None

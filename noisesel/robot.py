@@ -308,6 +308,8 @@ class RobotModel:
         if factor == 1.0:
             return self
         twin = copy.copy(self)
+        for derived in ("_native_model", "_scaled_twins"):  # caches of this model, not of the twin's
+            twin.__dict__.pop(derived, None)
         model = pin.Model(self.model)
         for j in range(1, model.njoints):
             inertia = model.inertias[j]

@@ -83,6 +83,7 @@ def test_the_sage_husa_guard_never_lets_R_go_below_the_floor():
     assert st.R[0, 0] == pytest.approx(1e-8, rel=0.1)
 
 
+@pytest.mark.slow
 def test_the_oracle_transmits_the_true_R():
     cfg = noisesel.load_config(PAPER).variant("with-selection")
     cfg = noisesel.with_overrides(cfg, {"estimator.kind": "oracle", "simulation.duration": 6.5})

@@ -19,7 +19,7 @@ from typer.testing import CliRunner
 from noisesel.cli import app
 from noisesel.errors import ConfigError
 
-from .conftest import CONFIGS, ROOT
+from .conftest import CONFIGS, ROOT, shipped_configs
 
 PAPER = str(CONFIGS / "paper.toml")
 NOTES = "my notes, not to be lost\n"
@@ -282,7 +282,7 @@ def test_memory_estimate_matches_the_numpy_allocation():
 def test_the_shipped_configs_fit():
     from noisesel.config import load_config
 
-    for path in sorted(CONFIGS.glob("*.toml")):
+    for path in shipped_configs():
         load_config(path)  # raises ConfigError if the size check refused it
 
 

@@ -29,7 +29,7 @@ from noisesel.cosim import FMUGroup, cosimulate
 from noisesel.fmu_export import export_fmu
 from noisesel.follower import Message
 
-from .conftest import CONFIGS
+from .conftest import CONFIGS, shipped_configs
 from .test_native import OPTION_IDS, OPTIONS
 
 
@@ -486,6 +486,7 @@ def _same_as_simulate(cfg, tol=0.0):
         assert np.array_equal(co[name].selection, ref[name].selection), name
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("overrides", OPTIONS, ids=OPTION_IDS)
 def test_every_option_cosimulates_like_simulate(overrides):
     """Integrators and substeps, memories, position-only sensing, every NTSM option, V̂ estimation."""
@@ -495,7 +496,7 @@ def test_every_option_cosimulates_like_simulate(overrides):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", sorted(p.stem for p in CONFIGS.glob("*.toml")))
+@pytest.mark.parametrize("name", [p.stem for p in shipped_configs()])
 def test_every_shipped_config_cosimulates_like_simulate_over_2s(name):
     """Switching topologies, other robots, the noise-step figure's memories: bit for bit."""
     _same_as_simulate(with_overrides(load_config(CONFIGS / f"{name}.toml"), {"simulation.duration": 2.0}))

@@ -17,12 +17,11 @@ import pytest
 
 import noisesel
 from noisesel.errors import ConfigError, DivergenceError, NumericalWarning
-from noisesel.native.engine import available
 from noisesel.sim import Scenario
 
-from .conftest import CONFIGS
+from .conftest import CONFIGS, shipped_configs
 
-pytestmark = pytest.mark.skipif(not available(), reason="the compiled core is not built")
+
 
 FIELDS = ("q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection", "s")
 
@@ -46,11 +45,16 @@ def _assert_same(a, b, tol):
     assert len(a.t) == len(b.t) and np.array_equal(a.t, b.t)
 
 
-CONFIG_VARIANTS = [(p.stem, v) for p in sorted(CONFIGS.glob("*.toml"))
+CONFIG_VARIANTS = [(p.stem, v) for p in shipped_configs()
                    for v in (noisesel.load_config(p).variant_names() or [None])]
 
 
-@pytest.mark.parametrize("name,variant", CONFIG_VARIANTS, ids=[f"{c}-{v}" for c, v in CONFIG_VARIANTS])
+#: the fast tier (-m "not slow") keeps the paper's scenario; the other configs are slow
+CONFIG_PARAMS = [pytest.param(c, v, id=f"{c}-{v}", marks=() if (c, v) == ("paper", "with-selection") else
+                              pytest.mark.slow) for c, v in CONFIG_VARIANTS]
+
+
+@pytest.mark.parametrize("name,variant", CONFIG_PARAMS)
 def test_every_shipped_config_runs_identically_over_2s(name, variant):
     cfg = noisesel.load_config(CONFIGS / f"{name}.toml")
     cfg = cfg.variant(variant) if variant else cfg
@@ -58,6 +62,7 @@ def test_every_shipped_config_runs_identically_over_2s(name, variant):
     _assert_same(a, b, 1e-12)
 
 
+@pytest.mark.slow
 def test_a_64_agent_ring_runs_identically():
     from noisesel.benchmarks.harness import network
 

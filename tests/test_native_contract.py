@@ -20,7 +20,7 @@ from noisesel.build import build_context, build_graph, load_robot
 from noisesel.errors import ConfigError
 from noisesel.native.engine import _native, engine_config, model
 
-from .conftest import CONFIGS
+from .conftest import CONFIGS, shipped_configs
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +43,7 @@ def test_the_python_side_produces_exactly_the_visitors_keys(paper, receivers):
 
 
 def test_every_shipped_config_makes_a_valid_engine_config():
-    for path in sorted(CONFIGS.glob("*.toml")):
+    for path in shipped_configs():
         cfg = noisesel.load_config(path)
         for v in cfg.variant_names() or [None]:
             c = cfg.variant(v) if v else cfg

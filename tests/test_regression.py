@@ -49,6 +49,7 @@ class _Recorder(LocalGroup):
         return tau
 
 
+@pytest.mark.slow
 def test_heun_filter_stays_within_the_documented_tolerance_of_rk4():
     """configs/paper.toml integrates (8)-(9) with Heun: on the same measurements and torques,
     its estimates stay within 1e-5 rad of RK4's (we measure ~1e-6; the filter's error is ~5e-3)."""

@@ -67,6 +67,7 @@ def test_a_cut_is_warned_counted_and_summarised():
     assert [(round(c.t, 6), c.joint, c.agents) for c in v.assumption2] == [(6.1, 2, [2, 3])]
 
 
+@pytest.mark.slow
 def test_runs_in_worker_processes_warn_in_the_parent_and_keep_their_engine():
     """simulate(jobs=2) runs each variant in its own process; the cut is still warned here, once."""
     cfg = noisesel.with_overrides(noisesel.load_config(PAPER), {"selection.xi": 0.02, "simulation.duration": 6.3})
@@ -83,6 +84,7 @@ def test_the_paper_scenario_never_cuts():
     assert res["base"].selection_cuts == ()
 
 
+@pytest.mark.slow
 def test_both_engines_see_the_same_cuts_before_the_divergence():
     """The ξ = 0.02 case of the review: cut on joint 2 at 6.1 s and on joint 1 at 8.1 s, then it diverges.
     The compiled core and the Python engine log the same cuts."""
@@ -191,6 +193,7 @@ def test_hysteresis_keeps_a_dropped_joint_out_until_the_readmission_level():
     assert np.allclose(pol.weights(nl, np.ones((4, 4)), range(4), previous=prev)[:, 1, 0], 0.95)
 
 
+@pytest.mark.slow
 def test_hysteresis_flips_less_on_the_paper_scenario():
     """Agent 1's 0.3 rad² is only 1.5 ξ, and its estimate dips below ξ now and then."""
     from noisesel.report import summarize

@@ -17,14 +17,13 @@ from typer.testing import CliRunner
 import noisesel
 from noisesel.cli import app
 from noisesel.config import load_config, with_overrides
-from noisesel.native.engine import available
 from noisesel.sim import Scenario
 from noisesel import ssp
 
 from .conftest import CONFIGS
 
 # libcosimpy comes with the test extras (pyproject.toml): a missing one fails here, it is never skipped
-pytestmark = pytest.mark.skipif(not available(), reason="the compiled core is not built")
+
 
 FIELDS = ("q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection")
 
@@ -140,12 +139,14 @@ SYSTEMS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("overrides", SYSTEMS.values(), ids=SYSTEMS.keys())
 def test_libcosim_runs_every_option_as_the_jacobi_exchange(overrides):
     cfg = _paper(**{"simulation.duration": 0.4, **overrides})
     _assert_equal(ssp.run_libcosim(cfg), _in_process(cfg), 1e-12)
 
 
+@pytest.mark.slow
 def test_a_switching_topology_and_a_sinusoid_leader():
     cfg = with_overrides(load_config(CONFIGS / "omni_switching.toml"), {"simulation.duration": 0.8})
     name = cfg.variant_names()[0] if cfg.variant_names() else None
@@ -155,6 +156,7 @@ def test_a_switching_topology_and_a_sinusoid_leader():
     assert len(Scenario(ssp.system_config(cfg, name)[0]).graph.times) > 1
 
 
+@pytest.mark.slow
 def test_a_system_run_equals_the_in_process_one_only_with_the_jacobi_exchange():
     """The check above can fail: the ordered exchange differs from the system after its first step."""
     cfg = _paper(**{"simulation.duration": 0.1})
@@ -256,6 +258,7 @@ def test_a_system_follower_is_refused_by_the_ordered_master(short_ssp, tmp_path)
         cosimulate(cfg, fmu_dir=tmp_path)
 
 
+@pytest.mark.slow
 def test_selection_cuts_and_covariance_repairs_are_reported_as_in_process():
     """ξ = 0.02 cuts agents 2 and 3 off on joint 2 at 6.1 s (tests/test_selection.py); the system reports the
     same cuts as the in-process jacobi run, from the weights its followers output."""
@@ -281,6 +284,7 @@ def test_selection_cuts_and_covariance_repairs_are_reported_as_in_process():
         [(e.agent, e.event, e.count, pytest.approx(e.first_t, abs=1e-6)) for e in b.numerical_events]
 
 
+@pytest.mark.slow
 def test_a_divergence_in_the_system_is_the_in_process_divergence():
     from noisesel.errors import DivergenceError
 

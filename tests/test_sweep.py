@@ -247,6 +247,7 @@ def test_ctrl_c_loses_only_the_runs_in_flight(tmp_path, local_sweep):
     assert _model_columns(out / "runs.csv") == _model_columns(local_sweep[0] / "runs.csv")
 
 
+@pytest.mark.slow
 def test_an_unreachable_scheduler_is_a_clear_error(tmp_path):
     import socket
 
@@ -394,6 +395,7 @@ def test_a_tls_cluster_takes_the_tls_options(tmp_path):
         cluster.stop()
 
 
+@pytest.mark.slow
 def test_a_failed_record_is_run_again_but_a_divergence_is_kept(tmp_path):
     from noisesel.sweep.runs import RunStore
 

@@ -73,11 +73,13 @@ def test_the_installed_package_is_the_wheel_not_the_checkout(wheel_venv):
 
 
 @pytest.mark.slow
-def test_bench_quick_from_the_wheel(wheel_venv):
+def test_bench_from_the_wheel(wheel_venv):
+    """The harness finds its scenarios in the wheel and times the FMU (the whole quick bench runs in
+    test_bench.py)."""
     bin_, work = wheel_venv
-    _run([str(bin_ / "noisesel"), "bench", "--quick", "--json", "bench.json"], work, env=_env(bin_))
+    _run([str(bin_ / "noisesel"), "bench", "--quick", "--only", "fmu", "--json", "bench.json"], work, env=_env(bin_))
     data = json.loads((work / "bench.json").read_text())
-    assert data["paper"] and data["fmu"] and data["memory"]
+    assert data["fmu"]
 
 
 @pytest.mark.slow

@@ -48,7 +48,8 @@ def run_all(repeats: int = 5, quick: bool = False, memory: bool = True, fmu: boo
         return bench_sweep(runs=2, duration=0.2, workers=(1,)) if quick else bench_sweep()
 
     jobs = {
-        "native": (available(), lambda: bench_native(duration=0.3 if quick else 3.0, repeats=reps)),
+        "native": (available(), lambda: bench_native(duration=0.3 if quick else 3.0, repeats=reps,
+                                                             pairs=2 if quick else 5)),
         "aba": (True, lambda: bench_aba(repeats=reps, batches=(1, 52) if quick else (1, 4, 52, 208, 832))),
         "paper": (True, lambda: bench_paper(duration=0.3 if quick else 3.0, repeats=reps)),
         "components": (True, lambda: bench_components(repeats=reps, steps=20 if quick else 200,

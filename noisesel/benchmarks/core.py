@@ -247,7 +247,7 @@ def _native_walls(sc, threads: int = 1, repeats: int = 3, between=None) -> list[
     return walls
 
 
-def bench_native(duration: float = 3.0, repeats: int = 3) -> list[dict]:
+def bench_native(duration: float = 3.0, repeats: int = 3, pairs: int = 5) -> list[dict]:
     """Both engines in one run, and the compiled core against its bound.
 
     The bound: the dynamics calls a step makes, timed in C++ on this machine
@@ -276,7 +276,7 @@ def bench_native(duration: float = 3.0, repeats: int = 3) -> list[dict]:
              ("6 UR5 ring", network(6, "ring", "ur5")),
              ("64 Omnis, ring", network(64, "ring")),
              ("4 Omnis, ring", network(4, "ring"))]
-    pairs = max(repeats, 5)
+    pairs = max(repeats, pairs)
     for name, cfg in cases:
         if name != "paper, with selection":
             cfg = with_overrides(cfg, {"simulation.duration": min(duration, 1.0)})
