@@ -6,8 +6,8 @@
 #   noisesel_fmu   the native FMUs' library: follower, plant and leader (fmu/native), no Python, no OpenMP
 #
 # It compiles against the C++ Pinocchio of the libpinocchio wheel (the same library the pin wheel
-# loads at run time).  Pinocchio's ABA and RNEA come compiled from that library; only minv.cpp
-# (computeMinverse) and model_io.cpp (its boost serialization) instantiate its templates, and the
+# loads at run time).  Pinocchio's ABA, RNEA and M^-1 come compiled from that library; only
+# model_io.cpp (the model's boost serialization) instantiates its templates, and the
 # hot kernels are split by joint count (kernels_m*.cpp), so that two cores share the work and no
 # compiler needs much memory (docs/performance.md, "Build").
 #
@@ -76,9 +76,8 @@ if(NOISESEL_WERROR)
 endif()
 
 # ---- the core
-# the two heavy translation units first: ninja starts them first
+# the heavy translation unit first: ninja starts it first
 add_library(noisesel_core STATIC
-  noisesel/native/minv.cpp
   noisesel/native/model_io.cpp
   noisesel/native/dynamics.cpp
   noisesel/native/ukf.cpp
@@ -91,13 +90,6 @@ target_include_directories(noisesel_core PUBLIC noisesel/native)
 target_link_libraries(noisesel_core PUBLIC pinocchio::pinocchio_default)
 target_compile_options(noisesel_core PRIVATE ${NOISESEL_WARNINGS})
 set_target_properties(noisesel_core PROPERTIES CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
-# minv.cpp instantiates Pinocchio's computeMinverse for every joint type (no library holds it): the
-# build's heaviest file.  A tighter garbage collection keeps GCC under 2 GB on it, for about a third
-# more time on that one file (docs/performance.md, "Build").
-if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
-  set_source_files_properties(noisesel/native/minv.cpp PROPERTIES
-                              COMPILE_OPTIONS "--param=ggc-min-expand=10;--param=ggc-min-heapsize=32768")
-endif()
 # No fused multiply-adds: the core must round as the Python engine does (tests/test_native.py), whatever
 # -march a user adds (on baseline x86-64 there are none to fuse, elsewhere GCC would fuse by default).
 if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")

@@ -24,7 +24,8 @@ def test_bench_quick_writes_every_section(tmp_path):
     native = {r["scenario"]: r for r in data["native"]}
     for r in native.values():  # the share of the bound: the median of paired timings, and their range
         assert 0 < r["share_min"] <= r["share_of_bound"] <= r["share_max"], r
-    # the bound counts the paper step's calls: 4 agents, 2 Heun stages of 2m ABAs, 2m + 1 RNEAs and one
-    # M^-1 each (shared q), 4 RK4 plant ABAs, one RNEA for the torque
+    # the bound counts the paper step's calls: 4 agents, 2 Heun stages of 2m + 1 ABAs (2m sigma points,
+    # one at the mean for M^-1's workspace), 2m + 1 RNEAs and one M^-1 each (shared q), 4 RK4 plant ABAs,
+    # one RNEA for the torque
     paper = native["paper, with selection"]
-    assert (paper["abas_per_step"], paper["rneas_per_step"], paper["minvs_per_step"]) == (64, 60, 8)
+    assert (paper["abas_per_step"], paper["rneas_per_step"], paper["minvs_per_step"]) == (72, 60, 8)

@@ -252,8 +252,9 @@ def bench_native(duration: float = 3.0, repeats: int = 3, pairs: int = 5) -> lis
 
     The bound: the dynamics calls a step makes, timed in C++ on this machine
     (``_native.bench_dynamics``).  Per agent and filter stage: with the shared-q
-    saving (``estimator.ukf.shared_q``, the default) one ``computeMinverse``,
-    ``2m + 1`` RNEAs and ``2m`` ABAs, else ``4m + 1`` ABAs; plus one ABA per
+    saving (``estimator.ukf.shared_q``, the default) ``2m`` ABAs, one more at
+    the mean for the workspace of one ``computeMinverse``, and ``2m + 1`` RNEAs,
+    else ``4m + 1`` ABAs; plus one ABA per
     plant stage and one RNEA for the torque.
 
     ``share_of_bound`` is the bound's time per step over the measured time per
@@ -286,7 +287,7 @@ def bench_native(duration: float = 3.0, repeats: int = 3, pairs: int = 5) -> lis
         f_stages = tableau(cfg.estimator.ukf.integrator).stages * cfg.estimator.ukf.substeps
         p_stages = tableau(cfg.simulation.plant_integrator).stages * cfg.simulation.plant_substeps
         if cfg.estimator.ukf.shared_q:
-            abas, rneas, minvs = n * (f_stages * 2 * m + p_stages), n * (f_stages * (2 * m + 1) + 1), n * f_stages
+            abas, rneas, minvs = n * (f_stages * (2 * m + 1) + p_stages), n * (f_stages * (2 * m + 1) + 1), n * f_stages
         else:
             abas, rneas, minvs = n * (f_stages * (4 * m + 1) + p_stages), n, 0
         calls = []  # (us_aba, us_rnea, us_minv) just before each timed run

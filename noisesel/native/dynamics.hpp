@@ -48,11 +48,13 @@ void aba(Data& d, const double* q, const double* v, const double* tau, double* d
 void rnea(Data& d, const double* q, const double* v, const double* a, double* tau);
 // nonlinear effects, C qd + g: pinocchio::rnea with a = 0
 void nle(Data& d, const double* q, const double* v, double* out);
-// M^-1(q): pinocchio::computeMinverse, its upper triangle as computed and mirrored into the lower one
-// (RobotModel.inverse_mass_matrix)
-void minv(Data& d, const double* q, double* Minv);
+// M^-1 at the q of the last aba on d: pinocchio::computeMinverse(model, data), which reuses ABA's
+// articulated inertias, its upper triangle as computed and mirrored into the lower one.  Bit for bit
+// computeMinverse(model, data, q) (RobotModel.inverse_mass_matrix; tests/test_native_contract.py).
+void minv_after_aba(Data& d, double* Minv);
 
-// micro-benchmark of the three calls the step makes (noisesel bench): us per call of aba, rnea, minv
+// micro-benchmark of the three calls the step makes (noisesel bench): us per call of aba, rnea and
+// minv_after_aba
 struct CallTimes { double aba, rnea, minv; };
 CallTimes time_calls(const std::shared_ptr<const Model>& model, long iters);
 

@@ -52,8 +52,13 @@ bool derivatives(const Filter& f, dyn::Data& d, Scratch& sc, Events& ev, int age
   const double* ts = tau_a;
   // The sigma points along the velocity columns of the lower-triangular factor (j >= m), and the
   // central point, share the mean's q: their accelerations use one M^-1(q) and one RNEA each,
-  // a = M^-1 (tau - (C v + g)), which is exactly what ABA computes (an exact saving).
-  if (f.shared_q) dyn::minv(d, ma, sc.Minv.data());
+  // a = M^-1 (tau - (C v + g)), which is exactly what ABA computes (an exact saving).  M^-1 comes
+  // from an ABA workspace at the mean (computeMinverse after ABA, which the Pinocchio library holds
+  // compiled): bit for bit computeMinverse(q), whose own instantiation would cost the build minutes.
+  if (f.shared_q) {
+    dyn::aba(d, ma, ma + m, ts, sc.nl.data());  // its accelerations are not used
+    dyn::minv_after_aba(d, sc.Minv.data());
+  }
   for (int i = 0; i < N; ++i) {
     const int j = i == 0 ? -1 : (i <= L ? i - 1 : i - 1 - L);
     const double sign = i <= L ? 1.0 : -1.0;
