@@ -13,12 +13,26 @@ The Python API is small::
     r.t, r.q, r.tau, r.noise_level, r.selection, r.q_leader
 """
 
-from .config import load_config, with_overrides
-from .errors import ConfigError, DivergenceError
-from .robot import RobotModel
-from .sim import Results, SimulationResult, simulate
-
 __version__ = "0.1.0"
 
-__all__ = ["ConfigError", "DivergenceError", "RobotModel", "Results", "SimulationResult", "load_config",
-           "simulate", "with_overrides", "__version__"]
+#: the public names and the modules that define them; imported on first use, so that ``import noisesel``
+#: (and with it ``noisesel --help``) does not load Pinocchio, scipy and numba
+_LAZY = {"ConfigError": "errors", "DivergenceError": "errors", "RobotModel": "robot", "Results": "sim",
+         "SimulationResult": "sim", "simulate": "sim", "load_config": "config", "with_overrides": "config",
+         "write_results": "report"}
+
+__all__ = sorted(_LAZY) + ["__version__"]
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        from importlib import import_module
+
+        value = getattr(import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'noisesel' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))

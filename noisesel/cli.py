@@ -24,6 +24,8 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
+    # plain click help: typer's rich panels print "<bool>" after every flag with the click this installs
+    rich_markup_mode=None,
 )
 console = Console()
 err_console = Console(stderr=True)
@@ -110,7 +112,8 @@ def check_model(
 @app.command()
 @_user_errors
 def figures(
-    out: Path = typer.Option(Path("docs/figures"), help="Folder for the PNG files."),
+    out: Path = typer.Option(Path("results/figures"), help="Folder for the PNG files (the committed ones are "
+                             "in docs/figures: pass --out docs/figures to regenerate them)."),
 ) -> None:
     """Regenerate the estimation figures (paper Figs. 1 and 2) as PNGs."""
     from .estimation_figures import make_estimation_figures
@@ -235,31 +238,56 @@ def _check_fmu_out(path: Path, where: str = "--out") -> bool:
 
 
 def _headline(summary) -> Table:
-    """Max / RMS tracking error per window for the focus agents and joints (``output.focus``)."""
+    """Max / RMS tracking error per window: the focus agents (over the focus joints) and the worst
+    agent-joint of the whole scenario, in 80 columns for any number of joints (summary.json has all)."""
+    from .report import worst_joint
+
     joints = [j - 1 for j in summary.focus_joints]
     agents = summary.focus_agents
-    who = f"agent {agents[0]}" if len(agents) == 1 else "agents " + ", ".join(map(str, agents))
-    wide = len(joints) > 3  # on 80 columns, show only the max; summary.json has the RMS too
-    table = Table(title=f"{who}: max |q - q0| (rad) per window and joint" if wide else
-                  f"{who}: |q - q0| (rad), max / RMS per window and joint")
-    table.add_column("variant", no_wrap=True, min_width=max(len(n) for n in summary.variants))
-    if len(agents) > 1:
-        table.add_column("agent", justify="right")
+    table = Table(title="|q - q0| (rad), max / RMS per window")
+    table.add_column("variant", no_wrap=True, min_width=min(20, max(len(n) for n in summary.variants)),
+                     max_width=20, overflow="ellipsis")
     table.add_column("window", no_wrap=True)
-    for j in joints:
-        table.add_column(f"j{j + 1}" if wide else f"joint {j + 1}", justify="right", no_wrap=True)
-    fmt = (lambda a, b: f"{a:.3f}") if wide else (lambda a, b: f"{a:.3f} / {b:.3f}")
+    table.add_column("focus " + ("agent " if len(agents) == 1 else "") + ", ".join(map(str, agents)),
+                     justify="right", no_wrap=True)
+    table.add_column("worst agent-joint", justify="right", no_wrap=True)
     for name, v in summary.variants.items():
-        rows = [(a, w) for a in agents for w in summary.windows]
-        for k, (a, w) in enumerate(rows):
+        for k, w in enumerate(summary.windows):
             st = v.tracking_error[w.name]
-            cells = [fmt(st.max[a - 1][j], st.rms[a - 1][j]) for j in joints]
-            lead = [name if k == 0 else ""] + ([str(a)] if len(agents) > 1 else [])
-            table.add_row(*lead, w.name, *cells, end_section=k == len(rows) - 1)
+            fa, fj = worst_joint(st, [a - 1 for a in agents], joints)
+            wa, wj = worst_joint(st, range(len(st.max)), range(len(st.max[0])))
+            focus = f"{st.max[fa][fj]:.3f} / {st.rms[fa][fj]:.3f} " + (f"a{fa + 1} " if len(agents) > 1 else "") + f"j{fj + 1}"
+            worst = f"{st.max[wa][wj]:.3f} / {st.rms[wa][wj]:.3f} a{wa + 1} j{wj + 1}"
+            table.add_row(name if k == 0 else "", w.name, focus, worst, end_section=k == len(summary.windows) - 1)
     return table
 
 
-def _simulate_write_report(cfg, config: Path, out_dir: Path, figures: bool, simulate_fn, label: str = "") -> None:
+def _harm_line(summary) -> Optional[str]:
+    """One line on whether selection raised any agent's error against the variant without selection."""
+    from .report import selection_harm
+
+    found = selection_harm(summary)
+    if found is None:
+        return None
+    ref, rows = found
+    if not rows:
+        return (f"[green]selection harmed no agent[/]: every agent's RMS error in every window is within 10 % "
+                f"(or 1 mrad) of {ref!r} or below it")
+    by_variant: dict = {}
+    for r in rows:
+        by_variant.setdefault(r["variant"], []).append(r)
+    parts = []
+    for name, rs in by_variant.items():
+        agents = sorted({r["agent"] for r in rs})
+        w = max(rs, key=lambda r: r["rms"] / max(r["rms_reference"], 1e-12))
+        parts.append(f"{name} raised the RMS error of agent(s) {', '.join(map(str, agents))} against {ref!r} "
+                     f"(worst: agent {w['agent']} over {w['window']}, {w['rms']:.3g} against "
+                     f"{w['rms_reference']:.3g} rad)")
+    return "[yellow]harm:[/] " + "; ".join(parts)
+
+
+def _simulate_write_report(cfg, config: Path, out_dir: Path, figures: bool, simulate_fn, label: str = "",
+                           config_text: Optional[str] = None) -> None:
     """Run ``simulate_fn(progress)`` with a progress bar, write the results atomically and print the headline.
 
     Ctrl-C and divergence leave nothing behind and exit 130 and 1.
@@ -271,13 +299,14 @@ def _simulate_write_report(cfg, config: Path, out_dir: Path, figures: bool, simu
 
     import warnings
 
-    from .errors import NumericalWarning, SelectionWarning
+    from .errors import EffortWarning, NumericalWarning, SelectionWarning
 
     T = cfg.simulation.duration
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", NumericalWarning)
             warnings.simplefilter("always", SelectionWarning)
+            warnings.simplefilter("always", EffortWarning)
             with Progress(TextColumn("[bold]{task.description:>20}"), BarColumn(),
                           TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console) as bar:
                 tasks: dict = {}
@@ -290,27 +319,29 @@ def _simulate_write_report(cfg, config: Path, out_dir: Path, figures: bool, simu
 
                 results = simulate_fn(report)
         _print_warnings(caught)
-        with console.status("writing results and figures..."):
-            summary = write_results(results, out_dir, config_text=cfg.to_toml(relative_to=out_dir),
+        what = "results and figures" if figures and cfg.output.figures else "results"
+        console.print(f"writing the {what} to {out_dir} ...", highlight=False)
+        with console.status(f"writing the {what}..."):
+            summary = write_results(results, out_dir, config_text=config_text or cfg.to_toml(relative_to=out_dir),
                                     config_path=str(config), figures=figures and cfg.output.figures)
     except KeyboardInterrupt:
         err_console.print("[bold red]interrupted:[/] no results were written")
         raise typer.Exit(code=130) from None
     except DivergenceError as exc:
-        err_console.print(f"[bold red]diverged:[/] {exc}; no results were written", highlight=False, soft_wrap=True)
+        variant = getattr(exc, "variant", None)
+        which = f"variant {variant!r}, " if variant in cfg.variant_names() else ""
+        err_console.print(f"[bold red]diverged:[/] {which}{exc}; no results were written", highlight=False,
+                          soft_wrap=True)
         err_console.print(_divergence_advice(cfg, exc), highlight=False, markup=False, soft_wrap=True)
         raise typer.Exit(code=1) from None
     console.print(_headline(summary))
+    harm = _harm_line(summary)
+    if harm:
+        console.print(harm, highlight=False, soft_wrap=True)
     for name, v in summary.variants.items():
         why = f": {v.engine_note}" if v.engine_note else ""
         console.print(f"{name}: wall {v.wall_time_s:.1f} s, real-time factor {v.real_time_factor:.2f} "
                       f"({v.engine} engine{why}){label}", highlight=False)
-        over = [(a + 1, summary.joints[j], v.torque_max[a][j]) for a, row in enumerate(v.effort_exceeded)
-                for j, x in enumerate(row) if x]
-        if over:
-            listed = ", ".join(f"agent {a} {jn} ({tm:.3g} N m)" for a, jn, tm in over[:6])
-            console.print(f"[yellow]warning:[/] {name}: torque beyond the URDF effort limit: {listed}"
-                          + (" ..." if len(over) > 6 else ""))
     console.print(f"results: [bold]{out_dir}[/]")
 
 
@@ -318,10 +349,24 @@ def _print_warnings(caught) -> None:
     """One line per warning (the simulator already grouped its numerical ones), then a count; no source lines."""
     from .errors import NumericalWarning, SelectionWarning
 
+    import re
+
     numerical = [w for w in caught if issubclass(w.category, NumericalWarning)]
+    lines: dict[str, list[int]] = {}          # message (joint left out) -> joints, in order of arrival
     for w in caught:
-        label = "[yellow]warning:[/]"
-        err_console.print(f"{label} {w.message}", highlight=False, markup=True, soft_wrap=True)
+        text = str(w.message)
+        if issubclass(w.category, SelectionWarning):
+            # the same cut on several joints is one line: "of joint(s) 1, 2, 3"
+            key = re.sub(r"of joint \d+ ", "of joint(s) {} ", text, count=1)
+            if key != text:
+                lines.setdefault(key, []).append(w.message.joint)
+                continue
+        lines.setdefault(text, [])
+    for text, joints in lines.items():
+        if joints:
+            text = (text.replace("joint(s) {}", f"joint {joints[0]}") if len(joints) == 1 else
+                    text.replace("{}", ", ".join(map(str, joints))))
+        err_console.print(f"[yellow]warning:[/] {text}", highlight=False, markup=True, soft_wrap=True)
     if numerical:
         total = sum(getattr(w.message, "count", 1) for w in numerical)
         err_console.print(f"[yellow]{total} numerical warning(s)[/] in {len(numerical)} group(s) "
@@ -345,12 +390,16 @@ def _divergence_advice(cfg, exc) -> str:
         lines.append(f"  before it, the selection cut follower(s) {list(cut.agents)} of joint {cut.joint} off from "
                      f"the leader at t = {cut.t:g} s (Assumption 2 on the selected graph); "
                      "selection.kind = \"connectivity-preserving\" never drops such a link")
+    variant = getattr(exc, "variant", None)
     try:
-        items = advice(cfg)
+        vcfg = cfg.variant(variant) if variant in cfg.variant_names() else cfg
+        items = sorted(advice(vcfg), key=lambda a: not a.risky)   # the risky ones first, each list's order kept
     except Exception:  # the advice must never hide the divergence being reported
         items = []
     if items:
-        lines.append("  settings that usually cause it, in this config:")
+        where = f"variant {variant!r}" if variant in cfg.variant_names() else "this config"
+        lines.append(f"  settings that usually cause it, in {where}" + (", the risky ones first:" if any(
+            a.risky for a in items) else ":"))
         lines += [f"    - {a}" + ("  <- risky" if a.risky else "") for a in items]
     lines.append("  see docs/robots.md, 'Bring your own arm', for what each setting does")
     return "\n".join(lines)
@@ -359,14 +408,14 @@ def _divergence_advice(cfg, exc) -> str:
 @app.command(epilog=_examples("run"))
 @_user_errors
 def run(
-    config: Path = typer.Argument(..., help="Scenario TOML, e.g. configs/paper.toml."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Results folder (default: output.dir of the config, "
+    config: Path = typer.Argument(..., metavar="CONFIG", help="Scenario TOML, e.g. configs/paper.toml."),
+    out: Optional[Path] = typer.Option(None, "--out", metavar="PATH", help="Results folder (default: output.dir of the config, "
                                        "else results/<config name>). It may replace only an earlier results "
                                        "folder, never other files."),
-    seed: Optional[int] = typer.Option(None, "--seed", min=0, help="Override simulation.seed (a non-negative "
+    seed: Optional[int] = typer.Option(None, "--seed", min=0, metavar="N", help="Override simulation.seed (a non-negative "
                                        "integer)."),
-    sets: list[str] = typer.Option([], "--set", help=SET_HELP),
-    variant: list[str] = typer.Option([], "--variant", help=VARIANT_HELP),
+    sets: list[str] = typer.Option([], "--set", help=SET_HELP, metavar="KEY=VALUE"),
+    variant: list[str] = typer.Option([], "--variant", help=VARIANT_HELP, metavar="NAME"),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Write the PNG figures."),
 ) -> None:
     """Run a scenario and write results, figures and a summary."""
@@ -433,13 +482,13 @@ def _seed_text(seeds: list[int]) -> str:
 @app.command(epilog=SWEEP_EPILOG)
 @_user_errors
 def sweep(
-    config: Path = typer.Argument(..., help="Scenario TOML."),
+    config: Path = typer.Argument(..., metavar="CONFIG", help="Scenario TOML."),
     seeds: str = typer.Option("1-32", help="Seeds: '1-32', '1,3,7' or '2-4,9' (non-negative integers, each once)."),
     grid: list[str] = typer.Option([], "--grid", help="KEY=V1,V2,...: run every value of this config key "
                                    "(values are TOML, e.g. 'controller.kappa=4,8' or "
                                    "'selection.xi=[0.1,0.1,0.1],[0.2,0.2,0.2]'; repeatable: the cartesian product)."),
-    sets: list[str] = typer.Option([], "--set", help=SET_HELP),
-    variant: list[str] = typer.Option([], "--variant", help=VARIANT_HELP),
+    sets: list[str] = typer.Option([], "--set", help=SET_HELP, metavar="KEY=VALUE"),
+    variant: list[str] = typer.Option([], "--variant", help=VARIANT_HELP, metavar="NAME"),
     scheduler: str = typer.Option("local", help="'local' (a Dask cluster of --workers processes on 127.0.0.1) or "
                                   "the address of a running Dask scheduler, tcp://HOST:PORT or tls://HOST:PORT."),
     workers: Optional[int] = typer.Option(None, min=1, help="Worker processes of the local cluster "
@@ -500,6 +549,9 @@ def sweep(
             raise typer.Exit(code=130) from None
     tables = sw.write_tables(out_dir, plots=plots)
     console.print(_sweep_headline(tables, plan.manifest()))
+    note = sw.small_sample_note(len(plan.manifest()["seeds"]))
+    if note:
+        console.print(f"[yellow]note:[/] {note}", highlight=False, soft_wrap=True)
     if failed:
         console.print(f"[yellow]{len(failed)} run(s) failed or diverged[/] (rows with status != ok in runs.csv), "
                       f"e.g. {failed[0][0]}: {failed[0][1]}", highlight=False)
@@ -515,13 +567,14 @@ def sweep(
 @app.command(epilog=_examples("validate", variant=False))
 @_user_errors
 def validate(
-    config: Path = typer.Argument(..., help="Scenario TOML."),
+    config: Path = typer.Argument(..., metavar="CONFIG", help="Scenario TOML."),
     sets: list[str] = typer.Option([], "--set", help="Check with this override too. " + SET_HELP),
 ) -> None:
     """Check a config without running it: every problem with its TOML path; exit 0 or 2.
 
-    Risky settings (a prior far from the scheduled noise, initial positions over most of the joint range)
-    are warned about without failing.
+    Risky settings (a prior far from the scheduled noise, initial positions beyond the URDF limits, the
+    neighbour-acceleration feedforward on a graph that amplifies chatter, a noise schedule that will make
+    the selection cut followers off from the leader) are warned about without failing.
     """
     cfg = _load_with_overrides(config, sets, None)
     names = cfg.variant_names()
@@ -558,7 +611,8 @@ def schema(
 
         sys.stdout.write(field_reference())
         return
-    sys.stdout.write(json.dumps(config_model().model_json_schema(), indent=2) + "\n")
+    schema_doc = {"$schema": "https://json-schema.org/draft/2020-12/schema", **config_model().model_json_schema()}
+    sys.stdout.write(json.dumps(schema_doc, indent=2) + "\n")
 
 
 @app.command()
@@ -623,19 +677,42 @@ def _robot_joints(name: str) -> None:
     console.print("lock a joint with robot.locked_joints = { name = position }; limits are in rad (m), N m, rad/s")
 
 
-@app.command("export-fmu", epilog=_examples("export-fmu", " --agent 2", variant=False))
+def _agent_list(spec: str, n: int) -> list[int]:
+    """The followers of ``--agent``: ``all``, one number, a range ``2-4`` or a list ``1,3,4`` (1-based)."""
+    text = spec.strip().lower()
+    if text == "all":
+        return list(range(1, n + 1))
+    agents: list[int] = []
+    for part in text.split(","):
+        lo, sep, hi = part.strip().partition("-")
+        try:
+            a, b = int(lo), int(hi) if sep else int(lo)
+        except ValueError:
+            raise ConfigError(Problem("--agent", f"{spec!r} is not 'all', a follower, a range like 2-4 or a "
+                                      "list like 1,3")) from None
+        if not 1 <= a <= b <= n:
+            raise ConfigError(Problem("--agent", f"follower(s) {part.strip()} do not exist; the scenario has "
+                                      f"followers 1..{n}"))
+        agents += [k for k in range(a, b + 1) if k not in agents]
+    return agents
+
+
+@app.command("export-fmu", epilog="Examples: noisesel export-fmu configs/paper.toml --agent 2 ; noisesel "
+             "export-fmu configs/paper.toml --agent all --out fmus/ ; --agent 1-3 or --agent 1,4 export several. "
+             "--set values are TOML and apply to every variant (a variant's own setting of the same key wins).")
 @_user_errors
 def export_fmu(
-    config: Path = typer.Argument(..., help="Scenario TOML."),
-    agent: int = typer.Option(..., "--agent", help="Follower (1-based) whose controller the FMU holds."),
-    out: Optional[Path] = typer.Option(None, "--out", help="FMU file or folder (default: noisesel_follower<I>.fmu "
+    config: Path = typer.Argument(..., metavar="CONFIG", help="Scenario TOML."),
+    agent: str = typer.Option(..., "--agent", help="Follower (1-based) whose controller the FMU holds; 'all', "
+                              "a range like 2-4 or a list like 1,3 export one FMU each (--out is then a folder)."),
+    out: Optional[Path] = typer.Option(None, "--out", metavar="PATH", help="FMU file or folder (default: noisesel_follower<I>.fmu "
                                        "in the working directory)."),
     variant: Optional[str] = typer.Option(None, "--variant", help="Export this variant of the scenario "
                                           "(default: the first one)."),
-    sets: list[str] = typer.Option([], "--set", help=SET_HELP),
+    sets: list[str] = typer.Option([], "--set", help=SET_HELP, metavar="KEY=VALUE"),
     backend: str = typer.Option("auto", "--backend", help=BACKEND_HELP),
 ) -> None:
-    """Export one follower's controller as an FMI 2.0 co-simulation FMU."""
+    """Export followers' controllers as FMI 2.0 co-simulation FMUs, one per follower."""
     from fmpy.validation import validate_fmu
 
     from .fmu_export import choose_backend
@@ -646,38 +723,45 @@ def export_fmu(
         cfg = cfg.variant(variant)
     elif cfg.variant_names():
         cfg = cfg.variant(cfg.variant_names()[0])
+    agents = _agent_list(agent, len(cfg.graph.leader))
     dest = out or Path.cwd()
+    if dest.suffix == ".fmu" and len(agents) > 1:
+        raise ConfigError(Problem("--out", f"{len(agents)} FMUs need a folder, not the file {dest}"))
     if dest.suffix != ".fmu":
         _check_folder_out(dest, "--out")
-        dest = dest / f"noisesel_follower{agent}.fmu"
-    replacing = _check_fmu_out(dest, "--out")
+    targets = {a: dest if dest.suffix == ".fmu" else dest / f"noisesel_follower{a}.fmu" for a in agents}
+    replacing = {a: _check_fmu_out(p, "--out") for a, p in targets.items()}   # every target before any write
     chosen, why = choose_backend(cfg, backend)
     if why:
         console.print(f"[yellow]info:[/] a pythonfmu FMU, because {why} (it needs Python, noisesel and "
-                      "Pinocchio at the importer)")
-    with console.status(f"building the {chosen} FMU of follower {agent}..."):
-        path = build(cfg, agent, out or Path.cwd(), chosen)
-        problems = validate_fmu(str(path))
-    if problems:
-        err_console.print("[bold red]the FMU does not validate:[/]\n" + "\n".join(problems))
-        raise typer.Exit(code=1)
-    note = ", replacing the earlier FMU" if replacing else ""
-    console.print(f"wrote {path} ({chosen}, {path.stat().st_size / 1024:.0f} KiB{note}), validated with fmpy")
+                      "Pinocchio at the importer, and any plugin package the config uses)")
+    for k, a in enumerate(agents, 1):
+        count = f" ({k}/{len(agents)})" if len(agents) > 1 else ""
+        with console.status(f"building the {chosen} FMU of follower {a}{count}..."):
+            path = build(cfg, a, targets[a] if dest.suffix == ".fmu" else dest, chosen)
+            problems = validate_fmu(str(path))
+        if problems:
+            err_console.print("[bold red]the FMU does not validate:[/]\n" + "\n".join(problems))
+            raise typer.Exit(code=1)
+        note = ", replacing the earlier FMU" if replacing[a] else ""
+        console.print(f"wrote {path} ({chosen}, {path.stat().st_size / 1024:.0f} KiB{note}), validated with fmpy")
 
 
 @app.command(epilog=_examples("cosim"))
 @_user_errors
 def cosim(
-    config: Path = typer.Argument(..., help="Scenario TOML."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Results folder (default: output.dir of the config "
-                                       "with -cosim appended, else results/<config name>-cosim). It may replace "
+    config: Path = typer.Argument(..., metavar="CONFIG", help="Scenario TOML, or an SSP file (noisesel export-ssp) to run as it "
+                                  "is in libcosim."),
+    out: Optional[Path] = typer.Option(None, "--out", metavar="PATH", help="Results folder (default: output.dir of the config "
+                                       "with -cosim appended, else results/<config name>-cosim; for an SSP, "
+                                       "results/<file name>-libcosim). It may replace "
                                        "only an earlier results folder, never other files."),
     fmu_dir: Optional[Path] = typer.Option(None, "--fmu-dir", help="Use the FMUs in this folder "
                                            "(noisesel_follower<I>.fmu) instead of exporting them."),
-    seed: Optional[int] = typer.Option(None, "--seed", min=0, help="Override simulation.seed (a non-negative "
+    seed: Optional[int] = typer.Option(None, "--seed", min=0, metavar="N", help="Override simulation.seed (a non-negative "
                                        "integer)."),
-    sets: list[str] = typer.Option([], "--set", help=SET_HELP),
-    variant: list[str] = typer.Option([], "--variant", help=VARIANT_HELP),
+    sets: list[str] = typer.Option([], "--set", help=SET_HELP, metavar="KEY=VALUE"),
+    variant: list[str] = typer.Option([], "--variant", help=VARIANT_HELP, metavar="NAME"),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Write the PNG figures."),
     backend: str = typer.Option("auto", "--backend", help=BACKEND_HELP + " Ignored with --fmu-dir."),
     engine: str = typer.Option("fmpy", "--engine", help="fmpy: the follower FMUs with noisesel's plants, in "
@@ -686,11 +770,18 @@ def cosim(
 ) -> None:
     """Co-simulate the follower-controller FMUs (fmpy), or the whole scenario as an SSP system (libcosim);
     writes the same artefacts as `run`."""
+    if engine not in ("fmpy", "libcosim"):
+        raise ConfigError(Problem("--engine", f"unknown engine {engine!r}; use fmpy or libcosim"))
+    if config.suffix.lower() == ".ssp":
+        given = [name for name, v in (("--set", sets), ("--seed", seed), ("--variant", variant),
+                                      ("--fmu-dir", fmu_dir)) if v]
+        if given:
+            raise ConfigError(Problem(given[0], "an SSP file runs as it was exported; export it again with the "
+                                      "change (noisesel export-ssp CONFIG --set ...)"))
+        return _cosim_ssp_file(config, out, figures)
     from .cosim import cosimulate
     from .fmu_export import choose_backend
 
-    if engine not in ("fmpy", "libcosim"):
-        raise ConfigError(Problem("--engine", f"unknown engine {engine!r}; use fmpy or libcosim"))
     cfg = _load_with_overrides(config, sets, seed)
     if engine == "libcosim":
         return _cosim_libcosim(cfg, config, out, fmu_dir, variant, figures, backend)
@@ -750,6 +841,50 @@ def _cosim_libcosim(cfg, config: Path, out: Optional[Path], fmu_dir, variant: li
     _simulate_write_report(cfg, config, out_dir, figures, simulate)
 
 
+def _cosim_ssp_file(ssp: Path, out: Optional[Path], figures: bool) -> None:
+    """cosim FILE.ssp: an exported system, checked entry by entry, run in libcosim as it is.
+
+    The scenario's sizes and the results' config.toml come from the SSP's own resources/config.toml,
+    and the robot from the URDF its follower FMUs carry.
+    """
+    import tempfile
+    import tomllib
+
+    from .archives import check_archive, read_member
+    from .config import load_config
+    from .sim import Results
+    from .ssp import _libcosim, run_libcosim
+
+    _libcosim()
+    check_archive(ssp, "CONFIG", "SSP")
+    text = read_member(ssp, "resources/config.toml", "CONFIG").decode("utf-8", "replace")
+    try:
+        urdf = str(tomllib.loads(text)["robot"]["urdf"])
+    except (tomllib.TOMLDecodeError, KeyError, TypeError):
+        raise ConfigError(Problem("CONFIG", f"{ssp}: resources/config.toml is not the scenario noisesel "
+                                  "export-ssp writes")) from None
+    if Path(urdf).name != urdf:
+        raise ConfigError(Problem("CONFIG", f"{ssp}: robot.urdf = {urdf!r} in resources/config.toml must be a "
+                                  "file name (the follower FMUs carry the URDF)"))
+    out_dir = out or Path("results") / f"{ssp.stem}-libcosim"
+    _check_results_out(out_dir, "--out" if out else f"--out (default {out_dir})")
+    with tempfile.TemporaryDirectory(prefix="noisesel_ssp_") as tmp:
+        folder = Path(tmp)
+        (folder / "config.toml").write_text(text)
+        member = f"resources/noisesel_follower1.fmu!resources/{urdf}"
+        (folder / urdf).write_bytes(read_member(ssp, member, "CONFIG"))
+        cfg = load_config(folder / "config.toml")
+        header = f"# the scenario of {ssp.name} (its resources/config.toml; the URDF is in its follower FMUs)\n"
+
+        def simulate(report):
+            res = Results()
+            res["base"] = run_libcosim(cfg, None, ssp=ssp, progress=lambda ts, tw: report("base", ts, tw))
+            return res
+
+        _simulate_write_report(cfg, ssp, out_dir, figures, simulate, label=" (libcosim, the SSP as given)",
+                               config_text=header + text)
+
+
 def _check_ssp_out(dest: Path) -> bool:
     """An SSP may be written at ``dest``: new, or replacing an earlier SSP archive.  Returns True if it replaces one."""
     return _check_archive_out(dest, "--out", "SystemStructure.ssd", "an SSP archive", ".ssp")
@@ -761,12 +896,12 @@ def _check_ssp_out(dest: Path) -> bool:
              "paper.ssp (libcosimpy alone).")
 @_user_errors
 def export_ssp(
-    config: Path = typer.Argument(..., help="Scenario TOML."),
-    out: Optional[Path] = typer.Option(None, "--out", help="The .ssp file, or a folder (default: the working "
+    config: Path = typer.Argument(..., metavar="CONFIG", help="Scenario TOML."),
+    out: Optional[Path] = typer.Option(None, "--out", metavar="PATH", help="The .ssp file, or a folder (default: the working "
                                        "directory) for noisesel_<config name>[_<variant>].ssp."),
     variant: Optional[str] = typer.Option(None, "--variant", help="Export this variant of the scenario "
                                           "(default: the first one)."),
-    sets: list[str] = typer.Option([], "--set", help=SET_HELP),
+    sets: list[str] = typer.Option([], "--set", help=SET_HELP, metavar="KEY=VALUE"),
 ) -> None:
     """Export the whole scenario as an SSP 1.0 system: the leader, plant and follower FMUs (all native),
     their connections, parameter values and communication step, validated against the SSP schema."""

@@ -109,6 +109,11 @@ def _alpha_entries(v) -> list:
     return v if isinstance(v, list) and not is_pair else [v]
 
 
+#: ``neighbor_acceleration = "auto"`` drops the term above this chatter gain (noisesel.graph.chatter_gain);
+#: chosen from docs/data/neighbor_acceleration.json (docs/theory.md)
+CHATTER_GAIN_LIMIT = 3.0
+
+
 class NTSMConfig(Component):
     """The NTSM controller of eqs. (20)-(21), with the selection of (18)-(19)."""
 
@@ -131,9 +136,11 @@ class NTSMConfig(Component):
     no_reference: Literal["all-neighbors", "coast"] = param(
         "all-neighbors", description="what a joint does when no neighbour is selected and there is no "
         "leader link (D = 0): use all neighbours unweighted, or coast (compensate C q̇ + g only)")
-    neighbor_acceleration: Literal["estimate", "none"] = param(
-        "estimate", description="feed the neighbours' estimated accelerations forward, as in eq. (21), or "
-        "drop that term (see docs/theory.md: the one-step-old estimate can make sparse graphs chatter)")
+    neighbor_acceleration: Literal["auto", "estimate", "none"] = param(
+        "auto", description="feed the neighbours' estimated accelerations forward, as in eq. (21) "
+        "('estimate'), or drop that term ('none'); 'auto' keeps it unless the graph amplifies an alternating "
+        f"torque more than {CHATTER_GAIN_LIMIT:g}× (noisesel.graph.chatter_gain: lines, even rings and stars "
+        "drop it, the paper's complete graph keeps it; docs/theory.md)")
 
     @field_validator("alpha")
     @classmethod
@@ -149,6 +156,17 @@ class NTSMConfig(Component):
         if not np.all(np.isfinite(a)) or np.any(a <= 0):
             raise ValueError(f"{info.field_name} must be positive")
         return v
+
+    def neighbor_acceleration_for(self, graph) -> str:
+        """``"estimate"`` or ``"none"``: the setting, with ``"auto"`` decided by the graph's chatter gain
+        (``"estimate"`` when no graph is known)."""
+        if self.neighbor_acceleration != "auto":
+            return self.neighbor_acceleration
+        if graph is None:
+            return "estimate"
+        from .graph import chatter_gain
+
+        return "estimate" if chatter_gain(graph) <= CHATTER_GAIN_LIMIT else "none"
 
     def alphas(self, n: int) -> np.ndarray:
         """α of every agent, ``(n,)`` (a single value is shared)."""
@@ -171,15 +189,28 @@ class NTSMConfig(Component):
         bae = ("B^ae = 0" if self.bae == "zero" else
                f"B^ae = {self.bae_scale:g} × Σ_k D_k σ_k{'²' if self.bae == 'variance' else ''} from the filter's "
                "own acceleration spread is added to it")
-        return [Advice("kappa", f"κ = {self.kappa} rad/s²; {bae}: large gains saturate light joints, and a filter "
-                       "that starts far too uncertain makes B^ae dominate")]
+        out = [Advice("kappa", f"κ = {self.kappa} rad/s²; {bae}: large gains saturate light joints, and a filter "
+                      "that starts far too uncertain makes B^ae dominate")]
+        if ctx.graph is not None:
+            from .graph import chatter_gain
+
+            gain, used = chatter_gain(ctx.graph), self.neighbor_acceleration_for(ctx.graph)
+            setting = (f"'{self.neighbor_acceleration}'" if self.neighbor_acceleration != "auto" else
+                       f"'auto' ('{used}' on this graph)")
+            risky = used == "estimate" and gain > CHATTER_GAIN_LIMIT
+            out.insert(0 if risky else 1, Advice(
+                "neighbor_acceleration",
+                f"{setting}; the graph amplifies an alternating torque {gain:.3g}× (chatter gain, above "
+                f"{CHATTER_GAIN_LIMIT:g} the term makes neighbours alternate their torques)"
+                + ("; set it to \"none\" (or \"auto\")" if risky else ""), risky=risky))
+        return out
 
     def native_spec(self, ctx: BuildContext) -> dict:
         rt = self.build(ctx)
         return {"controller.alpha": rt.alpha, "controller.beta": rt.beta, "controller.kappa": rt.kappa,
                 "controller.bae": self.bae, "controller.bae_scale": self.bae_scale,
                 "controller.boundary_layer": self.boundary_layer, "controller.no_reference": self.no_reference,
-                "controller.neighbor_acceleration": self.neighbor_acceleration}
+                "controller.neighbor_acceleration": self.neighbor_acceleration_for(ctx.graph)}
 
     def parameter_array(self, path: str, n: int, m: int) -> np.ndarray:
         return self.alphas(n) if path == "alpha" else super().parameter_array(path, n, m)
@@ -197,7 +228,7 @@ class NTSMConfig(Component):
         return NTSM(ctx.robot, alpha=self.alphas(n)[rec], beta=per_agent(self.beta)[rec],
                     kappa=per_agent(self.kappa)[rec], bae=self.bae, bae_scale=self.bae_scale,
                     boundary_layer=self.boundary_layer, no_reference=self.no_reference,
-                    neighbor_acceleration=self.neighbor_acceleration)
+                    neighbor_acceleration=self.neighbor_acceleration_for(ctx.graph))
 
 
 class NTSM:

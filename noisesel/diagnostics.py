@@ -123,12 +123,15 @@ def _core_advice(cfg, robot) -> list[Advice]:
         a = np.asarray(init, dtype=float)
         span = np.where(finite, (a[:, 1] - a[:, 0]) / np.where(finite, hi - lo, 1.0), 0.0)
         wide = [robot.joint_names[k] for k in np.flatnonzero(span > 0.5)]
+        outside = [robot.joint_names[k] for k in np.flatnonzero(finite & ((a[:, 0] < lo) | (a[:, 1] > hi)))]
         widest = float(span.max()) if span.size else 0.0
-        out.append(Advice("simulation.initial_position",
-                          (f"spans up to {widest:.0%} of a joint's URDF range ({', '.join(wide)}): the followers "
-                           "start far from each other and from the leader, and the first torques are large; "
-                           "narrow it around the leader's start") if wide else
-                          f"spans at most {widest:.0%} of a joint's URDF range", risky=bool(wide)))
+        # a wide spread is the paper's own choice and runs (configs/paper.toml); only leaving the limits is risky
+        msg = (f"goes beyond the URDF limits of {', '.join(outside)}: followers start where the arm cannot be; "
+               "keep it within `noisesel robots` limits" if outside else
+               f"spans up to {widest:.0%} of a joint's URDF range ({', '.join(wide)}): the followers start far "
+               "from each other and from the leader, and the first torques are large" if wide else
+               f"spans at most {widest:.0%} of a joint's URDF range")
+        out.append(Advice("simulation.initial_position", msg, risky=bool(outside)))
     out.append(Advice("noise.sensor_period", f"h = {cfg.noise.sensor_period:g} s: the filter and the controller "
                       "update once per period; a longer one makes the moment ODEs stiffer"))
     return out

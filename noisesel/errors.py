@@ -77,6 +77,15 @@ class SelectionWarning(UserWarning):
         self.joint, self.t, self.agents, self.count = joint, t, tuple(agents), int(count)
 
 
+class EffortWarning(UserWarning):
+    """A run's torque exceeded the URDF's effort limit: ``variant``, and ``over`` as
+    ``(agent, joint name, largest |τ|, limit)`` tuples (agents 1-based)."""
+
+    def __init__(self, message: str, *, variant: str = "", over: tuple = ()) -> None:
+        super().__init__(message)
+        self.variant, self.over = variant, tuple(over)
+
+
 class NumericalWarning(UserWarning):
     """A numerical fallback was taken (e.g. a covariance was repaired).
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse.csgraph import breadth_first_order, connected_components
 
-__all__ = ["named_topology", "assumption2_problems", "unreached", "Graph", "SelectionCut", "CutLog"]
+__all__ = ["named_topology", "assumption2_problems", "unreached", "chatter_gain", "Graph", "SelectionCut", "CutLog"]
 
 
 def named_topology(name: str, n: int) -> np.ndarray:
@@ -91,6 +91,32 @@ def unreached(A: np.ndarray, b: np.ndarray, weights: np.ndarray) -> np.ndarray:
         out[k] = True
         out[k, reached[reached < n]] = False
     return out
+
+
+def chatter_gain(graph: "Graph") -> float:
+    """How much the neighbour-acceleration term of eq. (21) amplifies an alternating torque: the largest
+    ``1 / |1 + λ|`` over the eigenvalues λ of ``D⁻¹A``, ``D = diag(Σ_j a_ij + b_i)``, over every topology phase.
+
+    With the term, each step an agent feeds forward ``D⁻¹ A`` times its neighbours' last accelerations,
+    and those contain the neighbours' switching terms, which alternate in sign from step to step.  A
+    disturbance alternating at half the sampling rate settles at ``(I + D⁻¹A)⁻¹`` times itself; an
+    eigenvalue near −1 (a sparse bipartite graph with few leader links: lines, even rings) makes that
+    large.  The paper's complete graph of four with ``b = [1 0 0 1]`` gives 1.5, a line of four 13, a
+    line of 64 about 2000 (docs/theory.md, docs/data/neighbor_acceleration.json).  Rows with
+    ``D_i = 0`` (an agent that hears no one) feed nothing forward and are left out.
+    """
+    b = np.asarray(graph.b, dtype=float)
+    worst = 1.0
+    for A in np.asarray(graph.adjacency, dtype=float):
+        d = A.sum(axis=1) + b
+        live = d > 0
+        if not live.any():
+            continue
+        M = A[np.ix_(live, live)] / d[live, None]
+        lam = np.linalg.eigvals(M)
+        gap = np.abs(1.0 + lam).min()
+        worst = max(worst, float("inf") if gap == 0.0 else 1.0 / gap)
+    return worst
 
 
 @dataclass(frozen=True)

@@ -102,8 +102,10 @@ def fig3(results: Results, path: Path, focus: int, xi, joints: list[int]) -> Non
         ax.set_xlabel("time (s)")
         ax.set_ylabel("selection index ω (rad²)")
         ax.set_title(f"({chr(97 + col)}) joint {jj}: neighbours of agent {focus} ({name})")
-        ax.legend(fontsize=7, loc="upper left")
-    fig.tight_layout()
+        ax.legend(fontsize=7, loc="best", framealpha=0.7)
+    fig.text(0.01, 0.005, "Below ξ a receiver weighs a neighbour's joint by 1 − ω, above it by 0 (eq. 16): the "
+             "weights are soft, so the variants with and without selection differ from t = 0.", fontsize=7)
+    fig.tight_layout(rect=(0, 0.03, 1, 1))
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
@@ -167,18 +169,24 @@ def fig5(results: Results, path: Path) -> None:
     m = runs[0][1].q.shape[2]
     n = runs[0][1].q.shape[1]
     fig, axes = plt.subplots(m, len(runs), figsize=(5.5 * len(runs), 2.4 * m), squeeze=False, sharex=True)
+    # one colour per agent for any n: tab10 repeats after 10, so larger teams take a continuous map
+    cmap = plt.get_cmap("tab10" if n <= 10 else "turbo")
+    colours = [cmap(a) if n <= 10 else cmap(a / max(n - 1, 1)) for a in range(n)]
     for col, (name, r) in enumerate(runs):
         for j in range(m):
             ax = axes[j, col]
             for a in range(n):
-                ax.plot(r.t, r.q[:, a, j], lw=0.9, label=f"agent {a + 1}" if n <= 8 else None)
+                ax.plot(r.t, r.q[:, a, j], lw=0.9, color=colours[a], label=f"agent {a + 1}")
             ax.plot(r.t, r.q_leader[:, j], "k--", lw=1.3, label="leader")
             ax.set_ylabel(f"q{j + 1} (rad)")
             if j == 0:
                 ax.set_title(f"joint tracking ({name})")
-                ax.legend(fontsize=7, ncol=3)
         axes[-1, col].set_xlabel("time (s)")
-    fig.tight_layout()
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    ncol = -(-(n + 1) // 24)                        # up to 24 entries per legend column
+    width = fig.get_size_inches()[0]
+    fig.tight_layout(rect=(0, 0, 1 - min(0.75 * ncol / width, 0.4), 1))   # about 0.75 in per column
+    fig.legend(handles, labels, loc="center right", fontsize=7, ncol=ncol, frameon=False)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 

@@ -294,6 +294,38 @@ def summarize(results: Results, *, config_path: Optional[str] = None) -> Summary
         focus_agents=agents, focus_joints=joints, variants=variants)
 
 
+def worst_joint(stats: ErrorStats, agents, joints) -> tuple[int, int]:
+    """The 0-based ``(agent, joint)`` among ``agents × joints`` with the largest RMS error (ties: the larger max)."""
+    return max(((a, j) for a in agents for j in joints), key=lambda aj: (stats.rms[aj[0]][aj[1]], stats.max[aj[0]][aj[1]]))
+
+
+def selection_harm(summary: Summary, rel: float = 0.1, floor: float = 1e-3):
+    """Where a variant with selection tracks worse than the one without it.
+
+    The reference is the only variant whose selection kind is ``all-neighbors``; ``None`` when there is
+    no such variant or nothing to compare with it.  Otherwise ``(reference, rows)``: one row per variant,
+    window (the noise phases; ``all`` only when there is no other) and agent whose RMS error over its
+    joints exceeds the reference's by more than ``rel`` (relative) and ``floor`` (rad) both.
+    """
+    refs = [k for k, v in summary.variants.items() if v.selection_kind == "all-neighbors"]
+    if len(refs) != 1 or len(summary.variants) < 2:
+        return None
+    ref = refs[0]
+    windows = [w.name for w in summary.windows if w.name != "all"] or ["all"]
+    agent_rms = lambda st, a: float(np.sqrt(np.mean(np.square(st.rms[a]))))  # noqa: E731 (equal samples per joint)
+    rows = []
+    for name, v in summary.variants.items():
+        if name == ref:
+            continue
+        for w in windows:
+            st, st_ref = v.tracking_error[w], summary.variants[ref].tracking_error[w]
+            for a in range(len(st.rms)):
+                x, x_ref = agent_rms(st, a), agent_rms(st_ref, a)
+                if x > x_ref * (1.0 + rel) and x - x_ref > floor:
+                    rows.append({"variant": name, "window": w, "agent": a + 1, "rms": x, "rms_reference": x_ref})
+    return ref, rows
+
+
 def focus(cfg, n: int, m: int) -> tuple[list[int], list[int]]:
     """The 1-based agents and joints that figures and headline show (``output.focus``, else the defaults).
 
@@ -413,9 +445,16 @@ def check_out_dir(out_dir: Path, where: str = "out_dir") -> bool:
     return True
 
 
-def write_results(results: Results, out_dir: Path, *, config_text: str, config_path: Optional[str] = None,
-                  figures: bool = True) -> Summary:
-    """Write every artefact into ``out_dir``, atomically (see module docstring).
+def write_results(results: Results, out_dir: Path, *, config_text: Optional[str] = None,
+                  config_path: Optional[str] = None, figures: bool = True) -> Summary:
+    """Write every artefact into ``out_dir``, atomically (see module docstring): what ``noisesel run``
+    writes, from the API::
+
+        results = noisesel.simulate(cfg)
+        noisesel.write_results(results, "results/mine")      # config.toml, time series, summary, figures
+
+    ``config_text`` is the config.toml written (default: the first result's config, with paths relative to
+    ``out_dir``); ``config_path`` is recorded in summary.json.
 
     Raises
     ------
@@ -425,6 +464,8 @@ def write_results(results: Results, out_dir: Path, *, config_text: str, config_p
     """
     out_dir = Path(out_dir)
     check_out_dir(out_dir)
+    if config_text is None:
+        config_text = next(iter(results.values())).config.to_toml(relative_to=out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
     if tmp.exists():

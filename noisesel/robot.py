@@ -182,6 +182,57 @@ def find_example_robot(name: str) -> Path:
 # --------------------------------------------------------------------------
 # helpers
 # --------------------------------------------------------------------------
+def _cache_dir() -> Path:
+    """Where noisesel keeps what it derived from files it read (``NOISESEL_CACHE_DIR``, else the user's cache)."""
+    import os
+
+    env = os.environ.get("NOISESEL_CACHE_DIR")
+    base = Path(env) if env else Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "noisesel"
+    return base
+
+
+def _urdf_info(path: Path) -> dict:
+    """What noisesel needs from yourdfpy's reading of a URDF: its name, each joint's limits
+    ``(lower, upper, effort, velocity)`` and the links without an inertial; the file is validated.
+
+    yourdfpy imports trimesh, about a second; a URDF that validated once is remembered by the digest of
+    its bytes and the yourdfpy version (a failure is never cached, so its message is always fresh).
+    """
+    import hashlib
+    import importlib.metadata
+    import json
+
+    data = path.read_bytes()
+    try:
+        version = importlib.metadata.version("yourdfpy")
+    except importlib.metadata.PackageNotFoundError:  # pragma: no cover - a dependency
+        version = "?"
+    key = hashlib.sha256(data + b"\0" + version.encode()).hexdigest()
+    cached = _cache_dir() / "urdf" / f"{key}.json"
+    try:
+        info = json.loads(cached.read_text())
+        if isinstance(info, dict) and {"name", "limits", "links_without_inertial"} <= set(info):
+            return info
+    except (OSError, ValueError):
+        pass
+    ydf = RobotModel._load_yourdfpy(path)
+    limits = {}
+    for j in ydf.robot.joints:
+        lim = getattr(j, "limit", None)
+        if lim is not None:
+            limits[j.name] = [None if v is None else float(v) for v in (lim.lower, lim.upper, lim.effort, lim.velocity)]
+    info = {"name": ydf.robot.name, "limits": limits,
+            "links_without_inertial": [lk.name for lk in ydf.robot.links if lk.inertial is None]}
+    try:  # a cache that cannot be written only costs the second next time
+        from .files import write_atomic
+
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        write_atomic(cached, json.dumps(info))
+    except OSError:
+        pass
+    return info
+
+
 def _is_flat(a, nv: int) -> bool:
     return type(a) is np.ndarray and a.ndim == 2 and a.shape[1] == nv and a.dtype == np.float64 \
         and a.flags.c_contiguous
@@ -259,7 +310,7 @@ class RobotModel:
         except ET.ParseError as exc:
             raise ConfigError(Problem(where, f"malformed XML ({exc})")) from None
 
-        ydf = self._load_yourdfpy(path)
+        info = _urdf_info(path)
         try:
             full = pin.buildModelFromUrdf(str(path))
         except Exception as exc:  # Pinocchio raises a bare RuntimeError/ValueError
@@ -285,16 +336,16 @@ class RobotModel:
         model.gravity.linear = _gravity_vector(gravity)
 
         self.model: pin.Model = model
-        self.name = name or ydf.robot.name or path.stem
+        self.name = name or info["name"] or path.stem
         self.locked_joints = dict(locked)
         self.joint_names: tuple[str, ...] = tuple(model.names[j] for j in range(1, model.njoints))
-        self.limits = self._limits(ydf, where)
+        self.limits = self._limits(info, where)
         self.threads = max(1, int(threads if threads is not None else 1))
         self._data = model.createData()
         self._pool = pin.ModelPool(model, self.threads)
         self._triu = np.triu_indices(model.nv, 1)
         self._zeros: dict = {}
-        self._check_inertia(ydf, where)
+        self._check_inertia(info, where)
 
     # ----------------------------------------------------------- builders
     def with_scaled_inertias(self, factor: float) -> "RobotModel":
@@ -552,23 +603,23 @@ class RobotModel:
             ids.append(jid)
         return pin.buildReducedModel(full, ids, q_ref)
 
-    def _limits(self, ydf, where: str) -> JointLimits:
-        by_name = {j.name: j for j in ydf.robot.joints}
+    def _limits(self, info: dict, where: str) -> JointLimits:
         lo, hi, eff, vel = (np.full(self.nv, np.inf) for _ in range(4))
         lo[:] = -np.inf
         for k, n in enumerate(self.joint_names):
-            lim = getattr(by_name.get(n), "limit", None)
+            lim = info["limits"].get(n)
             if lim is None:
                 continue
-            if lim.lower is not None and lim.upper is not None and lim.upper > lim.lower:
-                lo[k], hi[k] = lim.lower, lim.upper
-            if lim.effort:
-                eff[k] = lim.effort
-            if lim.velocity:
-                vel[k] = lim.velocity
+            lower, upper, effort, velocity = lim
+            if lower is not None and upper is not None and upper > lower:
+                lo[k], hi[k] = lower, upper
+            if effort:
+                eff[k] = effort
+            if velocity:
+                vel[k] = velocity
         return JointLimits(lo, hi, eff, vel)
 
-    def _check_inertia(self, ydf, where: str) -> None:
+    def _check_inertia(self, info: dict, where: str) -> None:
         """Reject models whose mass matrix is singular (e.g. missing inertials)."""
         lo = np.where(np.isfinite(self.limits.lower), self.limits.lower, -np.pi)
         hi = np.where(np.isfinite(self.limits.upper), self.limits.upper, np.pi)
@@ -579,7 +630,7 @@ class RobotModel:
             w = np.linalg.eigvalsh(M)
             if not np.all(np.isfinite(w)) or w[0] <= 1e-12 * max(1.0, abs(w[-1])):
                 weak = [self.joint_names[k] for k in np.flatnonzero(np.diag(M) <= 1e-12 * max(1.0, abs(w[-1])))]
-                no_inertial = [lk.name for lk in ydf.robot.links if lk.inertial is None]
+                no_inertial = info["links_without_inertial"]
                 detail = f"; joint(s) moving no inertia: {weak}" if weak else ""
                 detail += f"; links without <inertial>: {no_inertial}" if no_inertial else ""
                 raise ConfigError(

@@ -168,6 +168,23 @@ class NoiseThresholdConfig(_Threshold):
                                             f"with ξ = {self.xi}"))
         return problems
 
+    def advice(self, ctx: CheckContext) -> list:
+        """The Assumption 2 cuts the noise schedule predicts: in each noise phase a sender's joint whose
+        true R exceeds ξ will be dropped (its noise level converges to R), and the followers that then have
+        no path from the leader on that joint are named."""
+        from .diagnostics import Advice
+
+        cuts = predicted_cuts(ctx, self.noise_threshold(ctx.m))
+        if not cuts:
+            return []
+        t, joints, agents, senders = cuts[0]
+        names = ", ".join(str(ctx.robot.joint_names[k]) for k in joints[:3]) + (" ..." if len(joints) > 3 else "")
+        more = f"; {len(cuts) - 1} more phase(s) cut as well" if len(cuts) > 1 else ""
+        return [Advice("kind", f"the noise schedule puts follower(s) {senders} above ξ from t = {t:g} s: dropping "
+                       f"them leaves follower(s) {agents} without a path from the leader on {len(joints)} joint(s) "
+                       f"({names}), so those followers drift (Assumption 2 on the selected graph){more}; "
+                       "kind = \"connectivity-preserving\" never drops such a link", risky=True)]
+
     def native_spec(self, ctx: BuildContext) -> Optional[dict]:
         if self.readmit is not None:
             return None  # hysteresis runs in the Python engine
@@ -178,6 +195,31 @@ class NoiseThresholdConfig(_Threshold):
         if self.readmit is None:
             return _ThresholdPolicy(xi, self.period)
         return _HysteresisPolicy(xi, self.period, np.broadcast_to(np.asarray(self.readmit, float), (ctx.m,)))
+
+
+def predicted_cuts(ctx: CheckContext, xi: np.ndarray) -> list[tuple[float, list[int], list[int], list[int]]]:
+    """Where eq. (16) will cut followers off from the leader, read from the schedule alone.
+
+    In every noise phase (and the topology phase active at its start) a sender's joint whose true position
+    variance exceeds ξ is assumed dropped by every receiver.  Returns one ``(t, joints, agents, senders)``
+    per noise phase that leaves some follower unreached: 0-based joints, 1-based followers.
+    """
+    from .graph import unreached
+
+    if ctx.graph is None or ctx.noise_times is None or ctx.noise_R is None:
+        return []
+    out = []
+    for t, R in zip(ctx.noise_times, ctx.noise_R):
+        dropped = R > xi[None, :]                                       # (n, m) per sender
+        if not dropped.any():
+            continue
+        W = np.repeat((~dropped).astype(float)[None], ctx.n, axis=0)     # (i, j, k)
+        cut = unreached(ctx.graph.at(float(t)), ctx.graph.b, W)          # (m, n)
+        if cut.any():
+            out.append((float(t), [int(k) for k in np.flatnonzero(cut.any(axis=1))],
+                        [int(i) + 1 for i in np.flatnonzero(cut.any(axis=0))],
+                        [int(j) + 1 for j in np.flatnonzero(dropped.any(axis=1))]))
+    return out
 
 
 def _all_reached(live: np.ndarray, b: np.ndarray) -> bool:

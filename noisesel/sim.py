@@ -25,7 +25,7 @@ import numpy as np
 
 from .base import BuildContext
 from .build import build_follower, build_graph, load_robot, noise_variances
-from .errors import DivergenceError, NumericalWarning, SelectionWarning
+from .errors import DivergenceError, EffortWarning, NumericalWarning, SelectionWarning
 from .follower import Message
 from .graph import CutLog
 from .plant import Plant
@@ -245,12 +245,13 @@ class Scenario:
         except DivergenceError as exc:
             exc.events = cap.events
             exc.selection_cuts = tuple(cuts.events)
+            exc.variant = variant
             _warn_cuts(variant, cuts.events)
             raise
         res.numerical_events = cap.events
         res.selection_cuts = tuple(cuts.events)
         res.engine, res.engine_note = engine, reason
-        _warn_run(variant, res.selection_cuts, res.numerical_events)
+        _warn_run(variant, res.selection_cuts, res.numerical_events, res)
         return res
 
     def _run(self, variant: str = "base", progress: Optional[Callable[[float, float], None]] = None,
@@ -400,13 +401,23 @@ class Scenario:
                                 effort_limit=self.robot.limits.effort.copy())
 
 
-def _warn_run(variant: str, cuts, numerical) -> None:
-    """The warnings of a finished run: its selection's Assumption 2 cuts, then its numerical events
-    (attributed to the caller of ``Scenario.run`` or ``simulate``, whichever called this)."""
+def _warn_run(variant: str, cuts, numerical, res: Optional[SimulationResult] = None) -> None:
+    """The warnings of a finished run: its selection's Assumption 2 cuts, its numerical events, then a
+    torque beyond the URDF's effort limit (attributed to the caller of ``Scenario.run`` or ``simulate``,
+    whichever called this)."""
     _warn_cuts(variant, cuts, stacklevel=4)
     for ev in numerical:
         warnings.warn(NumericalWarning(f"{variant}: {ev.line()}", agent=ev.agent, event=ev.event,
                                        t=ev.first_t, count=ev.count), stacklevel=3)
+    if res is not None and res.effort_limit.size:
+        peak = np.abs(res.tau).max(axis=0)                                  # (n, m)
+        over = [(int(a) + 1, res.joint_names[j], float(peak[a, j]), float(res.effort_limit[j]))
+                for a, j in np.argwhere(peak > res.effort_limit[None, :])]
+        if over:
+            listed = ", ".join(f"agent {a} {jn} ({tm:.3g} N m)" for a, jn, tm, _ in over[:6])
+            warnings.warn(EffortWarning(f"{variant}: torque beyond the URDF effort limit: {listed}"
+                                        + (f" and {len(over) - 6} more" if len(over) > 6 else ""),
+                                        variant=variant, over=over), stacklevel=3)
 
 
 def _warn_cuts(variant: str, events, stacklevel: int = 3) -> None:
@@ -453,7 +464,7 @@ def _worker(toml_text: str, source: Optional[str], name: str, queue) -> dict:
         res = Scenario(vcfg).run(variant=name, progress=cb)
     # numerical and selection warnings travel as events; any other is passed on as (category, text)
     others = [(w.category.__name__, str(w.message)) for w in caught
-              if not issubclass(w.category, (NumericalWarning, SelectionWarning))]
+              if not issubclass(w.category, (NumericalWarning, SelectionWarning, EffortWarning))]
     return {f: getattr(res, f) for f in SimulationResult.ARRAYS} | {"other_warnings": others} | {
         "wall_time": res.wall_time, "sensor_period": res.sensor_period, "joint_names": res.joint_names,
         "effort_limit": res.effort_limit, "numerical_events": res.numerical_events,
@@ -509,7 +520,7 @@ def simulate(config: Config, *, variants: Optional[Iterable[str]] = None, jobs: 
             data = f.result()
             others = data.pop("other_warnings")
             out[name] = res = SimulationResult(variant=name, config=vcfgs[name], **data)
-            _warn_run(name, res.selection_cuts, res.numerical_events)
+            _warn_run(name, res.selection_cuts, res.numerical_events, res)
             for category, text in others:
                 cat = getattr(builtins, category, None)
                 warnings.warn(text, cat if isinstance(cat, type) and issubclass(cat, Warning) else UserWarning,

@@ -486,5 +486,5 @@ def run_libcosim(cfg, variant: Optional[str] = None, progress: Optional[Callable
                            effort_limit=sc.robot.limits.effort.copy(), s=np.full_like(rec["q"], np.nan))
     res.engine, res.engine_note = "libcosim", "an SSP system of native FMUs"
     res.numerical_events, res.selection_cuts = events, tuple(cuts.events)
-    _warn_run(name, res.selection_cuts, res.numerical_events)
+    _warn_run(name, res.selection_cuts, res.numerical_events, res)
     return res

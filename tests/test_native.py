@@ -115,7 +115,9 @@ def _panda(prior_scale):
 
     robot, pose = ARMS["panda"]
     cfg = ring_config(robot, pose, duration=0.1)
-    return noisesel.with_overrides(cfg, {"estimator.prior_scale": prior_scale, "controller.kappa": 3.0})
+    # the feedforward as when the case was found: "auto" drops it on this ring, and the run then survives
+    return noisesel.with_overrides(cfg, {"estimator.prior_scale": prior_scale, "controller.kappa": 3.0,
+                                         "controller.neighbor_acceleration": "estimate"})
 
 
 def test_a_divergence_and_its_repairs_are_reported_alike():

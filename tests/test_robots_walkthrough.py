@@ -51,3 +51,40 @@ def test_run_export_and_cosim_as_written(tmp_path, monkeypatch):
     res = runner.invoke(app, ["cosim", str(CONFIGS / "planar_ring.toml"), "--fmu-dir", "fmus/", "--variant",
                               "with-selection", "--set", "simulation.duration=0.1", "--no-figures"])
     assert res.exit_code == 0, res.output
+
+
+def _xarm7_line(tmp_path):
+    """The walk-through's xArm7 line, written where the doc says, from the doc's own TOML block."""
+    section = DOC.split("## Walk-through: a line of four xArm7s, from nothing", 1)[1]
+    toml = section.split("```toml\n", 1)[1].split("```", 1)[0]
+    (tmp_path / "xarm7_line.toml").write_text(toml)
+    return section
+
+
+def test_the_xarm7_line_validates_as_written(tmp_path, monkeypatch):
+    section = _xarm7_line(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    res = runner.invoke(app, ["validate", "xarm7_line.toml"])
+    assert res.exit_code == 0, res.output
+    quoted = section.split("$ noisesel validate xarm7_line.toml\n", 1)[1].split("```", 1)[0]
+    assert " ".join(res.output.split()) == " ".join(quoted.split())
+
+
+@pytest.mark.slow
+def test_the_xarm7_line_runs_on_the_defaults_as_written(tmp_path, monkeypatch):
+    """No repair and no torque warning; the cut, the harm line and the worst agent-joint the doc quotes."""
+    section = _xarm7_line(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    res = runner.invoke(app, ["run", "xarm7_line.toml", "--no-figures"])
+    assert res.exit_code == 0, res.output
+    out = " ".join(res.output.split())
+    quoted = section.split("$ noisesel run xarm7_line.toml\n", 1)[1].split("```", 1)[0].split("\n...\n")
+    for line in quoted:
+        assert " ".join(line.split()) in out, line
+    assert "numerical warning" not in out and "effort limit" not in out
+    summary = json.loads((tmp_path / "results" / "xarm7_line" / "summary.json").read_text())
+    te = summary["variants"]["with-selection"]["tracking_error"]["2-4 s"]
+    assert max(map(max, te["max"])) > 0.2          # the drift of followers 3 and 4
+    res = runner.invoke(app, ["run", "xarm7_line.toml", "--no-figures", "--set",
+                              "selection.kind=connectivity-preserving", "--out", "fixed"])
+    assert res.exit_code == 0 and "selection harmed no agent" in res.output, res.output

@@ -335,3 +335,77 @@ def test_a_sensor_period_libcosim_cannot_step_is_refused():
 
     with pytest.raises(ConfigError, match=r"noise\.sensor_period.*nanoseconds"):
         ssp.system_config(_paper(**{"noise.sensor_period": 1 / 3000}))
+
+
+def test_cosim_runs_a_given_ssp_file_as_the_in_process_jacobi_run(short_ssp, tmp_path):
+    """noisesel cosim FILE.ssp: the exported system as it is, in libcosim; the in-process run (as the
+    libcosim runs above, to 1e-12)."""
+    cfg, path = short_ssp
+    out = tmp_path / "res"
+    res = runner.invoke(app, ["cosim", str(path), "--no-figures", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    ref = _in_process(cfg)
+    with np.load(out / "timeseries_base.npz") as z:
+        for f in FIELDS:
+            assert z[f].shape == getattr(ref, f).shape and np.max(np.abs(z[f] - getattr(ref, f))) <= 1e-12, f
+    assert "the scenario of paper.ssp" in (out / "config.toml").read_text()
+
+
+def _copy_with_entry(src, dest, name, data=b"x", *, link=False):
+    import zipfile
+
+    with zipfile.ZipFile(src) as a, zipfile.ZipFile(dest, "w") as b:
+        for info in a.infolist():
+            b.writestr(info, a.read(info))
+        info = zipfile.ZipInfo(name)
+        if link:
+            info.external_attr = (0o120777 << 16)
+        b.writestr(info, data)
+    return dest
+
+
+@pytest.mark.parametrize("entry, link", [("../escape.txt", False), ("/etc/evil", False), ("C:/evil", False),
+                                         ("resources\\evil", False), ("resources/link", True)])
+def test_cosim_refuses_an_ssp_with_an_unsafe_entry(short_ssp, tmp_path, entry, link):
+    _, path = short_ssp
+    bad = _copy_with_entry(path, tmp_path / "bad.ssp", entry, link=link)
+    res = runner.invoke(app, ["cosim", str(bad), "--no-figures", "--out", str(tmp_path / "res")])
+    assert res.exit_code == 2, res.output
+    assert "refusing to unpack" in res.output and not (tmp_path / "res").exists()
+    assert not (tmp_path.parent / "escape.txt").exists()
+
+
+def test_cosim_refuses_an_ssp_whose_fmu_has_an_unsafe_entry(short_ssp, tmp_path):
+    import io
+    import zipfile
+
+    _, path = short_ssp
+    with zipfile.ZipFile(path) as z:
+        inner = z.read("resources/noisesel_follower2.fmu")
+    buf = io.BytesIO()
+    with zipfile.ZipFile(io.BytesIO(inner)) as a, zipfile.ZipFile(buf, "w") as b:
+        for info in a.infolist():
+            b.writestr(info, a.read(info))
+        b.writestr("../../outside.txt", b"x")
+    bad = tmp_path / "bad.ssp"
+    with zipfile.ZipFile(path) as a, zipfile.ZipFile(bad, "w") as b:
+        for info in a.infolist():
+            b.writestr(info, buf.getvalue() if info.filename == "resources/noisesel_follower2.fmu" else a.read(info))
+    res = runner.invoke(app, ["cosim", str(bad), "--no-figures", "--out", str(tmp_path / "res")])
+    assert res.exit_code == 2, res.output
+    assert "noisesel_follower2.fmu" in res.output and "'..'" in res.output
+
+
+@pytest.mark.parametrize("args, field", [(["--set", "simulation.seed=2"], "--set"), (["--seed", "3"], "--seed"),
+                                         (["--variant", "x"], "--variant")])
+def test_cosim_of_an_ssp_file_refuses_changes(short_ssp, tmp_path, args, field):
+    _, path = short_ssp
+    res = runner.invoke(app, ["cosim", str(path), *args, "--out", str(tmp_path / "res")])
+    assert res.exit_code == 2 and field in res.output, res.output
+
+
+def test_cosim_refuses_a_file_that_is_not_an_ssp(tmp_path):
+    bad = tmp_path / "x.ssp"
+    bad.write_text("not a zip")
+    res = runner.invoke(app, ["cosim", str(bad), "--out", str(tmp_path / "res")])
+    assert res.exit_code == 2 and "not a zip archive" in res.output, res.output

@@ -113,6 +113,40 @@ class Tables:
     plots: list[Path]
 
 
+SWEEP_README = """A noisesel sweep (noisesel sweep; docs/sweeps.md).  Rerunning the same command resumes it.
+
+manifest.json     the plan: the config, the grid, the seeds, the variants and every run's key
+runs/             one record per finished run (JSON), named by its key
+runs.csv          one row per planned run, in plan order: the grid values, seed, variant, status
+                  (ok, diverged, error, missing) and every metric
+cells.csv         per grid cell, variant and metric: n (finished runs), mean, std and a 95 % BCa
+                  bootstrap interval of the mean (ci95_low, ci95_high)
+comparisons.csv   per grid cell, pair of variants (a, b) and metric, over the seeds both finished:
+                  the mean paired difference a - b (diff_mean) with its bootstrap interval, the ratio
+                  of means b / a, a_lower (seeds where a was below b), and the two-sided Wilcoxon
+                  signed-rank p-value (wilcoxon_p; not corrected for the many metrics)
+plots/            each focus metric against each grid key, mean with its interval, a line per variant
+
+Metrics (units): rms_<window>_a<i>_j<j> and max_<window>_a<i>_j<j>, |q_i - q_0| (rad) per noise-phase
+window; torque_max_a<i>_j<j> (N m); effort_exceeded (agent-joints past the URDF limit);
+reversals_per_s_* and s_flips_per_s_* (1/s, chattering); selection_flips, flips_a<i> (count);
+first_drop_*, delay_* and cut_off_s (s); missed_detections, false_alarms, assumption2_violations (count).
+
+{seeds} seed(s).  {note}
+"""
+
+
+def small_sample_note(seeds: int) -> str:
+    """What a small number of seeds means for the tables' p-values and intervals ('' from 10 seeds on)."""
+    if seeds >= 10:
+        return ""
+    p_min = 2.0 ** (1 - seeds) if seeds > 0 else 1.0
+    reach = ", so no comparison can reach p < 0.05" if p_min >= 0.05 else ""
+    return (f"With {seeds} seed(s) the smallest two-sided Wilcoxon p attainable is 2 / 2^{seeds} = {p_min:.3g}"
+            f"{reach}; BCa bootstrap intervals are unreliable below about 10 seeds (often too narrow): read the "
+            "per-seed values in runs.csv.")
+
+
 def write_tables(out_dir: str | Path, *, plots: str = "focus") -> Tables:
     """Build ``runs.csv``, ``cells.csv``, ``comparisons.csv`` and the plots from what the folder holds.
 
@@ -131,6 +165,9 @@ def write_tables(out_dir: str | Path, *, plots: str = "focus") -> Tables:
     write_atomic(out_dir / "cells.csv", write_csv(stats, scols))
     comps, ccols = comparisons(manifest, rows, metrics)
     write_atomic(out_dir / "comparisons.csv", write_csv(comps, ccols))
+    write_atomic(out_dir / "README.txt", SWEEP_README.format(seeds=len(manifest["seeds"]),
+                                                            note=small_sample_note(len(manifest["seeds"])) or
+                                                            "With this many seeds the tests have their usual power."))
     ok = next((r for r in records.values() if r["status"] == "ok"), None)
     focus = focus_metrics(metrics, ok["focus_agents"], ok["focus_joints"]) if ok else []
     chosen = {"focus": focus, "all": metrics, "none": []}[plots]

@@ -24,6 +24,19 @@ def _label(v) -> str:
     return v if isinstance(v, str) else json.dumps(v)
 
 
+def metric_unit(metric: str) -> str:
+    """The unit of a sweep metric (noisesel.sweep.runs.metrics_of names them), as an axis label suffix."""
+    if metric.startswith(("rms_", "max_")):
+        return " (rad)"
+    if metric.startswith("torque_max"):
+        return " (N m)"
+    if metric.startswith(("reversals_per_s", "s_flips_per_s")):
+        return " (1/s)"
+    if metric.startswith(("delay_", "first_drop_")) or metric == "cut_off_s":
+        return " (s)"
+    return " (count)"
+
+
 def plot_cells(manifest: dict, stats: list[dict], metrics: list[str], out_dir: Path) -> list[Path]:
     """Write the PNGs of ``metrics`` under ``out_dir/plots``; return their paths."""
     import matplotlib
@@ -52,7 +65,7 @@ def plot_cells(manifest: dict, stats: list[dict], metrics: list[str], out_dir: P
                 lo, hi = s["mean"] - s["ci95_low"], s["ci95_high"] - s["mean"]
                 ax.errorbar([i], [s["mean"]], yerr=[[max(lo, 0)], [max(hi, 0)]], fmt="o", capsize=4)
             ax.set_xticks(range(len(variants)), variants, fontsize=7)
-            ax.set_title(m, fontsize=8)
+            ax.set_title(m + metric_unit(m), fontsize=8)
         for ax in list(axes.flat)[len(metrics):]:
             ax.axis("off")
         fig.suptitle(f"mean and 95 % CI over {len(manifest['seeds'])} seeds", fontsize=9)
@@ -88,7 +101,7 @@ def plot_cells(manifest: dict, stats: list[dict], metrics: list[str], out_dir: P
             if not numeric:
                 ax.set_xticks(x, [_label(v) for v in values], fontsize=7)
             ax.set_xlabel(key)
-            ax.set_ylabel(m)
+            ax.set_ylabel(m + metric_unit(m))
             ax.set_title(f"{m}: mean and 95 % CI over {len(manifest['seeds'])} seeds", fontsize=9)
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7)
