@@ -27,9 +27,7 @@ whatever is pending.  Inputs that are not finite make the computation fail:
 
 from __future__ import annotations
 
-import base64
 import json
-import pickle
 import tomllib
 from pathlib import Path
 
@@ -294,12 +292,26 @@ class NoiseselFollower(Fmi2Slave):
         blob = {"k": self._k, "t": self._t, "base": self._base, "observed": self._observed, "acted": self._acted,
                 "dirty": (self._dirty_y, self._dirty_act), "error": self._error,
                 "arrays": {g: a.copy() for g, a in self._arrays.items()}}
-        state["__noisesel__"] = base64.b64encode(pickle.dumps(blob)).decode("ascii")
+        from noisesel import datacodec
+
+        # data only (noisesel.datacodec): the importer hands these bytes back, and may have crafted them
+        state["__noisesel__"] = datacodec.encode(blob)
         return state
 
     def _set_fmu_state(self, state):
         state = dict(state)
-        blob = pickle.loads(base64.b64decode(state.pop("__noisesel__")))
+        from noisesel import datacodec
+
+        try:
+            blob = datacodec.decode(state.pop("__noisesel__"))
+            if not isinstance(blob, dict) or set(blob) != {"k", "t", "base", "observed", "acted", "dirty", "error",
+                                                           "arrays"} or set(blob["arrays"]) != set(self._arrays):
+                raise ValueError("not this FMU's state")
+            for g, a in blob["arrays"].items():
+                if not isinstance(a, np.ndarray) or a.shape != self._arrays[g].shape:
+                    raise ValueError(f"the state's {g} has the wrong shape")
+        except (KeyError, TypeError, ValueError) as exc:
+            raise RuntimeError(f"fmi2SetFMUstate: a state this FMU did not write ({exc})") from None
         for g, a in blob["arrays"].items():
             self._arrays[g][:] = a
         self._k, self._t = blob["k"], blob["t"]

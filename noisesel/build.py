@@ -6,6 +6,7 @@ runtime objects never re-validate.
 
 from __future__ import annotations
 
+import os
 import threading
 from pathlib import Path
 from typing import Iterable, Optional
@@ -32,7 +33,9 @@ def load_robot(cfg: Config):
     from .robot import RobotModel
 
     r = cfg.robot
-    kw = dict(locked_joints=r.locked_joints, gravity=r.gravity, threads=r.threads)
+    # more threads than cores only oversubscribe the machine (noisesel validate warns about it)
+    threads = None if r.threads is None else min(r.threads, os.cpu_count() or 1)
+    kw = dict(locked_joints=r.locked_joints, gravity=r.gravity, threads=threads)
     p = None
     if r.urdf is not None:
         p = Path(r.urdf)
@@ -43,7 +46,7 @@ def load_robot(cfg: Config):
     except OSError:
         st = None
     key = (str(p) if p is not None else r.name, st, tuple(sorted(dict(r.locked_joints).items()))
-           if isinstance(r.locked_joints, dict) else tuple(r.locked_joints), repr(r.gravity), r.threads)
+           if isinstance(r.locked_joints, dict) else tuple(r.locked_joints), repr(r.gravity), threads)
     cache = getattr(_ROBOTS, "models", None)
     if cache is None:
         cache = _ROBOTS.models = {}

@@ -145,6 +145,8 @@ def _parse_sets(items: list[str]) -> dict:
                                       "controller.kappa"))
         try:
             out[key.strip()] = tomllib.loads(f"v = {raw}")["v"]
+        except RecursionError:
+            raise ConfigError(Problem(f"--set {key.strip()}", "the value is nested too deeply")) from None
         except tomllib.TOMLDecodeError:
             out[key.strip()] = raw
     return out

@@ -18,6 +18,7 @@ but ``M_i`` is not, so the two differ.  We implement the order that makes
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from fractions import Fraction
 from typing import Literal, Protocol, Union
@@ -81,17 +82,28 @@ class Controller(Protocol):
 def parse_odd_ratio(v) -> Fraction:
     """Read α = p/q from ``"7/5"``, ``[7, 5]`` or ``1.4``; check p, q odd and 1 < α < 2."""
     if isinstance(v, str):
-        frac = Fraction(v.strip())
+        try:
+            if len(v) > 100:
+                raise ValueError
+            frac = Fraction(v.strip())
+        except (ValueError, ZeroDivisionError):
+            raise ValueError(f"α = {v[:40]!r} is not a ratio p/q of integers") from None
         if frac.denominator > 99:
             raise ValueError(f"α = {v}: the denominator must be at most 99 (the compiled core and the FMU "
                              "read α as a number)")
     elif isinstance(v, (list, tuple)) and len(v) == 2:
+        if not all(isinstance(p, int) and not isinstance(p, bool) for p in v) or v[1] == 0:
+            raise ValueError(f"α = {v}: a pair must be two integers [p, q] with q ≠ 0")
         frac = Fraction(int(v[0]), int(v[1]))
-    else:
+    elif isinstance(v, (int, float)) and not isinstance(v, bool):
         x = float(v)
+        if not math.isfinite(x):
+            raise ValueError(f"α = {x} is not finite")
         frac = Fraction(x).limit_denominator(99)
         if abs(float(frac) - x) > 1e-12:
             raise ValueError(f"α = {x} is not a ratio of small odd integers; write it as 'p/q'")
+    else:
+        raise ValueError(f"α must be 'p/q', [p, q] or a number; got {v!r}"[:200])
     p, q = frac.numerator, frac.denominator
     if p % 2 == 0 or q % 2 == 0:
         raise ValueError(f"α = {p}/{q}: p and q must both be odd (eq. 20)")

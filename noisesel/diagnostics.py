@@ -11,6 +11,7 @@ every component's own (:meth:`noisesel.base.Component.advice`).
 
 from __future__ import annotations
 
+import os
 import warnings
 from dataclasses import dataclass
 from typing import Optional
@@ -132,6 +133,10 @@ def _core_advice(cfg, robot) -> list[Advice]:
                "from each other and from the leader, and the first torques are large" if wide else
                f"spans at most {widest:.0%} of a joint's URDF range")
         out.append(Advice("simulation.initial_position", msg, risky=bool(outside)))
+    cores = os.cpu_count() or 1
+    if cfg.robot.threads is not None and cfg.robot.threads > cores:
+        out.append(Advice("robot.threads", f"{cfg.robot.threads} threads on a machine with {cores} core(s): capped "
+                          f"at {cores}", risky=True))
     out.append(Advice("noise.sensor_period", f"h = {cfg.noise.sensor_period:g} s: the filter and the controller "
                       "update once per period; a longer one makes the moment ODEs stiffer"))
     return out

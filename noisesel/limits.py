@@ -35,6 +35,10 @@ FALLBACK_BUDGET = 8 * 2**30
 #: rough cost of one agent-step (s), for the wall-time estimate in messages (docs/performance.md)
 _AGENT_STEP_S = 70e-6
 _GIB = 2**30
+#: rough cost of one plant substep of one agent (s): an RK4 step is four ABAs
+_PLANT_SUBSTEP_S = 4e-6
+#: a run estimated to take longer than this many hours is refused (the progress bar shows shorter ones)
+MAX_HOURS = 24
 
 
 @dataclass(frozen=True)
@@ -96,9 +100,22 @@ def footprint_problems(cfg, n: int, m: int, budget: Optional[int] = None) -> lis
                 f"{v.simulation.duration:g} s / {v.noise.sensor_period:g} s = {steps:.3g} sensor steps, more than the "
                 f"limit of {MAX_STEPS:.0e} (it would take roughly {hours:,.0f} hours); shorten simulation.duration or "
                 "lengthen noise.sensor_period")))
+    for name, v in runs:  # the work of the filter's and the plants' substeps, which the step count does not show
+        ukf_sub = int(getattr(getattr(v.estimator, "ukf", None), "substeps", 1) or 1)
+        plant_sub = int(v.simulation.plant_substeps)
+        hours = _steps(v) * n * (_AGENT_STEP_S * ukf_sub + _PLANT_SUBSTEP_S * plant_sub) / 3600
+        where = "estimator.ukf.substeps / simulation.plant_substeps"
+        if hours > MAX_HOURS and where not in seen:
+            seen.add(where)
+            problems.append(FootprintProblem(where, (
+                f"{_steps(v):.3g} sensor steps x {n} agents at {ukf_sub} filter and {plant_sub} plant substep(s) "
+                f"would take roughly {hours:,.0f} hours (more than {MAX_HOURS}); use fewer substeps or a shorter "
+                "simulation.duration")))
     sizes = [(v, _steps(v)) for _, v in runs]
     recorded = sum(run_bytes(s, n, m, v.output.decimation)[0] for v, s in sizes)
-    per_step = max(run_bytes(s, n, m, 1)[1] for _, s in sizes)
+    # the windowed estimator keeps its last N innovations of [q, q̇] per agent, while a variant runs
+    window = max(int(getattr(v.estimator, "window", 0) or 0) for v, _ in sizes)
+    per_step = max(run_bytes(s, n, m, 1)[1] for _, s in sizes) + 8 * window * n * 2 * m
     total = recorded + per_step
     if total <= budget:
         return problems

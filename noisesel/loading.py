@@ -158,6 +158,9 @@ def parse_config(data: dict, *, source: str | Path | None = None, check: bool = 
     too; problems of both passes are reported together.
     """
     src = Path(source).resolve() if source is not None else None
+    shape = shape_problem(data)
+    if shape:
+        raise ConfigError(shape, source=str(src) if src else None)
     try:
         cfg = validate(data, source=src)
     except ConfigError as exc:
@@ -238,13 +241,53 @@ def load_config(path: str | Path, *, check: bool = True) -> Config:
     return parse_config(_with_base(_read_toml(p), p), source=p, check=check)
 
 
+#: a config is a small file: at most this many bytes, tables and arrays nested this deep, and this many
+#: values in all (the paper's config: 4 kB, depth 4, about 120 values)
+MAX_CONFIG_BYTES = 4 * 1024 ** 2
+MAX_DEPTH = 32
+MAX_VALUES = 1_000_000
+
+
+def shape_problem(data, where: str = "") -> Optional[Problem]:
+    """Why ``data`` (a parsed config or override) is too deep or too large to be a config, or ``None``.
+
+    Walks the structure without recursion, so that no input reaches Python's recursion limit.
+    """
+    stack = [(data, 0, where)]
+    count = 0
+    while stack:
+        node, depth, path = stack.pop()
+        count += 1
+        if count > MAX_VALUES:
+            return Problem(where, f"holds more than {MAX_VALUES} values; a config is a small file")
+        if depth > MAX_DEPTH:
+            return Problem(path.split("[")[0][:120], f"tables or arrays nested more than {MAX_DEPTH} deep")
+        if isinstance(node, dict):
+            stack += [(v, depth + 1, f"{path}.{k}" if path else str(k)) for k, v in node.items()]
+        elif isinstance(node, (list, tuple)):
+            stack += [(v, depth + 1, f"{path}[{i}]") for i, v in enumerate(node)]
+    return None
+
+
 def _read_toml(p: Path) -> dict:
     try:
-        return tomllib.loads(p.read_text(encoding="utf-8"))
+        size = p.stat().st_size
+        if size > MAX_CONFIG_BYTES:
+            raise ConfigError(Problem(str(p), f"is {size / 1024 ** 2:.0f} MB; a config is at most "
+                                      f"{MAX_CONFIG_BYTES // 1024 ** 2} MB"))
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(Problem(str(p), f"malformed TOML: {exc}")) from None
     except UnicodeDecodeError as exc:
         raise ConfigError(Problem(str(p), f"not a UTF-8 text file ({exc})")) from None
+    except RecursionError:
+        raise ConfigError(Problem(str(p), "tables or arrays nested too deeply to be a config")) from None
+    except OSError as exc:
+        raise ConfigError(Problem(str(p), f"cannot be read ({exc.strerror or exc})")) from None
+    shape = shape_problem(data)
+    if shape:
+        raise ConfigError(shape, source=str(p))
+    return data
 
 
 def _with_base(data: dict, p: Path, seen: tuple = ()) -> dict:
@@ -336,9 +379,12 @@ def with_overrides(config: Config, overrides: dict[str, Any]) -> Config:
 
     Problems are attributed to "<file> with overrides", since the file itself may be fine.
     """
+    shape = shape_problem(overrides, "--set")
+    if shape:
+        raise ConfigError(shape)
     data = config.model_dump(mode="python")
     apply_overrides(data, overrides, "--set")
-    label = f"{config._src() or 'config'} with overrides {', '.join(sorted(overrides))}"
+    label = f"{config._src() or 'config'} with overrides {', '.join(sorted(overrides))}"[:300]
     try:
         cfg = validate(data, source=config.source)
     except ConfigError as exc:

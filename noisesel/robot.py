@@ -182,6 +182,26 @@ def find_example_robot(name: str) -> Path:
 # --------------------------------------------------------------------------
 # helpers
 # --------------------------------------------------------------------------
+#: a URDF noisesel reads is a regular file of at most this many bytes (example-robot-data's largest: 80 kB)
+MAX_URDF_BYTES = 64 * 1024 ** 2
+
+
+def _check_urdf_file(path: Path, where: str) -> None:
+    """A URDF must be a regular, non-empty file of sane size (not a device, a folder or /proc/self/mem)."""
+    import stat
+
+    try:
+        st = path.stat()
+    except OSError as exc:
+        why = "URDF file not found" if isinstance(exc, FileNotFoundError) else f"cannot be read ({exc.strerror or exc})"
+        raise ConfigError(Problem(where, why)) from None
+    if not stat.S_ISREG(st.st_mode):
+        raise ConfigError(Problem(where, "is not a regular file (a URDF is an XML file)"))
+    if st.st_size == 0 or st.st_size > MAX_URDF_BYTES:
+        raise ConfigError(Problem(where, f"is {st.st_size} bytes; a URDF is a non-empty XML file of at most "
+                                  f"{MAX_URDF_BYTES // 1024 ** 2} MB"))
+
+
 def _cache_dir() -> Path:
     """Where noisesel keeps what it derived from files it read (``NOISESEL_CACHE_DIR``, else the user's cache)."""
     import os
@@ -301,14 +321,15 @@ class RobotModel:
         name: str | None = None,
     ) -> None:
         path = Path(urdf)
-        where = str(path)
-        if not path.is_file():
-            raise ConfigError(Problem(where, "URDF file not found"))
+        where = str(path) if len(str(path)) <= 300 else str(path)[:297] + "..."
+        _check_urdf_file(path, where)
         self.source = path.resolve()
         try:
             ET.parse(path)
         except ET.ParseError as exc:
             raise ConfigError(Problem(where, f"malformed XML ({exc})")) from None
+        except (OSError, RecursionError) as exc:
+            raise ConfigError(Problem(where, f"cannot be read as XML ({exc})")) from None
 
         info = _urdf_info(path)
         try:

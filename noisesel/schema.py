@@ -156,10 +156,24 @@ class SimulationSection(Section):
         "carries the previous communication point's values (messages one step later, the torque applied "
         "one step later; what the SSP systems of noisesel export-ssp run; docs/fmu.md)")
     variants: dict[str, dict[str, Any]] = param(
-        default_factory=dict, description="named variants: overrides applied to this scenario, sharing its noise")
+        default_factory=dict, description="named variants: overrides applied to this scenario, sharing its noise; "
+        "a name is 1-64 letters, digits, '-', '_' or '.' (it becomes part of file names)")
     engine: Literal["auto", "native", "python"] = param(
         "auto", description="'native': the compiled core; 'python': the reference engine; 'auto': native "
         "whenever every component has a native implementation (equal results within rounding)")
+
+
+    @field_validator("variants")
+    @classmethod
+    def _variant_names(cls, v):
+        import re
+
+        for name in v:
+            if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}", name) or ".." in name:
+                shown = name if len(name) <= 40 else name[:37] + "..."
+                raise ValueError(f"variant name {shown!r}: use 1-64 letters, digits, '-', '_' or '.', starting "
+                                 "with a letter or digit (the name becomes part of file names)")
+        return v
 
 
 class Focus(Section):

@@ -86,12 +86,15 @@ class SimulationResult:
     wall_time: float
     sensor_period: float
     joint_names: tuple[str, ...] = ()
+    #: the URDF's effort limit per joint ``(m,)`` (N m; inf where the URDF gives none); an excess is an
+    #: :class:`~noisesel.errors.EffortWarning` at the end of the run
     effort_limit: np.ndarray = field(default_factory=lambda: np.array([]))
     #: the sliding variable s (eq. 20), ``(T, n, m)``; ``None`` when the run did not record it
     s: Optional[np.ndarray] = None
     #: the run's numerical warnings, one :class:`noisesel.diagnostics.NumericalEvent` per agent and kind
     numerical_events: tuple = ()
     #: when the selection cut followers of a joint off from the leader, and when they were reached again
+    #: (:class:`noisesel.graph.SelectionCut`, in time order)
     selection_cuts: tuple = ()
     #: the engine that ran it ("native" or "python"), and why it is not native
     engine: str = "python"

@@ -109,6 +109,34 @@ def test_fmu_state_rollback_restores_the_whole_controller(fmus):
         g.close()
 
 
+def test_a_crafted_state_is_refused_and_never_unpickled(fmus, backend, tmp_path):
+    """The serialised state of the pythonfmu FMU is data only: a pickled payload in it runs nothing."""
+    import base64
+    import json
+    import pickle
+
+    if backend != "python":
+        pytest.skip("the native FMU's state is its versioned binary layout (tests/test_fmu_native.py)")
+    g = _group(fmus, 2, "crafted")
+    _drive(g, 20)
+    blob = bytes(g.fmu.serializeFMUstate(g.fmu.getFMUstate()))
+    g.fmu.setFMUstate(g.fmu.deSerializeFMUstate(blob))            # its own state restores
+    state = json.loads(blob.decode())
+    marker = tmp_path / "pwned"
+
+    class Evil:
+        def __reduce__(self):
+            return (open, (str(marker), "w"))
+
+    state["__noisesel__"] = base64.b64encode(pickle.dumps(Evil())).decode()
+    crafted = json.dumps(state).encode()
+    with pytest.raises(Exception, match="fmi2SetFMUstate"):
+        g.fmu.setFMUstate(g.fmu.deSerializeFMUstate(crafted))
+    assert not marker.exists()
+    # pythonfmu turns the refusal into fmi2Fatal: the instance is not used again (nor freed: freeing an
+    # instance after a fatal status crashes pythonfmu's wrapper)
+
+
 def test_two_agents_and_two_instances_in_one_process(fmus):
     a, b, c = _group(fmus, 1, "a"), _group(fmus, 3, "b"), _group(fmus, 3, "c")
     try:

@@ -115,8 +115,8 @@ class Tables:
 
 SWEEP_README = """A noisesel sweep (noisesel sweep; docs/sweeps.md).  Rerunning the same command resumes it.
 
-manifest.json     the plan: the config, the grid, the seeds, the variants and every run's key
-runs/             one record per finished run (JSON), named by its key
+sweep.json        the plan: the config, the grid, the seeds, the variants and every run's key
+runs/             per finished run, named by its key: its record (.json) and its resolved config (.toml)
 runs.csv          one row per planned run, in plan order: the grid values, seed, variant, status
                   (ok, diverged, error, missing) and every metric
 cells.csv         per grid cell, variant and metric: n (finished runs), mean, std and a 95 % BCa

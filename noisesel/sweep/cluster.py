@@ -99,10 +99,16 @@ def open_client(scheduler: str = "local", workers: Optional[int] = None, tls: TL
         import dask
 
         # no dashboard; the scheduler's plain HTTP endpoints (health, metrics) on a free loopback port
+        from distributed.security import Security
+
+        # loopback keeps other machines out, not other users of this one: TLS with a key made for this
+        # cluster alone, so that only this process and its workers can talk to the scheduler
+        local_security = Security.temporary()
         with dask.config.set({"distributed.scheduler.dashboard.address": "127.0.0.1:0"}):
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address=None, silence_logs=logging.ERROR, env=dict(PINNED_ENV))
-        client = Client(cluster)
+                                   dashboard_address=None, silence_logs=logging.ERROR, env=dict(PINNED_ENV),
+                                   security=local_security, protocol="tls://")
+        client = Client(cluster, security=local_security)
         try:
             yield client
         finally:

@@ -79,19 +79,53 @@ def parse_seeds(text: str) -> list[int]:
     return out
 
 
+def _split_values(raw: str) -> list[str]:
+    """``raw`` split at the commas outside brackets, braces and quotes; a comment or a line break outside
+    quotes, or an unbalanced bracket, is an error (the values are read one by one, never spliced into TOML)."""
+    parts, depth, quote, start = [], 0, "", 0
+    for i, ch in enumerate(raw):
+        if quote:
+            if ch == quote and raw[i - 1] != "\\":
+                quote = ""
+        elif ch in "\"'":
+            quote = ch
+        elif ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+            if depth < 0:
+                raise ValueError(f"an unmatched {ch!r}")
+        elif ch in "#\n\r":
+            raise ValueError(f"{'a comment' if ch == '#' else 'a line break'} outside quotes")
+        elif ch == "," and depth == 0:
+            parts.append(raw[start:i])
+            start = i + 1
+    if quote or depth:
+        raise ValueError("an unclosed quote or bracket")
+    return parts + [raw[start:]]
+
+
 def _grid_values(raw: str) -> list:
-    """``0.1,0.2`` -> [0.1, 0.2]; each value is TOML (numbers, arrays, quoted text), else bare text."""
-    try:  # the whole list as one TOML array keeps commas inside [..] and "..." intact
-        return tomllib.loads(f"v = [{raw}]")["v"]
-    except tomllib.TOMLDecodeError:
-        pass
+    """``0.1,0.2`` -> [0.1, 0.2]; each value is a TOML value (number, array, quoted text), else a bare word
+    of letters, digits and ``_ . + -`` read as text (``connectivity-preserving``)."""
+    import re
+
+    try:
+        parts = _split_values(raw)
+    except ValueError as exc:
+        raise ConfigError(Problem("--grid", f"{raw[:60]!r}: {exc}")) from None
     out = []
-    for part in raw.split(","):
-        part = part.strip()
+    for part in (p.strip() for p in parts):
         try:
-            out.append(tomllib.loads(f"v = {part}")["v"])
-        except tomllib.TOMLDecodeError:
+            doc = tomllib.loads(f"v = {part}")
+        except (tomllib.TOMLDecodeError, RecursionError):
+            doc = None
+        if doc is not None and set(doc) == {"v"}:
+            out.append(doc["v"])
+        elif re.fullmatch(r"[A-Za-z0-9_.+-]*", part):
             out.append(part)
+        else:
+            raise ConfigError(Problem("--grid", f"{part[:60]!r} is neither a TOML value nor a bare word"))
     return out
 
 
