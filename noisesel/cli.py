@@ -6,6 +6,7 @@ message on stderr and exit code 2, without a traceback.
 
 from __future__ import annotations
 
+import errno
 import functools
 import sys
 from pathlib import Path
@@ -59,6 +60,17 @@ def _user_errors(fn: Callable) -> Callable:
             return fn(*args, **kwargs)
         except ConfigError as exc:
             err_console.print(f"[bold red]error:[/] {exc}", highlight=False, markup=True, soft_wrap=True)
+            raise typer.Exit(code=2) from None
+        except (PermissionError, IsADirectoryError, NotADirectoryError) as exc:
+            # the file system refused (a read-only --out, say): what and where, not a traceback
+            err_console.print(f"[bold red]error:[/] {exc.strerror or exc}: {exc.filename or ''}", highlight=False,
+                              markup=True, soft_wrap=True)
+            raise typer.Exit(code=2) from None
+        except OSError as exc:
+            if exc.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.ENAMETOOLONG):
+                raise
+            err_console.print(f"[bold red]error:[/] {exc.strerror}: {exc.filename or ''}", highlight=False,
+                              markup=True, soft_wrap=True)
             raise typer.Exit(code=2) from None
 
     return wrapper
@@ -329,6 +341,11 @@ def _simulate_write_report(cfg, config: Path, out_dir: Path, figures: bool, simu
     except KeyboardInterrupt:
         err_console.print("[bold red]interrupted:[/] no results were written")
         raise typer.Exit(code=130) from None
+    except OSError as exc:  # a read-only folder, a full disk: the earlier results stay as they were
+        where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+        err_console.print(f"[bold red]error:[/] cannot write the results to {out_dir}: {exc.strerror or exc}{where}; "
+                          "nothing was replaced", highlight=False, soft_wrap=True)
+        raise typer.Exit(code=2) from None
     except DivergenceError as exc:
         variant = getattr(exc, "variant", None)
         which = f"variant {variant!r}, " if variant in cfg.variant_names() else ""
@@ -375,6 +392,37 @@ def _print_warnings(caught) -> None:
                           "(one line per agent and kind of event above)", highlight=False)
 
 
+#: settings by how often they were the cause of a divergence in the measured runs (lower: more often)
+_LIKELY = {"controller.neighbor_acceleration": 0, "estimator.prior_scale": 1, "selection.kind": 2}
+
+
+def _torque_hint(cfg, exc) -> Optional[str]:
+    """The failing agent's joint with the largest torque against its URDF limit when the run diverged."""
+    import re
+
+    import numpy as np
+
+    tau, hit = getattr(exc, "torque", None), re.search(r"agent (\d+)", str(exc))
+    if tau is None or hit is None:
+        return None
+    try:
+        from .build import load_robot
+
+        robot = load_robot(cfg)
+        a = int(hit.group(1)) - 1
+        row = np.abs(np.asarray(tau, dtype=float)[a])
+        lim = np.asarray(robot.limits.effort, dtype=float)
+        ratio = np.where(np.isfinite(lim) & (lim > 0), row / np.where(lim > 0, lim, 1.0), 0.0)
+        j = int(np.argmax(ratio)) if np.any(ratio > 0) else int(np.argmax(row))
+    except Exception:  # the hint must never hide the divergence being reported
+        return None
+    if not np.isfinite(row[j]):
+        return f"  then agent {a + 1}'s joint {j + 1} ({robot.joint_names[j]}) had a torque that is not finite"
+    of = f", {ratio[j]:.2g}× its URDF limit" if ratio[j] > 0 else ""
+    return (f"  then agent {a + 1}'s largest torque against its limit was joint {j + 1} ({robot.joint_names[j]}): "
+            f"{row[j]:.3g} N m{of}")
+
+
 def _divergence_advice(cfg, exc) -> str:
     """What happened first, and the settings that usually cause a divergence, with this config's values."""
     from .diagnostics import advice
@@ -393,9 +441,14 @@ def _divergence_advice(cfg, exc) -> str:
                      f"the leader at t = {cut.t:g} s (Assumption 2 on the selected graph); "
                      "selection.kind = \"connectivity-preserving\" never drops such a link")
     variant = getattr(exc, "variant", None)
+    hint = _torque_hint(cfg.variant(variant) if variant in cfg.variant_names() else cfg, exc)
+    if hint:
+        lines.append(hint)
     try:
         vcfg = cfg.variant(variant) if variant in cfg.variant_names() else cfg
-        items = sorted(advice(vcfg), key=lambda a: not a.risky)   # the risky ones first, each list's order kept
+        # the risky ones first; among them the causes the conformance runs saw (docs/theory.md: every divergence
+        # of docs/data/neighbor_acceleration.json is the feedforward on a sparse graph), then each list's order
+        items = sorted(advice(vcfg), key=lambda a: (not a.risky, _LIKELY.get(a.where, len(_LIKELY))))
     except Exception:  # the advice must never hide the divergence being reported
         items = []
     if items:

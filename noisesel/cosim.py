@@ -206,22 +206,40 @@ def _flat(d: dict, prefix: str = "") -> dict:
     return out
 
 
-def _check_exported(path: Path, cfg: Config, variant: str) -> None:
-    """Refuse an FMU of ``--fmu-dir`` that was exported from other settings than this run's (its
-    ``resources/config.toml``), naming the keys that differ: it would run its own settings under this
-    run's name and config."""
+def _check_exported(path: Path, cfg: Config, variant: str, agent: int) -> None:
+    """Refuse an FMU of ``--fmu-dir`` that is unsafe to unpack, that holds another follower than
+    ``agent``, or that was exported from other settings than this run's (its ``resources/config.toml``),
+    naming the keys that differ: it would run its own settings under this run's name and config."""
+    import json
     import tomllib
     import zipfile
 
+    from .archives import check_archive
     from .errors import ConfigError, Problem
 
+    check_archive(path, "--fmu-dir", "FMU")
     try:
         with zipfile.ZipFile(path) as z:
+            names = set(z.namelist())
             theirs = tomllib.loads(z.read("resources/config.toml").decode())
-            native = z.read("resources/follower.txt").decode() if "resources/follower.txt" in z.namelist() else ""
-    except (OSError, KeyError, zipfile.BadZipFile, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            native = z.read("resources/follower.txt").decode() if "resources/follower.txt" in names else ""
+            meta = json.loads(z.read("resources/agent.json")) if "resources/agent.json" in names else {}
+    except (OSError, KeyError, zipfile.BadZipFile, tomllib.TOMLDecodeError, UnicodeDecodeError,
+            json.JSONDecodeError) as exc:
         raise ConfigError(Problem("--fmu-dir", f"{path} is not a noisesel follower FMU (no readable "
                                                f"resources/config.toml: {exc})")) from None
+    try:
+        from fmpy import read_model_description
+
+        read_model_description(str(path), validate=False)
+    except Exception as exc:  # lxml's and fmpy's errors alike: the importer must not see them as a traceback
+        raise ConfigError(Problem("--fmu-dir", f"{path.name}: its modelDescription.xml cannot be read "
+                                               f"({type(exc).__name__}: {str(exc)[:200]})")) from None
+    lines = [ln.split() for ln in native.splitlines() if ln.startswith("agent ")]
+    holds = lines[0][1] if lines and len(lines[0]) > 1 else meta.get("agent") if isinstance(meta, dict) else None
+    if str(holds) != str(agent):
+        raise ConfigError(Problem("--fmu-dir", f"{path.name} holds follower {holds}'s controller, not follower "
+                                               f"{agent}'s; export it again with --agent {agent}"))
     feedthrough = [ln.split()[1:] for ln in native.splitlines() if ln.startswith("io.feedthrough ")]
     if feedthrough and float(feedthrough[0][0]) == 0.0:
         raise ConfigError(Problem("--fmu-dir", f"{path.name} was exported for an SSP system (noisesel export-ssp): "
@@ -261,7 +279,7 @@ def cosimulate(cfg: Config, *, variants: Optional[list[str]] = None, fmu_dir: Op
             for a in range(1, len(vcfg.graph.leader) + 1):
                 path = Path(fmu_dir) / f"noisesel_follower{a}.fmu"
                 if path.is_file():
-                    _check_exported(path, vcfg, name)
+                    _check_exported(path, vcfg, name, a)
     out = Results()
     for name in names:
         vcfg = _variant_config(cfg, name)

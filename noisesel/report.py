@@ -445,6 +445,23 @@ def check_out_dir(out_dir: Path, where: str = "out_dir") -> bool:
     return True
 
 
+def _remove_orphans(out_dir: Path) -> None:
+    """Remove the hidden ``.<out>.partial-<pid>`` and ``.<out>.old-<pid>`` folders of writes whose process
+    is gone (killed while writing); a live process's folder is left alone."""
+    for leftover in out_dir.parent.glob(f".{out_dir.name}.*-*"):
+        kind, _, pid = leftover.name[len(out_dir.name) + 2:].partition("-")
+        if kind not in ("partial", "old") or not pid.isdigit() or not leftover.is_dir() or leftover.is_symlink():
+            continue
+        try:
+            os.kill(int(pid), 0)
+            continue                                  # still running (or not ours to judge): keep it
+        except ProcessLookupError:
+            pass
+        except (PermissionError, OverflowError, OSError):
+            continue
+        shutil.rmtree(leftover, ignore_errors=True)
+
+
 def write_results(results: Results, out_dir: Path, *, config_text: Optional[str] = None,
                   config_path: Optional[str] = None, figures: bool = True) -> Summary:
     """Write every artefact into ``out_dir``, atomically (see module docstring): what ``noisesel run``
@@ -467,6 +484,7 @@ def write_results(results: Results, out_dir: Path, *, config_text: Optional[str]
     if config_text is None:
         config_text = next(iter(results.values())).config.to_toml(relative_to=out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
+    _remove_orphans(out_dir)
     tmp = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
     if tmp.exists():
         shutil.rmtree(tmp)

@@ -323,78 +323,82 @@ class Scenario:
         delay = cfg.simulation.message_delay + int(jacobi)
         sent = collections.deque(maxlen=delay + 1)
         applied = np.zeros((n, m))
-        for k in range(K + 1):
-            t = t_all[k]
-            # 1-2: every agent updates its filter with y_k and publishes its message
-            if single:
-                g = groups[0]
-                if k > 0:
-                    g.observe(y, t)
-                inbox = g.message()
-                posterior = g.estimate()
-            else:
-                for g, rw in zip(groups, rows):
-                    if k > 0:
-                        g.observe(y[rw], t)
-                    inbox.assign(rw, g.message())
-                    posterior[rw] = g.estimate()
-            # 3: every agent acts on its neighbours' messages of the same instant (or of `delay` steps ago)
-            heard = inbox
-            if delay:
-                sent.append(inbox.copy())
-                heard = sent[0]
-            A = self.graph.adjacency[graph_phase[k]]
-            lead = (Q0[k], QD0[k], QDD0[k])
-            if single:
-                tau = groups[0].act(heard, A, b, lead, t)
-            else:
-                for g, rw in zip(groups, rows):
-                    tau[rw] = g.act(heard, A[rw], b[rw], lead, t)
-            if k % every == 0 or graph_phase[k] != graph_phase[k - 1]:  # Assumption 2 on the selected graph
+        try:
+            for k in range(K + 1):
+                t = t_all[k]
+                # 1-2: every agent updates its filter with y_k and publishes its message
                 if single:
-                    held = groups[0].selection()
+                    g = groups[0]
+                    if k > 0:
+                        g.observe(y, t)
+                    inbox = g.message()
+                    posterior = g.estimate()
                 else:
-                    held = np.empty((n, n, m))
                     for g, rw in zip(groups, rows):
-                        held[rw] = g.selection()
-                cuts.check(t, int(graph_phase[k]), A, held)
-            if k % dec == 0:
-                t_rec[r] = t
-                rec["q"][r], rec["qd"][r] = q, v
-                rec["q_hat"][r], rec["qd_hat"][r] = posterior[:, :m], posterior[:, m:]
-                rec["tau"][r] = tau
-                rec["noise_level"][r] = inbox.noise_level
-                for g, rw in zip(groups, rows):
-                    sl = getattr(g, "sliding", lambda: None)()
-                    rec["s"][r, rw] = sl if sl is not None else np.nan
-                om = groups[0].selection() if single else None
-                if om is None:
+                        if k > 0:
+                            g.observe(y[rw], t)
+                        inbox.assign(rw, g.message())
+                        posterior[rw] = g.estimate()
+                # 3: every agent acts on its neighbours' messages of the same instant (or of `delay` steps ago)
+                heard = inbox
+                if delay:
+                    sent.append(inbox.copy())
+                    heard = sent[0]
+                A = self.graph.adjacency[graph_phase[k]]
+                lead = (Q0[k], QD0[k], QDD0[k])
+                if single:
+                    tau = groups[0].act(heard, A, b, lead, t)
+                else:
                     for g, rw in zip(groups, rows):
-                        omega[rw] = g.selection()
-                    om = omega
-                if om is not last_omega or not single:
-                    last_omega = om
-                    deg = A.sum(axis=0)
-                    sel = np.where(deg[:, None] > 0, np.einsum("ij,ijk->jk", A, om)
-                                   / np.maximum(deg, 1e-300)[:, None], 1.0)
-                rec["selection"][r] = sel
-                rec["R_true"][r] = self.noise_R[noise_phase[k]]
-                ql[r], qdl[r] = Q0[k], QD0[k]
-                r += 1
-            if k == K:
-                break
-            w = proc.next() * proc_std if proc is not None else None
-            q, v = plant.step(q, v, applied if jacobi else tau, h, w)
-            if jacobi:
-                applied = tau.copy()
-            if not np.isfinite(q.sum() + v.sum() + tau.sum()):
-                _divergence(q, v, tau, t + h, self.robot.joint_names)
-            y = measure(k + 1)
-            if progress is not None and not k % 64:
-                now = time.perf_counter()
-                if now - last_report > 0.05:
-                    progress(t + h, now - wall0)
-                    last_report = now
+                        tau[rw] = g.act(heard, A[rw], b[rw], lead, t)
+                if k % every == 0 or graph_phase[k] != graph_phase[k - 1]:  # Assumption 2 on the selected graph
+                    if single:
+                        held = groups[0].selection()
+                    else:
+                        held = np.empty((n, n, m))
+                        for g, rw in zip(groups, rows):
+                            held[rw] = g.selection()
+                    cuts.check(t, int(graph_phase[k]), A, held)
+                if k % dec == 0:
+                    t_rec[r] = t
+                    rec["q"][r], rec["qd"][r] = q, v
+                    rec["q_hat"][r], rec["qd_hat"][r] = posterior[:, :m], posterior[:, m:]
+                    rec["tau"][r] = tau
+                    rec["noise_level"][r] = inbox.noise_level
+                    for g, rw in zip(groups, rows):
+                        sl = getattr(g, "sliding", lambda: None)()
+                        rec["s"][r, rw] = sl if sl is not None else np.nan
+                    om = groups[0].selection() if single else None
+                    if om is None:
+                        for g, rw in zip(groups, rows):
+                            omega[rw] = g.selection()
+                        om = omega
+                    if om is not last_omega or not single:
+                        last_omega = om
+                        deg = A.sum(axis=0)
+                        sel = np.where(deg[:, None] > 0, np.einsum("ij,ijk->jk", A, om)
+                                       / np.maximum(deg, 1e-300)[:, None], 1.0)
+                    rec["selection"][r] = sel
+                    rec["R_true"][r] = self.noise_R[noise_phase[k]]
+                    ql[r], qdl[r] = Q0[k], QD0[k]
+                    r += 1
+                if k == K:
+                    break
+                w = proc.next() * proc_std if proc is not None else None
+                q, v = plant.step(q, v, applied if jacobi else tau, h, w)
+                if jacobi:
+                    applied = tau.copy()
+                if not np.isfinite(q.sum() + v.sum() + tau.sum()):
+                    _divergence(q, v, tau, t + h, self.robot.joint_names)
+                y = measure(k + 1)
+                if progress is not None and not k % 64:
+                    now = time.perf_counter()
+                    if now - last_report > 0.05:
+                        progress(t + h, now - wall0)
+                        last_report = now
+        except DivergenceError as exc:  # what the torques were when it happened (the CLI's advice names it)
+            exc.torque = np.array(tau, dtype=float)
+            raise
         wall = time.perf_counter() - wall0
         if progress is not None:
             progress(K * h, wall)

@@ -51,3 +51,32 @@ def test_a_ring_of_arms_runs_on_the_defaults(arm):
     late = r.t >= 2.5
     assert np.all(r.selection[late, 2] == 0.0), "agent 3's degraded joints must be deselected"
     assert np.abs(r.tracking_error[late][:, [0, 1, 3, 4]]).max() < 0.2
+
+
+def _study():
+    """docs/examples/neighbor_acceleration.py, whose arm cases produced docs/data/neighbor_acceleration.json."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("neighbor_acceleration",
+                                                  ROOT / "docs" / "examples" / "neighbor_acceleration.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+_CASES = {f"{lab['robot']}-{lab['topology']}-{lab['n']}": (cfg, lab) for cfg, lab in _study().arm_cases(False)}
+#: every n = 4 case, and the hardest of n = 16 (the xArm7: 7 joints, torques at 93 % of its limits)
+_CHOSEN = [k for k in _CASES if k.endswith("-4")] + ["xarm7-line-16", "xarm7-ring-16"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", _CHOSEN)
+def test_lines_and_rings_of_arms_run_on_the_defaults(case):
+    """The issue-28 targets, as the study measured them: nothing set but the robot, the graph, the pose and a
+    noise step on follower 2 (6 s); no divergence, no repair, no torque beyond the URDF limit, and every
+    agent-joint within 0.05 rad over the last second."""
+    cfg, label = _CASES[case]
+    row = _study().measure(cfg, label)
+    assert not row["diverged"], row
+    assert row["neighbor_acceleration"] == "none" and row["repairs"] == 0, row
+    assert row["effort_ratio"] <= 1.0 and row["max_last_s"] < 0.05, row

@@ -294,3 +294,36 @@ def test_a_urdf_read_once_is_not_parsed_by_yourdfpy_again(tmp_path):
     assert runs[0][0] == "True" and runs[1][0] == "False"
     assert runs[0][1] == runs[1][1]                      # the same limits and name from the cache
     assert len(list((tmp_path / "urdf").glob("*.json"))) == 1
+
+
+def test_a_killed_write_leaves_no_hidden_folder_behind(tmp_path):
+    """A write killed midway leaves .<out>.partial-<pid>; the next write to that folder removes it."""
+    import noisesel
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True).stdout.strip()
+    orphan = tmp_path / f".r.partial-{dead}"
+    orphan.mkdir()
+    (orphan / "summary.json").write_text("{}")
+    cfg = with_overrides(load_config(CONFIGS / "paper.toml"), {"simulation.duration": 0.05})
+    noisesel.write_results(noisesel.simulate(cfg), tmp_path / "r", figures=False)
+    assert not orphan.exists() and (tmp_path / "r" / "summary.json").is_file()
+
+
+@pytest.mark.parametrize("engine", ["native", "python"])
+def test_a_divergence_names_the_joint_with_the_largest_torque(engine):
+    """The issue-18 Panda that diverges in both engines: the advice names the failing agent's joint."""
+    from noisesel.cli import _divergence_advice
+    from noisesel.errors import DivergenceError
+    from noisesel.sim import Scenario
+
+    from .test_native import _panda
+
+    cfg = with_overrides(_panda(0.03), {"simulation.engine": engine})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with pytest.raises(DivergenceError) as exc:
+            Scenario(cfg).run()
+    assert exc.value.torque.shape == (5, 7)
+    text = _divergence_advice(cfg, exc.value)
+    assert "largest torque against its limit was joint" in text and "panda_joint" in text, text

@@ -562,3 +562,68 @@ def test_four_fmus_run_in_libcosim(fmus, tmp_path):
     assert run.returncode == 0, run.stdout + run.stderr[-3000:]
     lines = run.stdout.strip().splitlines()
     assert lines[0].startswith("1 s of 4 follower FMUs") and sum(ln.startswith("follower ") for ln in lines) == 4
+
+
+# ---------------------------------------------------------------- hostile resources and states (issue 35)
+from .fmu_fuzz import FILE_CASES, RESOURCE_CASES  # noqa: E402
+
+#: the cases the issue names: agent 0 and 99, a negative size, a broken topology, a zero period, /dev/zero
+_FAST = ["line:0", "line:1", "line:3", "line:6", "line:16", "line:17", "devzero"] + [f"state:{i}" for i in range(6)]
+_ALL = ([f"line:{i}" for i in range(len(RESOURCE_CASES))] + [f"file:{i}" for i in range(len(FILE_CASES))]
+        + ["devzero"] + [f"state:{i}" for i in range(60)])
+
+
+def _fuzz(fmus, case):
+    """One mutation in a child process: a crash or a hang fails here, not in the test process."""
+    try:
+        p = subprocess.run([sys.executable, "-m", "tests.fmu_fuzz", str(fmus[2]), case], capture_output=True,
+                           text=True, timeout=60, cwd=Path(__file__).resolve().parents[1])
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"{case}: the FMU hung (over 60 s)")
+    assert p.returncode == 0, f"{case}: the importer died (exit {p.returncode}): {p.stderr[-800:]}"
+    outcome = p.stdout.strip().splitlines()[-1] if p.stdout.strip() else ""
+    assert outcome.startswith("outcome "), (case, p.stdout[-500:], p.stderr[-500:])
+    if not case.startswith("state") and case != "none":
+        # a hostile resource is refused at instantiate (or at the first call), never run with
+        assert outcome in ("outcome refused", "outcome exception"), (case, p.stderr[-500:])
+    return outcome
+
+
+@pytest.mark.parametrize("case", _FAST)
+def test_hostile_resources_and_states_are_refused_not_crashes(fmus, case):
+    _fuzz(fmus, case)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", [c for c in _ALL if c not in _FAST])
+def test_every_resource_and_state_mutation_is_refused_or_runs(fmus, case):
+    _fuzz(fmus, case)
+
+
+def test_the_fuzzer_sees_an_intact_fmu_run(fmus):
+    """The harness itself: without a mutation the FMU initialises and steps."""
+    assert _fuzz(fmus, "none") == "outcome clean"
+
+
+def test_cosim_refuses_an_fmu_of_another_agent_and_a_broken_one(fmus, tmp_path):
+    """Agent 3's FMU under agent 2's name, or a broken modelDescription.xml: exit 2, nothing written."""
+    from typer.testing import CliRunner
+
+    from noisesel.cli import app
+
+    folder = tmp_path / "fmus"
+    folder.mkdir()
+    for a, path in fmus.items():
+        shutil.copy(path, folder / path.name)
+    shutil.copy(fmus[3], folder / "noisesel_follower2.fmu")
+    args = ["cosim", str(CONFIGS / "paper.toml"), "--fmu-dir", str(folder), "--variant", "with-selection",
+            "--set", "simulation.duration=1.0", "--out", str(tmp_path / "res")]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 2 and "holds follower 3's controller" in res.output, res.output
+    broken = folder / "noisesel_follower2.fmu"
+    with zipfile.ZipFile(fmus[2]) as a, zipfile.ZipFile(broken, "w") as b:
+        for info in a.infolist():
+            b.writestr(info, b"<fmiModelDescription" if info.filename == "modelDescription.xml" else a.read(info))
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 2 and "modelDescription.xml cannot be read" in res.output, res.output
+    assert not (tmp_path / "res").exists()

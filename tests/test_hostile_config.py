@@ -201,3 +201,19 @@ def test_the_state_codec_checks_its_digest_and_version():
         datacodec.decode(json.dumps(dict(good, noisesel_state=99)))
     with pytest.raises(ValueError):
         datacodec.decode("not json")
+
+
+def test_a_full_disk_while_writing_is_a_clear_error(tmp_path, monkeypatch):
+    """The results cannot be written (ENOSPC, as from a full disk): exit 2 with what and where."""
+    import errno
+
+    from noisesel import report
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "res" / "timeseries.npz"))
+
+    monkeypatch.setattr(report, "write_results", full)
+    res = runner.invoke(app, ["run", str(CONFIGS / "paper.toml"), "--set", "simulation.duration=0.05",
+                              "--out", str(tmp_path / "res")])
+    assert res.exit_code == 2 and "No space left on device" in res.output and "nothing was replaced" in res.output
+    assert res.exception is None or isinstance(res.exception, SystemExit)

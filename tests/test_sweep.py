@@ -260,6 +260,42 @@ def test_an_unreachable_scheduler_is_a_clear_error(tmp_path):
     assert "Traceback" not in res.stderr and not (tmp_path / "s").exists()
 
 
+@pytest.mark.parametrize("reply", [b"", b"HTTP/1.1 200 OK\r\n\r\n" + b"\xff" * 64])
+def test_a_server_that_is_not_a_dask_scheduler_is_a_clear_error_within_the_timeout(tmp_path, reply):
+    """A server that says nothing (an HTTP server waiting for a request) or sends bytes that are no Dask
+    handshake: exit 2 within --connect-timeout, not a hang or a MemoryError."""
+    import socket
+    import threading
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen()
+    port = srv.getsockname()[1]
+    held = []
+
+    def serve():
+        while True:
+            try:
+                conn, _ = srv.accept()
+            except OSError:
+                return
+            held.append(conn)
+            if reply:
+                conn.sendall(reply)
+
+    threading.Thread(target=serve, daemon=True).start()
+    t0 = time.monotonic()
+    try:
+        res = _cli("sweep", PAPER, "--seeds", "1", "--scheduler", f"tcp://127.0.0.1:{port}", "--connect-timeout",
+                   "2", "--out", tmp_path / "s", timeout=120)
+    finally:
+        srv.close()
+        for c in held:
+            c.close()
+    assert res.returncode == 2 and "--scheduler" in res.stderr and "Dask" in res.stderr, res.stderr
+    assert "Traceback" not in res.stderr and time.monotonic() - t0 < 60
+
+
 # ---------------------------------------------------------------- a tcp cluster
 class _Cluster:
     """A ``dask scheduler`` and ``dask worker`` processes (no nannies: a killed worker stays dead) on 127.0.0.1."""

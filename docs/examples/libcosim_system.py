@@ -25,8 +25,27 @@ from libcosimpy.CosimObserver import CosimObserver
 SSD = "{http://ssp-standard.org/SSP1/SystemStructureDescription}"
 OSP = "{http://opensimulationplatform.com/SSP/OSPAnnotations}"
 
+
+
+def refuse_unsafe_entries(z: zipfile.ZipFile, label: str) -> None:
+    """libcosim unpacks every entry where its path says, so check them first (as noisesel cosim does):
+    no absolute path, drive letter or backslash, no '..', no symbolic link; the FMUs inside as well."""
+    import io
+    import stat
+
+    for info in z.infolist():
+        name = info.filename
+        if ("\\" in name or name.startswith("/") or name[1:2] == ":" or ".." in name.split("/")
+                or stat.S_ISLNK(info.external_attr >> 16)):
+            sys.exit(f"{label}: refusing to unpack the entry {name!r}")
+        if name.lower().endswith(".fmu"):
+            with zipfile.ZipFile(io.BytesIO(z.read(info))) as inner:
+                refuse_unsafe_entries(inner, f"{label}: {name}")
+
+
 ssp, csv_path = sys.argv[1], (sys.argv[2] if len(sys.argv) > 2 else "q.csv")
 with zipfile.ZipFile(ssp) as z:
+    refuse_unsafe_entries(z, ssp)
     root = ET.fromstring(z.read("SystemStructure.ssd"))
 stop = float(root.find(f"{SSD}DefaultExperiment").get("stopTime"))
 step = float(root.find(f".//{OSP}FixedStepAlgorithm").get("baseStepSize"))

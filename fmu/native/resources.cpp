@@ -104,6 +104,18 @@ long PartSettings::whole(const std::string& key, long lo, long hi) const {
   return long(x);
 }
 
+namespace {
+// a value reference as follower.txt states it: a whole number below kMaxVr (an FMU of noisesel has a few
+// hundred variables; istream would wrap a negative one into a huge unsigned)
+constexpr long long kMaxVr = 1000000;
+unsigned checked_vr(long long vr, const std::string& where) {
+  if (vr < 0 || vr >= kMaxVr)
+    throw std::runtime_error(where + ": value reference " + std::to_string(vr) + " is outside [0, " +
+                             std::to_string(kMaxVr) + ")");
+  return unsigned(vr);
+}
+}  // namespace
+
 PartSettings read_settings(const std::string& path) {
   const std::string text = read_file(path);
   PartSettings s;
@@ -124,14 +136,18 @@ PartSettings read_settings(const std::string& path) {
       ls >> s.guid;
     } else if (key == "var") {
       PartSettings::Var v;
-      if (!(ls >> v.vr >> v.group >> v.offset >> v.name)) throw std::runtime_error(where + ": a malformed var line");
+      long long vr = -1;
+      if (!(ls >> vr >> v.group >> v.offset >> v.name)) throw std::runtime_error(where + ": a malformed var line");
+      v.vr = checked_vr(vr, where);
       if (!vrs.insert(v.vr).second) throw std::runtime_error(where + ": value reference " + std::to_string(v.vr) +
                                                               " is declared twice");
       s.vars.push_back(v);
     } else if (key == "param") {
       PartSettings::Param p;
       int integer = 0;
-      if (!(ls >> p.vr >> integer >> p.start >> p.name >> p.key)) throw std::runtime_error(where + ": a malformed param line");
+      long long vr = -1;
+      if (!(ls >> vr >> integer >> p.start >> p.name >> p.key)) throw std::runtime_error(where + ": a malformed param line");
+      p.vr = checked_vr(vr, where);
       if (!vrs.insert(p.vr).second) throw std::runtime_error(where + ": value reference " + std::to_string(p.vr) +
                                                               " is declared twice");
       p.integer = integer != 0;

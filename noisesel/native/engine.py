@@ -144,11 +144,15 @@ def _raise(sc, eng) -> None:
     from ..sim import _divergence
 
     kind, agent, t, _ = eng.events()[-1]
-    if kind == "plant-not-finite":
-        m = sc.m
-        q, v, tau = (eng.get(name).reshape(sc.n, m) for name in ("q", "v", "tau"))
-        _divergence(q, v, tau, t, sc.robot.joint_names)
-    raise DivergenceError(f"agent {agent + 1}: {_FAILURES[kind]} at t={t:.6g} s")
+    m = sc.m
+    q, v, tau = (eng.get(name).reshape(sc.n, m) for name in ("q", "v", "tau"))
+    try:
+        if kind == "plant-not-finite":
+            _divergence(q, v, tau, t, sc.robot.joint_names)
+        raise DivergenceError(f"agent {agent + 1}: {_FAILURES[kind]} at t={t:.6g} s")
+    except DivergenceError as exc:  # the torques then, as the Python engine attaches them
+        exc.torque = np.array(tau, dtype=float)
+        raise
 
 
 @dataclass

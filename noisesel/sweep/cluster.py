@@ -85,6 +85,45 @@ def check_options(scheduler: str, workers: Optional[int], tls: TLS):
     return security
 
 
+def _probe_scheduler(address: str, timeout: float) -> None:
+    """Refuse a ``tcp://`` address whose server is not a Dask scheduler, within ``timeout``.
+
+    A Dask server sends its handshake as soon as a connection opens: a message whose first 8 bytes are
+    its length (little-endian). A server that sends nothing (an HTTP server waits for a request) or
+    sends a length no handshake has would otherwise leave the client waiting, or allocating, forever.
+    """
+    import socket
+    import struct
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(address)
+    try:
+        host, port = parts.hostname, parts.port
+    except ValueError:
+        host, port = None, None
+    if not host or not port:
+        raise ConfigError(Problem("--scheduler", f"{address!r} is not tcp://HOST:PORT"))
+    try:
+        with socket.create_connection((host, port), timeout=timeout) as sock:
+            sock.settimeout(timeout)
+            head = b""
+            while len(head) < 8:
+                chunk = sock.recv(8 - len(head))
+                if not chunk:
+                    break
+                head += chunk
+    except socket.timeout:
+        raise ConfigError(Problem("--scheduler", f"{address} accepted the connection but sent no Dask handshake "
+                                  f"within {timeout:g} s: is it a Dask scheduler? (--connect-timeout)")) from None
+    except OSError as exc:
+        raise ConfigError(Problem("--scheduler", f"cannot reach {address} within {timeout:g} s "
+                                  f"({type(exc).__name__}: {exc})")) from None
+    size = struct.unpack("<Q", head)[0] if len(head) == 8 else 0
+    if not 0 < size < 1 << 20:
+        raise ConfigError(Problem("--scheduler", f"{address} is not a Dask scheduler (its first bytes are not a "
+                                  "Dask handshake)"))
+
+
 @contextlib.contextmanager
 def open_client(scheduler: str = "local", workers: Optional[int] = None, tls: TLS = TLS(),
                 timeout: float = 5.0) -> Iterator:
@@ -115,6 +154,8 @@ def open_client(scheduler: str = "local", workers: Optional[int] = None, tls: TL
             client.close(timeout=10)
             cluster.close(timeout=10)
         return
+    if scheduler.startswith("tcp://"):
+        _probe_scheduler(scheduler, timeout)
     try:
         client = Client(scheduler, timeout=timeout, security=security)
     except (OSError, TimeoutError) as exc:
