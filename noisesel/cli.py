@@ -896,6 +896,12 @@ def _cosim_libcosim(cfg, config: Path, out: Optional[Path], fmu_dir, variant: li
     _simulate_write_report(cfg, config, out_dir, figures, simulate)
 
 
+def _joints(cfg) -> int:
+    from .build import load_robot
+
+    return load_robot(cfg).nv
+
+
 def _cosim_ssp_file(ssp: Path, out: Optional[Path], figures: bool) -> None:
     """cosim FILE.ssp: an exported system, checked entry by entry, run in libcosim as it is.
 
@@ -929,6 +935,12 @@ def _cosim_ssp_file(ssp: Path, out: Optional[Path], figures: bool) -> None:
         member = f"resources/noisesel_follower1.fmu!resources/{urdf}"
         (folder / urdf).write_bytes(read_member(ssp, member, "CONFIG"))
         cfg = load_config(folder / "config.toml")
+        from .ssp import binding_problems
+
+        bad = binding_problems(ssp, _joints(cfg))
+        if bad:  # libcosim would abort the whole process on the FMU's refusal; say it first
+            raise ConfigError([Problem("CONFIG", f"{ssp.name}: a parameter binding the FMU would refuse: {b}")
+                               for b in bad[:5]])
         header = f"# the scenario of {ssp.name} (its resources/config.toml; the URDF is in its follower FMUs)\n"
 
         def simulate(report):

@@ -72,8 +72,23 @@ class FMUGroup:
         self._x_in, self._x_out = _Exchange(self._lead + self._nbr), _Exchange(self._tau + self._sel)
         self._rows = np.array(self.neighbors, dtype=int) - 1
         self.t = 0.0
-        self._callbacks = _callbacks(logger) if logger is not None else None
-        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=logger is not None)
+        heard: list[str] = []
+
+        def keep(status, message):  # the FMU's errors at instantiate, for the message below
+            if status in ("ERROR", "FATAL") and len(heard) < 8:
+                heard.append(message)
+            if logger is not None:
+                logger(status, message)
+
+        self._callbacks = _callbacks(keep)
+        try:
+            self.fmu.instantiate(callbacks=self._callbacks, loggingOn=logger is not None)
+        except Exception:  # fmpy's bare Exception("Failed to instantiate model")
+            shutil.rmtree(self.unzipdir, ignore_errors=True)
+            from .errors import ConfigError, Problem
+
+            why = "; ".join(heard[:2]) or "it logged no reason"
+            raise ConfigError(Problem("--fmu-dir", f"{self.path.name} cannot be instantiated: {why}")) from None
 
     # -- the controller-group interface used by Scenario.run
     def start(self, y0: np.ndarray, t0: float) -> None:
@@ -295,9 +310,10 @@ def cosimulate(cfg: Config, *, variants: Optional[list[str]] = None, fmu_dir: Op
 
                 raise ConfigError(Problem("--fmu-dir", f"missing FMU(s): {', '.join(missing)}"))
             sc = Scenario(vcfg)
-            groups = [FMUGroup(paths[a], a, sc.n, sc.m, sc.h, instance_name=f"{name}-follower{a}")
-                      for a in range(1, n + 1)]
+            groups: list = []
             try:
+                for a in range(1, n + 1):   # one by one: an FMU that fails leaves the earlier ones closed
+                    groups.append(FMUGroup(paths[a], a, sc.n, sc.m, sc.h, instance_name=f"{name}-follower{a}"))
                 cb = (lambda ts, tw, _n=name: progress(_n, ts, tw)) if progress is not None else None
                 out[name] = sc.run(variant=name, progress=cb, groups=groups)
             finally:

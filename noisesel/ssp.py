@@ -302,6 +302,69 @@ def export_ssp(cfg, out: Path, variant: Optional[str] = None,
     return out
 
 
+def binding_problems(ssp: Path, m: int) -> list[str]:
+    """The follower parameter values an SSP's ``ParameterBindings`` set that the FMU would refuse.
+
+    libcosim aborts its whole process when an FMU refuses a parameter at initialisation (``controller.alpha
+    = 2``, say), so the values are checked first, by the core's own validator: each binding is written into
+    the follower's ``engine.txt`` configuration, as the FMU does, and ``EngineConfig.problems`` is asked.
+    """
+    import io
+
+    from .archives import read_member
+    from .native import _native
+
+    xml = read_member(ssp, "SystemStructure.ssd", "CONFIG")
+    try:
+        root = ET.fromstring(xml)
+    except ET.ParseError as exc:
+        return [f"SystemStructure.ssd is not XML ({exc})"]
+    ns = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+          "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
+    out: list[str] = []
+    for comp in root.iterfind(".//ssd:Component", ns):
+        source = comp.get("source") or ""
+        if not re.fullmatch(r"resources/noisesel_follower\d+\.fmu", source):
+            continue
+        params = comp.findall(".//ssv:Parameter", ns)
+        if not params:
+            continue
+        with zipfile.ZipFile(io.BytesIO(read_member(ssp, source, "CONFIG", limit=1 << 30))) as fmu:
+            settings = _native.EngineConfig.from_text(fmu.read("resources/engine.txt").decode()).to_dict()
+            lines = [ln.split() for ln in fmu.read("resources/follower.txt").decode().splitlines()
+                     if ln.startswith("param ")]
+        keys = {ln[4]: ln[5] for ln in lines if len(ln) >= 6}          # FMU parameter name -> engine key
+        for par in params:
+            name = par.get("name", "")
+            value_el = next(iter(par), None)
+            key = keys.get(name)
+            if key is None or value_el is None:
+                continue
+            try:
+                value = float(value_el.get("value"))
+            except (TypeError, ValueError):
+                out.append(f"{comp.get('name')}: {name} = {value_el.get('value')!r} is not a number")
+                continue
+            hit = re.search(r"\[(\d+)\]$", name)
+            index = int(hit.group(1)) - 1 if hit else 0
+            current = settings[key]
+            if isinstance(current, np.ndarray):
+                if not 0 <= index < current.size:
+                    out.append(f"{comp.get('name')}: {name} has no element {index + 1}")
+                    continue
+                current = current.copy()
+                current.flat[index] = value
+                settings[key] = current
+            else:
+                settings[key] = type(current)(value) if isinstance(current, (int, float)) else value
+        try:
+            problems = _native.EngineConfig(settings).problems(m)
+        except ValueError as exc:
+            problems = [("", str(exc))]
+        out += [f"{comp.get('name')}: {key}: {msg}" if key else f"{comp.get('name')}: {msg}" for key, msg in problems]
+    return out
+
+
 # ---------------------------------------------------------------- running it in libcosim
 def _libcosim():
     try:

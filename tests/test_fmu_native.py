@@ -627,3 +627,52 @@ def test_cosim_refuses_an_fmu_of_another_agent_and_a_broken_one(fmus, tmp_path):
     res = CliRunner().invoke(app, args)
     assert res.exit_code == 2 and "modelDescription.xml cannot be read" in res.output, res.output
     assert not (tmp_path / "res").exists()
+
+
+def test_cosim_names_an_fmu_whose_resources_are_corrupted(fmus, tmp_path):
+    """A follower.txt broken behind an intact config.toml: exit 2 with the FMU's own reason, no traceback,
+    and no unpacked folder left in the temporary directory."""
+    import tempfile
+
+    from typer.testing import CliRunner
+
+    from noisesel.cli import app
+
+    folder = tmp_path / "fmus"
+    folder.mkdir()
+    for a, path in fmus.items():
+        shutil.copy(path, folder / path.name)
+    broken = folder / "noisesel_follower2.fmu"
+    with zipfile.ZipFile(fmus[2]) as a, zipfile.ZipFile(broken, "w") as b:
+        for info in a.infolist():
+            data = a.read(info)
+            b.writestr(info, data.replace(b"\nm 3\n", b"\nm x\n") if info.filename == "resources/follower.txt"
+                       else data)
+    before = set(Path(tempfile.gettempdir()).iterdir())
+    res = CliRunner().invoke(app, ["cosim", str(CONFIGS / "paper.toml"), "--fmu-dir", str(folder), "--variant",
+                                   "with-selection", "--set", "simulation.duration=1.0", "--out", str(tmp_path / "r")])
+    assert res.exit_code == 2 and "cannot be instantiated" in res.output and "'x' is not a number" in res.output, \
+        res.output
+    assert res.exception is None or isinstance(res.exception, SystemExit)
+    left = [p for p in set(Path(tempfile.gettempdir()).iterdir()) - before if p.name.startswith("tmp")]
+    assert left == [], left
+
+
+@pytest.mark.parametrize("entry", ["../../evil.txt", "/abs/evil", "C:/evil", "resources\\evil"])
+def test_cosim_refuses_an_fmu_with_an_unsafe_entry(fmus, tmp_path, entry):
+    """Traversal, absolute, drive-letter and backslash entries: exit 2 with noisesel's message, before fmpy
+    unpacks anything."""
+    from typer.testing import CliRunner
+
+    from noisesel.cli import app
+
+    folder = tmp_path / "fmus"
+    folder.mkdir()
+    for a, path in fmus.items():
+        shutil.copy(path, folder / path.name)
+    with zipfile.ZipFile(folder / "noisesel_follower2.fmu", "a") as z:
+        z.writestr(entry, b"x")
+    res = CliRunner().invoke(app, ["cosim", str(CONFIGS / "paper.toml"), "--fmu-dir", str(folder), "--variant",
+                                   "with-selection", "--set", "simulation.duration=1.0", "--out", str(tmp_path / "r")])
+    assert res.exit_code == 2 and "refusing to unpack" in res.output and "--fmu-dir" in res.output, res.output
+    assert not (tmp_path / "evil.txt").exists() and not (tmp_path.parent / "evil.txt").exists()

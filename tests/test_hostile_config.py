@@ -217,3 +217,30 @@ def test_a_full_disk_while_writing_is_a_clear_error(tmp_path, monkeypatch):
                               "--out", str(tmp_path / "res")])
     assert res.exit_code == 2 and "No space left on device" in res.output and "nothing was replaced" in res.output
     assert res.exception is None or isinstance(res.exception, SystemExit)
+
+
+@pytest.mark.slow
+@settings(max_examples=int(os.environ.get("NOISESEL_FUZZ_RUNS", "15")), deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(_KEYS), _value), min_size=1, max_size=2))
+def test_mutated_configs_run_or_fail_cleanly(tmp_path_factory, mutations):
+    """A short run of a mutated config: exit 0, 1 with a divergence message, or 2 with an error; nothing is
+    written outside --out (or the config's output.dir, which must stay inside the config's folder)."""
+    tmp = tmp_path_factory.mktemp("run")
+    cfg = tmp / "cfgdir" / "c.toml"
+    cfg.parent.mkdir()
+    cfg.write_text(PAPER)
+    args = ["run", str(cfg), "--no-figures", "--set", "simulation.duration=0.05"]
+    for key, value in mutations:
+        if key != "simulation.duration":
+            args += ["--set", f"{key}={_toml_value(value)}"]
+    before = {p for p in tmp.rglob("*")}
+    res = runner.invoke(app, [*args, "--out", str(tmp / "out")])
+    assert res.exception is None or isinstance(res.exception, SystemExit), (args, res.exception)
+    assert res.exit_code in (0, 1, 2), (args, res.output[-500:])
+    if res.exit_code == 1:
+        assert "diverged" in res.output
+    if res.exit_code == 2:
+        assert "error:" in res.output
+    new = {p for p in tmp.rglob("*")} - before
+    assert all(p.is_relative_to(tmp / "out") for p in new), sorted(map(str, new))[:5]

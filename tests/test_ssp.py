@@ -4,6 +4,7 @@ and libcosim running it against the in-process run with simulation.exchange = "j
 from __future__ import annotations
 
 import csv
+import re
 import shutil
 import subprocess
 import sys
@@ -409,3 +410,24 @@ def test_cosim_refuses_a_file_that_is_not_an_ssp(tmp_path):
     bad.write_text("not a zip")
     res = runner.invoke(app, ["cosim", str(bad), "--out", str(tmp_path / "res")])
     assert res.exit_code == 2 and "not a zip archive" in res.output, res.output
+
+
+@pytest.mark.parametrize("name, value, why", [("controller.alpha", "2", "odd"), ("selection.xi[2]", "1.5", "xi"),
+                                              ("controller.kappa", "-1", "kappa")])
+def test_cosim_refuses_a_parameter_binding_the_fmu_would_refuse(short_ssp, tmp_path, name, value, why):
+    """libcosim aborts on an FMU's refusal at initialisation; the core's validator refuses the value first."""
+    _, path = short_ssp
+    bad = tmp_path / "bad.ssp"
+    with zipfile.ZipFile(path) as a, zipfile.ZipFile(bad, "w") as b:
+        for info in a.infolist():
+            data = a.read(info)
+            if info.filename == "SystemStructure.ssd":
+                text = data.decode()
+                at = text.index(f'<ssv:Parameter name="{name}">')
+                head, tail = text[:at], text[at:]
+                data = (head + re.sub(r'value="[^"]*"', f'value="{value}"', tail, count=1)).encode()
+            b.writestr(info, data)
+    res = runner.invoke(app, ["cosim", str(bad), "--no-figures", "--out", str(tmp_path / "res")])
+    assert res.exit_code == 2 and "parameter binding the FMU would refuse" in res.output, res.output
+    assert why in res.output.lower() or why in res.output, res.output
+    assert not (tmp_path / "res").exists()
