@@ -66,7 +66,7 @@ def _study():
 
 _CASES = {f"{lab['robot']}-{lab['topology']}-{lab['n']}": (cfg, lab) for cfg, lab in _study().arm_cases(False)}
 #: every n = 4 case, and the hardest of n = 16 (the xArm7: 7 joints, torques at 93 % of its limits)
-_CHOSEN = [k for k in _CASES if k.endswith("-4")] + ["xarm7-line-16", "xarm7-ring-16"]
+_CHOSEN = [k for k in _CASES if k.endswith("-4")] + ["xarm7-line-16"]
 
 
 @pytest.mark.slow

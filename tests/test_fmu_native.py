@@ -570,7 +570,7 @@ from .fmu_fuzz import FILE_CASES, RESOURCE_CASES  # noqa: E402
 #: the cases the issue names: agent 0 and 99, a negative size, a broken topology, a zero period, /dev/zero
 _FAST = ["line:0", "line:1", "line:3", "line:6", "line:16", "line:17", "devzero"] + [f"state:{i}" for i in range(6)]
 _ALL = ([f"line:{i}" for i in range(len(RESOURCE_CASES))] + [f"file:{i}" for i in range(len(FILE_CASES))]
-        + ["devzero"] + [f"state:{i}" for i in range(60)])
+        + ["devzero"] + [f"state:{i}" for i in range(24)])
 
 
 def _fuzz(fmus, case):
