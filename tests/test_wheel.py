@@ -26,14 +26,30 @@ def _run(cmd, cwd, **kw):
 
 @pytest.fixture(scope="module")
 def wheel_venv(tmp_path_factory):
-    """``pip wheel .``, then ``pip install`` of that wheel into a new venv; yields (venv bin, a work folder)."""
+    """``pip wheel .``, then ``pip install --no-deps`` of that wheel into a new venv; yields (venv bin, a work
+    folder).
+
+    The wheel's dependencies are this test run's own (pip resolved them from the same pyproject.toml): a
+    ``.pth`` file appends their folder after the new venv's own site-packages and runs cmeel's path hook,
+    but not the editable install's hook, so ``noisesel`` is the wheel's.  Installing the ~850 MB of
+    dependencies again took about 150 s of the suite and tests pip, not the wheel; README command 1
+    installs them from scratch.
+    """
+    import sysconfig
+
     tmp = tmp_path_factory.mktemp("wheel")
     _run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w", str(tmp / "dist"), str(ROOT)], tmp)
     wheel = next((tmp / "dist").glob("noisesel-*.whl"))
     assert "py3-none-any" not in wheel.name, "the wheel must carry the compiled core"
     _run([sys.executable, "-m", "venv", str(tmp / "venv")], tmp)
     bin_ = tmp / "venv" / "bin"
-    _run([str(bin_ / "pip"), "install", "--quiet", str(wheel)], tmp, env=_env(bin_))
+    _run([str(bin_ / "pip"), "install", "--quiet", "--no-deps", str(wheel)], tmp, env=_env(bin_))
+    site = Path(_run([str(bin_ / "python"), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                     tmp, env=_env(bin_)).stdout.strip())
+    deps = Path(sysconfig.get_paths()["purelib"])
+    (site / "noisesel_test_deps.pth").write_text(f"{deps}\nimport cmeel_pth\n")
+    # the compiled core and the FMU library find Pinocchio through RUNPATH $ORIGIN/../../cmeel.prefix/lib
+    (site / "cmeel.prefix").symlink_to(deps / "cmeel.prefix", target_is_directory=True)
     work = tmp / "elsewhere"
     work.mkdir()
     return bin_, work
