@@ -307,7 +307,8 @@ def binding_problems(ssp: Path, m: int) -> list[str]:
 
     libcosim aborts its whole process when an FMU refuses a parameter at initialisation (``controller.alpha
     = 2``, say), so the values are checked first, by the core's own validator: each binding is written into
-    the follower's ``engine.txt`` configuration, as the FMU does, and ``EngineConfig.problems`` is asked.
+    the follower's ``engine.txt`` configuration by the core's ``EngineConfig.set_value`` (the FMU's own setter), and
+    ``EngineConfig.problems`` is asked.
     """
     import io
 
@@ -330,7 +331,7 @@ def binding_problems(ssp: Path, m: int) -> list[str]:
         if not params:
             continue
         with zipfile.ZipFile(io.BytesIO(read_member(ssp, source, "CONFIG", limit=1 << 30))) as fmu:
-            settings = _native.EngineConfig.from_text(fmu.read("resources/engine.txt").decode()).to_dict()
+            settings = _native.EngineConfig.from_text(fmu.read("resources/engine.txt").decode())
             lines = [ln.split() for ln in fmu.read("resources/follower.txt").decode().splitlines()
                      if ln.startswith("param ")]
         keys = {ln[4]: ln[5] for ln in lines if len(ln) >= 6}          # FMU parameter name -> engine key
@@ -346,22 +347,11 @@ def binding_problems(ssp: Path, m: int) -> list[str]:
                 out.append(f"{comp.get('name')}: {name} = {value_el.get('value')!r} is not a number")
                 continue
             hit = re.search(r"\[(\d+)\]$", name)
-            index = int(hit.group(1)) - 1 if hit else 0
-            current = settings[key]
-            if isinstance(current, np.ndarray):
-                if not 0 <= index < current.size:
-                    out.append(f"{comp.get('name')}: {name} has no element {index + 1}")
-                    continue
-                current = current.copy()
-                current.flat[index] = value
-                settings[key] = current
-            else:
-                settings[key] = type(current)(value) if isinstance(current, (int, float)) else value
-        try:
-            problems = _native.EngineConfig(settings).problems(m)
-        except ValueError as exc:
-            problems = [("", str(exc))]
-        out += [f"{comp.get('name')}: {key}: {msg}" if key else f"{comp.get('name')}: {msg}" for key, msg in problems]
+            why = settings.set_value(key, int(hit.group(1)) - 1 if hit else 0, value)   # as the FMU sets it
+            if why:
+                out.append(f"{comp.get('name')}: {name} = {value:g}: {key} {why}")
+        out += [f"{comp.get('name')}: {key}: {msg}" if key else f"{comp.get('name')}: {msg}"
+                for key, msg in settings.problems(m)]
     return out
 
 

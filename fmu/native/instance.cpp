@@ -82,31 +82,6 @@ std::string Instance::input_name(const std::vector<double>* arr, int offset, uns
   return nbr_name(offset);
 }
 
-namespace {
-
-// engine key `key`'s entry `index` := value, through the config's visitor; "" or why not
-std::string set_engine_value(noisesel::EngineConfig& c, const std::string& key, int index, double value) {
-  std::string why = "is not a setting of the engine";
-  noisesel::EngineConfig::visit(c, [&](const char* k, auto& field, const char*) {
-    if (key != k) return;
-    using T = std::decay_t<decltype(field)>;
-    if constexpr (std::is_same_v<T, double>) {
-      field = value;
-      why.clear();
-    } else if constexpr (std::is_same_v<T, int>) {
-      if (value != std::floor(value) || !(std::fabs(value) <= 2e9)) why = "must be a whole number";
-      else { field = int(value); why.clear(); }
-    } else if constexpr (std::is_same_v<T, std::vector<double>>) {
-      if (index < 0 || size_t(index) >= field.size()) why = "has no entry " + std::to_string(index + 1);
-      else { field[size_t(index)] = value; why.clear(); }
-    } else {
-      why = "is a choice, not a number";
-    }
-  });
-  return why;
-}
-
-}  // namespace
 
 fmi2Status Instance::configure() {
   if (part) {
@@ -118,7 +93,7 @@ fmi2Status Instance::configure() {
   for (size_t i = 0; i < exported.params.size(); ++i) {
     const auto& pr = exported.params[i];
     if (par[i] == pr.start) continue;  // engine.txt already holds the start values
-    const std::string why = set_engine_value(cfg, pr.key, pr.index, par[i]);
+    const std::string why = cfg.set_value(pr.key, pr.index, par[i]);
     if (!why.empty()) return fail("parameter " + pr.name + " = " + precise(par[i]) + ": " + pr.key + " " + why);
   }
   const auto problems = cfg.problems(m);

@@ -364,4 +364,25 @@ std::vector<Problem> from_text(const std::string& text, EngineConfig& cfg, const
   return problems;
 }
 
+std::string EngineConfig::set_value(const std::string& key, int index, double value) {
+  std::string why = "is not a setting of the engine";
+  visit(*this, [&](const char* k, auto& field, const char*) {
+    if (key != k) return;
+    using T = std::decay_t<decltype(field)>;
+    if constexpr (std::is_same_v<T, double>) {
+      field = value;
+      why.clear();
+    } else if constexpr (std::is_same_v<T, int>) {
+      if (value != std::floor(value) || !(std::fabs(value) <= 2e9)) why = "must be a whole number";
+      else { field = int(value); why.clear(); }
+    } else if constexpr (std::is_same_v<T, std::vector<double>>) {
+      if (index < 0 || size_t(index) >= field.size()) why = "has no entry " + std::to_string(index + 1);
+      else { field[size_t(index)] = value; why.clear(); }
+    } else {
+      why = "is a choice, not a number";
+    }
+  });
+  return why;
+}
+
 }  // namespace noisesel

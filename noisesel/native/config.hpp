@@ -236,6 +236,9 @@ struct EngineConfig {
   std::vector<Problem> problems(int m) const;
   // the same, thrown as a ConfigError when there is any
   void validate(int m) const;
+  // Setting `key`, entry `index` of a vector setting, := value, as an FMU parameter sets it: "" or why not
+  // (not a setting, not a whole number, no such entry, a choice); validity is problems()'s to judge.
+  std::string set_value(const std::string& key, int index, double value);
 };
 
 // The odd-ratio rule of eq. (20) for one alpha: "" and its value p/q in *out, or what is wrong.

@@ -200,7 +200,9 @@ NB_MODULE(_native, mod) {
            })
       .def("to_text", [](const EngineConfig& c) { return to_text(c); })
       .def("problems", [](const EngineConfig& c, int m) { return problems_list(c.problems(m)); }, nb::arg("m"),
-           "every problem of these values for m joints: [(key, message)]");
+           "every problem of these values for m joints: [(key, message)]")
+      .def("set_value", &EngineConfig::set_value, nb::arg("key"), nb::arg("index"), nb::arg("value"),
+           "set a setting (entry `index` of a vector one) as an FMU parameter does: '' or why not");
 
   nb::class_<dyn::Model>(mod, "Model", "a robot model (Pinocchio's text serialization)")
       .def_static("from_text", &dyn::Model::from_text)
