@@ -143,9 +143,12 @@ def open_client(scheduler: str = "local", workers: Optional[int] = None, tls: TL
         # loopback keeps other machines out, not other users of this one: TLS with a key made for this
         # cluster alone, so that only this process and its workers can talk to the scheduler
         local_security = Security.temporary()
+        # the workers log at CRITICAL only: a run's own failure reaches the user through its record, a dead
+        # worker through the lost runs, and on Ctrl-C a worker still sending a result to the closing client
+        # would otherwise print that broken stream's traceback after the "interrupted" line
         with dask.config.set({"distributed.scheduler.dashboard.address": "127.0.0.1:0"}):
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address=None, silence_logs=logging.ERROR, env=dict(PINNED_ENV),
+                                   dashboard_address=None, silence_logs=logging.CRITICAL, env=dict(PINNED_ENV),
                                    security=local_security, protocol="tls://")
         client = Client(cluster, security=local_security)
         try:
