@@ -1,7 +1,7 @@
 """FMI 2.0 co-simulation slave: one noisesel follower's complete controller.
 
 This file is the FMU's source (pythonfmu).  It is a thin adapter: it owns a
-``noisesel.follower.FollowerController`` for one agent and calls the same
+``noisesel.sim.follower.FollowerController`` for one agent and calls the same
 ``observe`` / ``message`` / ``act`` steps as the in-process simulator.  Its
 resources folder holds ``config.toml`` (the resolved scenario), the robot's
 URDF and ``agent.json`` (which follower this FMU is).
@@ -46,8 +46,9 @@ class NoiseselFollower(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        from noisesel.build import build_follower, load_robot
-        from noisesel.loading import parse_config
+        from noisesel.config.build import load_robot
+        from noisesel.sim.follower import build_follower
+        from noisesel.config.loading import parse_config
         from noisesel.signals import message_signals
 
         res = Path(self.resources)
@@ -122,7 +123,7 @@ class NoiseselFollower(Fmi2Slave):
     def _declare_parameters(self) -> None:
         """Every component's tunable fields, plus this agent's leader link; values are this agent's."""
         from noisesel import signals as S
-        from noisesel.registry import GROUPS
+        from noisesel.components.registry import GROUPS
 
         i, n, m = self.agent - 1, self.n, self.m
         P, FIX = Fmi2Causality.parameter, Fmi2Variability.fixed
@@ -168,8 +169,9 @@ class NoiseselFollower(Fmi2Slave):
 
     def _build(self) -> None:
         """Apply the parameters (only the agent's own entries change) and build the controller."""
-        from noisesel.build import build_follower, build_graph
-        from noisesel.loading import parse_config
+        from noisesel.config.build import build_graph
+        from noisesel.sim.follower import build_follower
+        from noisesel.config.loading import parse_config
 
         i = self.agent - 1
         data = self.cfg.model_dump(mode="python")
@@ -224,7 +226,7 @@ class NoiseselFollower(Fmi2Slave):
                                                             for s in self.signals]
         if not self._check_finite(groups):
             return False
-        from noisesel.follower import Message
+        from noisesel.sim.follower import Message
 
         n, m, i = self.n, self.m, self.agent - 1
         c = self._controller

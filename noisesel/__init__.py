@@ -13,13 +13,16 @@ The Python API is small::
     r.t, r.q, r.tau, r.noise_level, r.selection, r.q_leader
 """
 
-__version__ = "0.1.0"
+from noisesel import _moved
+from noisesel._version import __version__
+
+_moved.install()  # the flat layout's module paths, for one release (noisesel/_moved.py)
 
 #: the public names and the modules that define them; imported on first use, so that ``import noisesel``
 #: (and with it ``noisesel --help``) does not load Pinocchio, scipy and numba
-_LAZY = {"ConfigError": "errors", "DivergenceError": "errors", "RobotModel": "robot", "Results": "sim",
+_LAZY = {"ConfigError": "errors", "DivergenceError": "errors", "RobotModel": "model.robot", "Results": "sim",
          "SimulationResult": "sim", "simulate": "sim", "load_config": "config", "with_overrides": "config",
-         "write_results": "report"}
+         "write_results": "study.report"}
 
 __all__ = sorted(_LAZY) + ["__version__"]
 

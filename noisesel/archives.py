@@ -13,7 +13,7 @@ import stat
 import zipfile
 from pathlib import Path, PurePosixPath
 
-from .errors import ConfigError, Problem
+from noisesel.errors import ConfigError, Problem
 
 __all__ = ["check_archive", "read_member"]
 

@@ -16,8 +16,8 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from .errors import ConfigError, Problem
-from .files import write_atomic
+from noisesel.errors import ConfigError, Problem
+from noisesel.files import write_atomic
 
 app = typer.Typer(
     name="noisesel",
@@ -78,7 +78,7 @@ def _user_errors(fn: Callable) -> Callable:
 
 def _version(value: bool) -> None:
     if value:
-        from . import __version__
+        from noisesel._version import __version__
 
         console.print(f"noisesel {__version__}")
         raise typer.Exit()
@@ -100,8 +100,8 @@ def check_model(
     gravity: float = typer.Option(9.8, help="Gravity (m/s^2); the paper uses 9.8."),
 ) -> None:
     """Compare Pinocchio's M, C and g against the paper's closed form."""
-    from .omni import compare_with_closed_form
-    from .robot import RobotModel
+    from noisesel.model.omni import compare_with_closed_form
+    from noisesel.model.robot import RobotModel
 
     robot = RobotModel.from_urdf(urdf, gravity=gravity)
     res = compare_with_closed_form(robot, samples=samples, seed=seed)
@@ -128,7 +128,7 @@ def figures(
                              "in docs/figures: pass --out docs/figures to regenerate them)."),
 ) -> None:
     """Regenerate the estimation figures (paper Figs. 1 and 2) as PNGs."""
-    from .estimation_figures import make_estimation_figures
+    from noisesel.study.estimation_figures import make_estimation_figures
 
     _check_folder_out(out, "--out")
     with console.status("running the Fig. 2 noise step (8 s simulated)..."):
@@ -165,7 +165,7 @@ def _parse_sets(items: list[str]) -> dict:
 
 
 def _load_with_overrides(config: Path, sets: list[str], seed: Optional[int]):
-    from .config import load_config, with_overrides
+    from noisesel.config import load_config, with_overrides
 
     cfg = load_config(config)
     overrides = _parse_sets(sets)
@@ -187,7 +187,7 @@ def _out_dir(cfg, out: Optional[Path], suffix: str = "") -> tuple[Path, str]:
 
 def _check_results_out(out_dir: Path, where: str) -> None:
     """Refuse an output folder that is not noisesel's to replace, before any work; announce a replacement."""
-    from .report import check_out_dir
+    from noisesel.study.report import check_out_dir
 
     if check_out_dir(out_dir, where):
         console.print(f"replacing the earlier results in [bold]{out_dir}[/]", highlight=False)
@@ -254,7 +254,7 @@ def _check_fmu_out(path: Path, where: str = "--out") -> bool:
 def _headline(summary) -> Table:
     """Max / RMS tracking error per window: the focus agents (over the focus joints) and the worst
     agent-joint of the whole scenario, in 80 columns for any number of joints (summary.json has all)."""
-    from .report import worst_joint
+    from noisesel.study.report import worst_joint
 
     joints = [j - 1 for j in summary.focus_joints]
     agents = summary.focus_agents
@@ -278,7 +278,7 @@ def _headline(summary) -> Table:
 
 def _harm_line(summary) -> Optional[str]:
     """One line on whether selection raised any agent's error against the variant without selection."""
-    from .report import selection_harm
+    from noisesel.study.report import selection_harm
 
     found = selection_harm(summary)
     if found is None:
@@ -308,12 +308,12 @@ def _simulate_write_report(cfg, config: Path, out_dir: Path, figures: bool, simu
     """
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from .errors import DivergenceError
-    from .report import write_results
+    from noisesel.errors import DivergenceError
+    from noisesel.study.report import write_results
 
     import warnings
 
-    from .errors import EffortWarning, NumericalWarning, SelectionWarning
+    from noisesel.errors import EffortWarning, NumericalWarning, SelectionWarning
 
     T = cfg.simulation.duration
     try:
@@ -366,7 +366,7 @@ def _simulate_write_report(cfg, config: Path, out_dir: Path, figures: bool, simu
 
 def _print_warnings(caught) -> None:
     """One line per warning (the simulator already grouped its numerical ones), then a count; no source lines."""
-    from .errors import NumericalWarning, SelectionWarning
+    from noisesel.errors import NumericalWarning, SelectionWarning
 
     import re
 
@@ -406,7 +406,7 @@ def _torque_hint(cfg, exc) -> Optional[str]:
     if tau is None or hit is None:
         return None
     try:
-        from .build import load_robot
+        from noisesel.config.build import load_robot
 
         robot = load_robot(cfg)
         a = int(hit.group(1)) - 1
@@ -425,7 +425,7 @@ def _torque_hint(cfg, exc) -> Optional[str]:
 
 def _divergence_advice(cfg, exc) -> str:
     """What happened first, and the settings that usually cause a divergence, with this config's values."""
-    from .diagnostics import advice
+    from noisesel.sim.diagnostics import advice
 
     lines = []
     events = getattr(exc, "events", ())
@@ -474,7 +474,7 @@ def run(
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Write the PNG figures."),
 ) -> None:
     """Run a scenario and write results, figures and a summary."""
-    from .sim import simulate
+    from noisesel.sim.scenario import simulate
 
     cfg = _load_with_overrides(config, sets, seed)
     for v in variant:
@@ -564,7 +564,7 @@ def sweep(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, \
         TimeRemainingColumn
 
-    from . import sweep as sw
+    from noisesel.study import sweep as sw
 
     if plots not in ("focus", "all", "none"):
         raise ConfigError(Problem("--plots", f"{plots!r}: give focus, all or none"))
@@ -640,7 +640,7 @@ def validate(
 
 def _warn_risks(cfg) -> None:
     """One warning line per risky setting of the scenario, and of a variant where it differs."""
-    from .diagnostics import risks
+    from noisesel.sim.diagnostics import risks
 
     base = {(a.where, a.message) for a in risks(cfg)}
     lines = [f"{w}: {m}" for w, m in base]
@@ -659,10 +659,10 @@ def schema(
     """Print the JSON Schema of the config (for editor completion; see docs/config.md)."""
     import json
 
-    from .config import config_model
+    from noisesel.config import config_model
 
     if markdown:
-        from .schema import field_reference
+        from noisesel.config.schema import field_reference
 
         sys.stdout.write(field_reference())
         return
@@ -679,7 +679,7 @@ def robots(
                               "continuous joints) and aliases."),
 ) -> None:
     """List the example-robot-data robots that can be named in a config, with their DOF; or one robot's joints."""
-    from .robot import example_robot_table
+    from noisesel.model.robot import example_robot_table
 
     if name is not None:
         _robot_joints(name)
@@ -710,7 +710,7 @@ def _robot_joints(name: str) -> None:
     """Every joint of one robot, as noisesel would load it, with limits."""
     import pinocchio as pin
 
-    from .robot import RobotModel, _quiet_stderr
+    from noisesel.model.robot import RobotModel, _quiet_stderr
 
     robot = RobotModel.load(name)
     with _quiet_stderr():
@@ -770,8 +770,8 @@ def export_fmu(
     """Export followers' controllers as FMI 2.0 co-simulation FMUs, one per follower."""
     from fmpy.validation import validate_fmu
 
-    from .fmu_export import choose_backend
-    from .fmu_export import export_fmu as build
+    from noisesel.fmu.export import choose_backend
+    from noisesel.fmu.export import export_fmu as build
 
     cfg = _load_with_overrides(config, sets, None)
     if variant is not None:
@@ -834,8 +834,8 @@ def cosim(
             raise ConfigError(Problem(given[0], "an SSP file runs as it was exported; export it again with the "
                                       "change (noisesel export-ssp CONFIG --set ...)"))
         return _cosim_ssp_file(config, out, figures)
-    from .cosim import cosimulate
-    from .fmu_export import choose_backend
+    from noisesel.fmu.master import cosimulate
+    from noisesel.fmu.export import choose_backend
 
     cfg = _load_with_overrides(config, sets, seed)
     if engine == "libcosim":
@@ -868,8 +868,8 @@ def cosim(
 def _cosim_libcosim(cfg, config: Path, out: Optional[Path], fmu_dir, variant: list[str], figures: bool,
                     backend: str) -> None:
     """cosim --engine libcosim: every variant's SSP system, exported on the fly, run in libcosim."""
-    from .sim import Results
-    from .ssp import _libcosim, run_libcosim, system_config, with_jacobi
+    from noisesel.sim.scenario import Results
+    from noisesel.fmu.ssp import _libcosim, run_libcosim, system_config, with_jacobi
 
     if fmu_dir is not None:
         raise ConfigError(Problem("--fmu-dir", "libcosim runs the system that noisesel export-ssp writes, with "
@@ -897,7 +897,7 @@ def _cosim_libcosim(cfg, config: Path, out: Optional[Path], fmu_dir, variant: li
 
 
 def _joints(cfg) -> int:
-    from .build import load_robot
+    from noisesel.config.build import load_robot
 
     return load_robot(cfg).nv
 
@@ -911,10 +911,10 @@ def _cosim_ssp_file(ssp: Path, out: Optional[Path], figures: bool) -> None:
     import tempfile
     import tomllib
 
-    from .archives import check_archive, read_member
-    from .config import load_config
-    from .sim import Results
-    from .ssp import _libcosim, run_libcosim
+    from noisesel.archives import check_archive, read_member
+    from noisesel.config import load_config
+    from noisesel.sim.scenario import Results
+    from noisesel.fmu.ssp import _libcosim, run_libcosim
 
     _libcosim()
     check_archive(ssp, "CONFIG", "SSP")
@@ -935,7 +935,7 @@ def _cosim_ssp_file(ssp: Path, out: Optional[Path], figures: bool) -> None:
         member = f"resources/noisesel_follower1.fmu!resources/{urdf}"
         (folder / urdf).write_bytes(read_member(ssp, member, "CONFIG"))
         cfg = load_config(folder / "config.toml")
-        from .ssp import binding_problems
+        from noisesel.fmu.ssp import binding_problems
 
         bad = binding_problems(ssp, _joints(cfg))
         if bad:  # libcosim would abort the whole process on the FMU's refusal; say it first
@@ -974,8 +974,8 @@ def export_ssp(
     their connections, parameter values and communication step, validated against the SSP schema."""
     import zipfile
 
-    from .ssp import export_ssp as build
-    from .ssp import system_config
+    from noisesel.fmu.ssp import export_ssp as build
+    from noisesel.fmu.ssp import system_config
 
     cfg = _load_with_overrides(config, sets, None)
     if variant is not None:
@@ -1013,7 +1013,7 @@ def bench(
 ) -> None:
     """Run the performance benchmarks and print their numbers (after a warm-up: medians, except the
     engines and the filter forms, which keep the best of the runs)."""
-    from . import benchmarks as b
+    from noisesel import benchmarks as b
 
     _check_json_out(json_out)
     if only is not None and only not in b.NAMES:

@@ -59,7 +59,7 @@ class DivergenceError(RuntimeError):
 
     The message names the agent, the joint and the simulated time.  The
     simulator attaches ``events``: the numerical warnings of the run before
-    it diverged (:class:`noisesel.diagnostics.NumericalEvent`), earliest first.
+    it diverged (:class:`noisesel.sim.diagnostics.NumericalEvent`), earliest first.
     """
 
     events: tuple = ()
@@ -91,7 +91,7 @@ class NumericalWarning(UserWarning):
 
     ``agent`` (1-based), ``event`` (what happened, in a few words) and ``t``
     (s) let the simulator group many warnings into one line per agent and
-    kind of event (:mod:`noisesel.diagnostics`).
+    kind of event (:mod:`noisesel.sim.diagnostics`).
     """
 
     def __init__(self, message: str, *, agent: int | None = None, event: str | None = None,

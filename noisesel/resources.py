@@ -12,7 +12,7 @@ from __future__ import annotations
 import importlib.resources
 from pathlib import Path
 
-from .errors import ConfigError, Problem
+from noisesel.errors import ConfigError, Problem
 
 __all__ = ["data_file", "shipped_config", "omni_urdf"]
 

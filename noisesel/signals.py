@@ -3,7 +3,7 @@
 The in-process simulator, the FMU slave, the FMU exporter and the
 co-simulation master all take their names from here.  A message carries the
 paper's four signals (:data:`MESSAGE`) plus any that the scenario's estimator
-declares (:meth:`noisesel.base.Component.message_signals`); :func:`message_signals`
+declares (:meth:`noisesel.components.base.Component.message_signals`); :func:`message_signals`
 gives the full list for a config.
 
 FMU variable names (``k`` is a 0-based joint index, ``j`` a 1-based agent):

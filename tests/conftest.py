@@ -21,7 +21,7 @@ SHIPPED_CONFIGS = 7
 
 
 def pytest_configure(config):
-    from noisesel.native import engine
+    from noisesel.sim import native as engine
 
     if not engine.available() and os.environ.get("NOISESEL_ALLOW_NO_NATIVE") != "1":
         raise pytest.UsageError(f"the compiled core does not import ({engine._IMPORT_ERROR}); reinstall noisesel "
@@ -42,7 +42,7 @@ def root() -> Path:
 
 @pytest.fixture(scope="session")
 def omni_model():
-    from noisesel.robot import RobotModel
+    from noisesel.model.robot import RobotModel
 
     return RobotModel.from_urdf(OMNI_URDF, gravity=9.8)
 

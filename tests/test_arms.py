@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from noisesel.config import parse_config
-from noisesel.sim import Scenario
+from noisesel.sim.scenario import Scenario
 
 from .conftest import ROOT
 

@@ -10,7 +10,7 @@ import pytest
 import scipy.linalg as sla
 
 import noisesel
-from noisesel.baselines import FixedNoiseConfig, SageHusa, SageHusaConfig, VariationalBayesConfig
+from noisesel.components.baselines import FixedNoiseConfig, SageHusa, SageHusaConfig, VariationalBayesConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "configs" / "paper.toml"

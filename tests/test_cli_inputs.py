@@ -54,7 +54,10 @@ def guarded(tmp_path, monkeypatch):
     """Working directory tmp_path with the user's notes.txt; the slow work fails the test."""
     from pythonfmu import FmuBuilder
 
-    from noisesel import benchmarks, cosim, estimation_figures, sim, sweep
+    from noisesel import benchmarks
+    from noisesel.fmu import master as cosim
+    from noisesel.study import estimation_figures, sweep
+    from noisesel.sim import scenario as sim
 
     monkeypatch.chdir(tmp_path)
     (tmp_path / "notes.txt").write_text(NOTES)
@@ -253,7 +256,7 @@ def test_memory_refusal_names_a_decimation_that_fits(guarded, monkeypatch):
     """With a 1 GiB budget, 3000 s of the paper do not fit at decimation 1; the suggested decimation does."""
     import re
 
-    from noisesel import limits
+    from noisesel.config import limits
 
     monkeypatch.setattr(limits, "memory_budget", lambda: 2**30)
     res = runner.invoke(app, ["validate", PAPER, "--set", "simulation.duration=3000"])
@@ -271,7 +274,7 @@ def test_memory_refusal_names_a_decimation_that_fits(guarded, monkeypatch):
 
 def test_memory_estimate_matches_the_numpy_allocation():
     """The estimate counts what sim.Scenario.run allocates: e.g. one (T, 4, 3) array of 1e12 + 1 samples."""
-    from noisesel.limits import run_bytes
+    from noisesel.config.limits import run_bytes
 
     recorded, per_step = run_bytes(10**12, 4, 3, 1)
     assert recorded == 8 * (10**12 + 1) * (8 * 12 + 1 + 6)
@@ -306,7 +309,7 @@ def test_python_api_refuses_a_seed_below_zero():
     ("3-3", [3]), ("007", [7]),
 ])
 def test_parse_seeds_accepts(text, seeds):
-    from noisesel.sweep import parse_seeds
+    from noisesel.study.sweep import parse_seeds
 
     assert parse_seeds(text) == seeds
 
@@ -319,7 +322,7 @@ def test_parse_seeds_accepts(text, seeds):
     ("0-10000000000", "more than"),
 ])
 def test_parse_seeds_refuses(text, match):
-    from noisesel.sweep import parse_seeds
+    from noisesel.study.sweep import parse_seeds
 
     with pytest.raises(ConfigError, match="--seeds") as info:
         parse_seeds(text)
@@ -330,7 +333,7 @@ def test_parse_seeds_refuses(text, match):
 @pytest.mark.parametrize("setup", ["file", "data", "earlier", "fake", "link", "under_file"])
 def test_write_results_refuses_what_it_did_not_write(tmp_path, setup):
     """The Python API is as safe as the CLI: write_results checks before it reads the results."""
-    from noisesel.report import write_results
+    from noisesel.study.report import write_results
 
     (tmp_path / "notes.txt").write_text(NOTES)
     target = {"file": tmp_path / "notes.txt", "under_file": tmp_path / "notes.txt" / "r"}.get(setup)

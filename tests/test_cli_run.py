@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from noisesel.cli import app
-from noisesel.report import Summary
+from noisesel.study.report import Summary
 
 from .conftest import CONFIGS
 
@@ -68,7 +68,7 @@ def test_resolved_config_reproduces_the_overrides(short_run):
 
 
 def test_interrupted_run_leaves_no_complete_looking_folder(tmp_path, monkeypatch):
-    from noisesel import sim
+    from noisesel.sim import scenario as sim
 
     calls = {"n": 0}
     original = sim.Scenario.run
@@ -87,7 +87,7 @@ def test_interrupted_run_leaves_no_complete_looking_folder(tmp_path, monkeypatch
 
 
 def test_failure_while_writing_leaves_nothing(tmp_path, monkeypatch):
-    from noisesel import plots
+    from noisesel.study import plots
 
     def boom(*a, **k):
         raise RuntimeError("disk full")

@@ -170,7 +170,7 @@ def test_config_model_has_every_section():
 
 def test_docs_config_lists_every_field_with_its_unit():
     """docs/config.md embeds `noisesel schema --markdown`; a new or changed field must update it."""
-    from noisesel.schema import field_reference
+    from noisesel.config.schema import field_reference
 
     text = (ROOT / "docs" / "config.md").read_text()
     block = text.split("<!-- field-reference:start -->\n", 1)[1].split("<!-- field-reference:end -->", 1)[0]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from noisesel.config import load_config, with_overrides
-from noisesel.sim import Scenario
+from noisesel.sim.scenario import Scenario
 
 from .conftest import CONFIGS
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from noisesel.base import BuildContext
-from noisesel.control import NTSM, ControlInputs, NTSMConfig, parse_odd_ratio, spow
-from noisesel.selection import AllNeighborsConfig, NoiseThresholdConfig, noise_threshold_weights
+from noisesel.components.base import BuildContext
+from noisesel.components.control import NTSM, ControlInputs, NTSMConfig, parse_odd_ratio, spow
+from noisesel.components.selection import AllNeighborsConfig, NoiseThresholdConfig, noise_threshold_weights
 
 M = 3
 

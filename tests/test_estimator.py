@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from noisesel.estimator import (
+from noisesel.components.estimator import (
     ForgettingInverseWishartConfig,
     InverseWishartConfig,
     WindowedInverseWishartConfig,
 )
-from noisesel.plant import integrate_plant
+from noisesel.model.plant import integrate_plant
 
 H = 1e-3
 
@@ -123,7 +123,7 @@ def test_bad_estimator_settings_are_rejected(bad):
 @pytest.mark.slow
 def test_estimation_figures_are_written(tmp_path):
     """`noisesel figures`: Figs. 1-2 as PNG; the adaptive kinds detect the 4 s step quickly."""
-    from noisesel.estimation_figures import make_estimation_figures
+    from noisesel.study.estimation_figures import make_estimation_figures
 
     res = make_estimation_figures(tmp_path)
     for name in ("fig1_iw_density.png", "fig2_variance_step.png"):

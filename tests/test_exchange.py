@@ -15,8 +15,8 @@ import pytest
 
 import noisesel
 from noisesel.errors import ConfigError
-from noisesel.plant import Plant
-from noisesel.sim import Scenario
+from noisesel.model.plant import Plant
+from noisesel.sim.scenario import Scenario
 
 from .conftest import CONFIGS
 from .test_robustness import _paper, _Recording

@@ -17,8 +17,8 @@ from typer.testing import CliRunner
 
 from noisesel.cli import app
 from noisesel.config import load_config, parse_config, with_overrides
-from noisesel.control import CHATTER_GAIN_LIMIT
-from noisesel.graph import Graph, chatter_gain, named_topology
+from noisesel.components.control import CHATTER_GAIN_LIMIT
+from noisesel.model.graph import Graph, chatter_gain, named_topology
 
 from .conftest import CONFIGS, ROOT
 
@@ -60,7 +60,7 @@ def test_chatter_gain_takes_the_worst_topology_phase():
 def test_auto_keeps_the_paper_feedforward_and_drops_it_on_a_line():
     paper = load_config(CONFIGS / "paper.toml")
     assert paper.controller.neighbor_acceleration == "auto"
-    from noisesel.build import build_graph
+    from noisesel.config.build import build_graph
 
     assert paper.controller.neighbor_acceleration_for(build_graph(paper)) == "estimate"
     line = _line()
@@ -71,8 +71,8 @@ def test_auto_keeps_the_paper_feedforward_and_drops_it_on_a_line():
 
 def test_the_engines_run_what_auto_decides():
     """The native spec and the Python law both see the resolved setting."""
-    from noisesel.build import build_context, load_robot
-    from noisesel.native.engine import engine_config
+    from noisesel.config.build import build_context, load_robot
+    from noisesel.sim.native import engine_config
 
     line = _line()
     robot = load_robot(line)
@@ -86,7 +86,7 @@ def test_the_engines_run_what_auto_decides():
 
 def test_a_line_on_the_defaults_converges_where_the_feedforward_diverged():
     """The issue's failure, noise-free: four Omnis on a line, the defaults (auto → none) against "estimate"."""
-    from noisesel.sim import Scenario
+    from noisesel.sim.scenario import Scenario
 
     cfg = _line(simulation={"duration": 4.0})
     r = Scenario(cfg).run()
@@ -146,7 +146,7 @@ def test_a_divergence_names_the_variant_and_lists_the_risky_settings_first():
 
 # ---------------------------------------------------------------- the headline
 def _summary(n=16, m=7):
-    from noisesel.report import ErrorStats, Summary, VariantSummary, Window
+    from noisesel.study.report import ErrorStats, Summary, VariantSummary, Window
 
     rng = np.random.default_rng(1)
 
@@ -178,7 +178,7 @@ def test_the_headline_fits_80_columns_and_shows_the_worst_agent_joint():
 
 def test_the_harm_line_names_the_agents_selection_made_worse():
     from noisesel.cli import _harm_line
-    from noisesel.report import selection_harm
+    from noisesel.study.report import selection_harm
 
     s = _summary()
     ref, rows = selection_harm(s)
@@ -209,7 +209,7 @@ def test_the_same_cut_on_several_joints_is_one_line(monkeypatch):
 
 def test_the_api_warns_about_an_effort_limit_excess():
     from noisesel.errors import EffortWarning
-    from noisesel.sim import Scenario
+    from noisesel.sim.scenario import Scenario
 
     cfg = _line(controller={"kappa": 400.0}, simulation={"duration": 0.05})
     with pytest.warns(EffortWarning, match="effort limit"):
@@ -285,7 +285,7 @@ def test_a_urdf_read_once_is_not_parsed_by_yourdfpy_again(tmp_path):
     """validate starts faster the second time: yourdfpy (and trimesh) are not imported for a known URDF."""
     import os
 
-    code = ("import sys; from noisesel.robot import RobotModel; r = RobotModel(sys.argv[1]); "
+    code = ("import sys; from noisesel.model.robot import RobotModel; r = RobotModel(sys.argv[1]); "
             "print('yourdfpy' in sys.modules, r.limits.effort.tolist(), r.name)")
     env = dict(os.environ, NOISESEL_CACHE_DIR=str(tmp_path))
     urdf = str(ROOT / "urdf" / "phantom_omni.urdf")
@@ -315,7 +315,7 @@ def test_a_divergence_names_the_joint_with_the_largest_torque(engine):
     """The issue-18 Panda that diverges in both engines: the advice names the failing agent's joint."""
     from noisesel.cli import _divergence_advice
     from noisesel.errors import DivergenceError
-    from noisesel.sim import Scenario
+    from noisesel.sim.scenario import Scenario
 
     from .test_native import _panda
 

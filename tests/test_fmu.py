@@ -12,7 +12,7 @@ from fmpy.fmi1 import FMICallException
 
 import noisesel
 from noisesel.config import load_config, with_overrides
-from noisesel.cosim import FMUGroup, cosimulate, export_all
+from noisesel.fmu.master import FMUGroup, cosimulate, export_all
 from noisesel.errors import ConfigError
 
 from .conftest import CONFIGS
@@ -88,7 +88,7 @@ def _drive(g, steps, seed=0, t0=0.0):
         else:
             g.observe(y, t)
         g.message()
-        inbox = noisesel.follower.Message(*(np.tile(v, (4, 1)) for v in (x[:3], x[3:], np.zeros(3),
+        inbox = noisesel.sim.follower.Message(*(np.tile(v, (4, 1)) for v in (x[:3], x[3:], np.zeros(3),
                                                                          np.full(3, 0.02))))
         out.append(g.act(inbox, None, None, (x[:3], np.zeros(3), np.zeros(3)), t))
     return np.array(out)
@@ -161,7 +161,7 @@ def test_reset_returns_to_the_initial_state(fmus):
 
 @pytest.fixture(scope="module")
 def python_fmus(paper, tmp_path_factory):
-    from noisesel.fmu_export import export_fmu
+    from noisesel.fmu.export import export_fmu
 
     return {2: export_fmu(paper.variant("with-selection"), 2, tmp_path_factory.mktemp("pyfmu"), "python")}
 

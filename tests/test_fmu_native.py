@@ -25,9 +25,9 @@ from fmpy.fmi1 import FMICallException
 
 import noisesel
 from noisesel.config import load_config, with_overrides
-from noisesel.cosim import FMUGroup, cosimulate
-from noisesel.fmu_export import export_fmu
-from noisesel.follower import Message
+from noisesel.fmu.master import FMUGroup, cosimulate
+from noisesel.fmu.export import export_fmu
+from noisesel.sim.follower import Message
 
 from .conftest import CONFIGS, shipped_configs
 from .test_native import OPTION_IDS, OPTIONS

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from noisesel.graph import assumption2_problems, named_topology
+from noisesel.model.graph import assumption2_problems, named_topology
 
 
 @pytest.mark.parametrize("name,degrees", [("complete", [3, 3, 3, 3]), ("ring", [2, 2, 2, 2]),

@@ -75,7 +75,7 @@ def test_a_urdf_path_that_is_not_a_sane_file(tmp_path, urdf, why):
 
 
 def test_more_threads_than_cores_are_capped_with_a_warning(tmp_path):
-    from noisesel.build import load_robot
+    from noisesel.config.build import load_robot
     from noisesel.config import parse_config
 
     res = _validate(tmp_path, BASE, "--set", "robot.threads=1000")
@@ -87,7 +87,7 @@ def test_more_threads_than_cores_are_capped_with_a_warning(tmp_path):
 @pytest.mark.parametrize("raw", ["4]#,8", "4 # 8", "[1, 2", '"open', "4\n8"])
 def test_grid_values_are_values_not_toml_text(raw):
     from noisesel.errors import ConfigError
-    from noisesel.sweep.plan import parse_grid
+    from noisesel.study.sweep.plan import parse_grid
 
     with pytest.raises(ConfigError, match="--grid"):
         parse_grid([f"controller.kappa={raw}"])
@@ -151,7 +151,7 @@ def test_the_state_codec_round_trips_noisesel_state():
     import numpy as np
 
     from noisesel import datacodec
-    from noisesel.follower import Message
+    from noisesel.sim.follower import Message
 
     m = Message(np.arange(3.0), np.ones(3), np.zeros(3), np.full(3, np.inf))
     x = {"k": 3, "t": 0.25, "msg": m, "pair": (1, None), "arrays": {"a": np.eye(2)}, "nan": float("nan")}
@@ -171,7 +171,7 @@ def test_the_state_codec_round_trips_noisesel_state():
 
 @pytest.mark.parametrize("node", [
     {"__dc__": "os:system", "fields": {}}, {"__dc__": "subprocess:Popen", "fields": {}},
-    {"__dc__": "noisesel.follower:Message", "fields": {"q": 1}},            # fields that do not match
+    {"__dc__": "noisesel.sim.follower:Message", "fields": {"q": 1}},            # fields that do not match
     {"__dc__": "noisesel.cli:app", "fields": {}},                           # not a dataclass
     {"__nd__": "object", "shape": [1], "data": ""}, {"__nd__": "float64", "shape": [2], "data": "AAAA"},
     {"__nd__": "float64", "shape": [-1], "data": ""}, {"__f__": "1.0"}, {"unknown": 1},
@@ -207,7 +207,7 @@ def test_a_full_disk_while_writing_is_a_clear_error(tmp_path, monkeypatch):
     """The results cannot be written (ENOSPC, as from a full disk): exit 2 with what and where."""
     import errno
 
-    from noisesel import report
+    from noisesel.study import report
 
     def full(*args, **kwargs):
         raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "res" / "timeseries.npz"))

@@ -17,7 +17,7 @@ import pytest
 
 import noisesel
 from noisesel.errors import ConfigError, DivergenceError, NumericalWarning
-from noisesel.sim import Scenario
+from noisesel.sim.scenario import Scenario
 
 from .conftest import CONFIGS, shipped_configs
 
@@ -134,7 +134,7 @@ def test_a_divergence_and_its_repairs_are_reported_alike():
 
 
 def test_a_config_the_core_cannot_run_falls_back_and_says_why(monkeypatch):
-    from noisesel import control
+    from noisesel.components import control
 
     monkeypatch.setattr(control.NTSMConfig, "native_spec", lambda self, ctx: None)
     cfg = noisesel.with_overrides(noisesel.load_config(CONFIGS / "paper.toml").variant("with-selection"),
@@ -157,7 +157,7 @@ def test_threads_give_the_same_result():
 def test_the_cli_says_which_engine_ran_and_why(tmp_path, monkeypatch):
     from typer.testing import CliRunner
 
-    from noisesel import control
+    from noisesel.components import control
     from noisesel.cli import app
 
     args = ["run", str(CONFIGS / "paper.toml"), "--variant", "with-selection", "--set", "simulation.duration=0.05",

@@ -4,7 +4,7 @@
   Python side produces exactly its visitor's keys, the native FMU reads the same ones, and the
   core's validation states the same rules as the pydantic models on sample values.
 * Each kernel the extension exposes (``_native.kernels``) equals its Python twin in
-  ``noisesel/kernels.py`` / ``ukf.py`` / ``noise.py`` / ``plant.py`` bit for bit on random inputs, so
+  ``noisesel/model/kernels.py`` / ``ukf.py`` / ``noise.py`` / ``plant.py`` bit for bit on random inputs, so
   that a failing scenario identity (tests/test_native.py) can be narrowed to one kernel.
 """
 
@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 import noisesel
-from noisesel.build import build_context, build_graph, load_robot
+from noisesel.config.build import build_context, build_graph, load_robot
 from noisesel.errors import ConfigError
-from noisesel.native.engine import _native, engine_config, model
+from noisesel.sim.native import _native, engine_config, model
 
 from .conftest import CONFIGS, shipped_configs
 
@@ -158,7 +158,7 @@ def spd(rng):
 
 @pytest.mark.parametrize("L", [2, 6, 12, 14])
 def test_cholesky_and_spd_solve_are_the_reference_bit_for_bit(spd, rng, L):
-    from noisesel import kernels
+    from noisesel.model import kernels
 
     P = spd(L)
     S = np.zeros((L, L))
@@ -176,7 +176,7 @@ def test_cholesky_and_spd_solve_are_the_reference_bit_for_bit(spd, rng, L):
 
 @pytest.mark.parametrize("L", [6, 12])
 def test_the_square_root_kernels_are_the_reference_bit_for_bit(spd, rng, L):
-    from noisesel import kernels
+    from noisesel.model import kernels
 
     S = np.linalg.cholesky(spd(L))
     G = rng.normal(size=(L, 2 * L))
@@ -195,7 +195,7 @@ def test_the_square_root_kernels_are_the_reference_bit_for_bit(spd, rng, L):
 
 
 def test_unscented_weights_are_eqs_5_and_6_as_the_reference_computes_them():
-    from noisesel.ukf import unscented_weights
+    from noisesel.model.ukf import unscented_weights
 
     for L, kappa, mu, varsigma in ((6, 0.0, 1e-3, 2.0), (12, 3.0, 0.5, 1.0), (14, -2.0, 1.0, 0.0)):
         w = unscented_weights(L, kappa, mu, varsigma)
@@ -204,7 +204,7 @@ def test_unscented_weights_are_eqs_5_and_6_as_the_reference_computes_them():
 
 
 def test_selection_weights_are_eq_16_bit_for_bit(rng):
-    from noisesel.selection import noise_threshold_weights
+    from noisesel.components.selection import noise_threshold_weights
 
     m, n = 3, 5
     xi = np.array([0.2, 0.05, 0.3])
@@ -221,7 +221,7 @@ def test_selection_weights_are_eq_16_bit_for_bit(rng):
                                        {"controller.no_reference": "coast", "controller.neighbor_acceleration": "none"},
                                        {"controller.bae": "zero"}])
 def test_the_ntsm_law_is_the_reference_bit_for_bit(paper, rng, overrides):
-    from noisesel import kernels
+    from noisesel.model import kernels
 
     cfg = noisesel.with_overrides(paper, overrides)
     d, _ = _engine_dict(cfg)
@@ -253,7 +253,7 @@ def test_the_ntsm_law_is_the_reference_bit_for_bit(paper, rng, overrides):
                                          ("inverse-wishart-forgetting", {"forgetting": 0.9}),
                                          ("inverse-wishart-window", {"window": 5, "bias_correction": True})])
 def test_the_inverse_wishart_estimators_are_eqs_11_to_15_bit_for_bit(paper, rng, kind, extra):
-    from noisesel.noise import InverseWishart
+    from noisesel.model.noise import InverseWishart
 
     cfg = noisesel.with_overrides(paper, {"estimator": {"kind": kind, **extra}})
     d, _ = _engine_dict(cfg)
@@ -279,7 +279,7 @@ def test_the_inverse_wishart_estimators_are_eqs_11_to_15_bit_for_bit(paper, rng,
                                        {"estimator.ukf.integrator": "heun", "estimator.ukf.substeps": 3}])
 def test_one_prediction_and_one_update_are_the_filters_bit_for_bit(paper, rng, overrides):
     """CDUKF.predict and .update (one agent) against the core's, on a state off the trajectory."""
-    from noisesel.sim import Scenario
+    from noisesel.sim.scenario import Scenario
 
     cfg = noisesel.with_overrides(paper, overrides)
     sc = Scenario(cfg)
@@ -306,7 +306,7 @@ def test_one_prediction_and_one_update_are_the_filters_bit_for_bit(paper, rng, o
 
 @pytest.mark.parametrize("integrator, substeps", [("rk4", 1), ("euler", 3), ("heun", 2)])
 def test_one_plant_step_is_the_plants_bit_for_bit(paper, rng, integrator, substeps):
-    from noisesel.plant import Plant
+    from noisesel.model.plant import Plant
 
     cfg = noisesel.with_overrides(paper, {"simulation.plant_integrator": integrator,
                                           "simulation.plant_substeps": substeps})

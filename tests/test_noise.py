@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from noisesel.noise import InverseWishart
+from noisesel.model.noise import InverseWishart
 
 D = 3
 

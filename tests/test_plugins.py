@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 import tomli_w
 
-from noisesel import registry
-from noisesel.build import build_graph, check_context
+from noisesel.components import registry
+from noisesel.config.build import build_graph, check_context
 from noisesel.config import load_config, with_overrides
-from noisesel.control import ControlInputs
+from noisesel.components.control import ControlInputs
 from noisesel.errors import ConfigError, Problem
-from noisesel.fmu_export import base_units
+from noisesel.fmu.units import base_units
 
 from .conftest import CONFIGS, ROOT
 
@@ -125,8 +125,8 @@ def _contract(comp, check_ctx, n, m):
 
 def test_every_kind_conforms(plugins, omni_model, rng):
     """Every registered kind: build -> one step -> finite outputs of the right shapes -> TOML round trip."""
-    from noisesel.build import build_context
-    from noisesel.selection import policy_inputs
+    from noisesel.config.build import build_context
+    from noisesel.components.selection import policy_inputs
 
     n, m = 4, 3
     paper = load_config(CONFIGS / "paper.toml")
@@ -194,7 +194,7 @@ def test_a_plugin_fmu_exposes_its_parameters_and_runs(plugins, tmp_path):
     from fmpy import read_model_description
     from fmpy.validation import validate_fmu
 
-    from noisesel.cosim import cosimulate, export_all
+    from noisesel.fmu.master import cosimulate, export_all
 
     import noisesel
 
@@ -234,7 +234,7 @@ def test_the_plugin_example_needs_no_file_outside_its_own():
 def test_a_plugin_config_cannot_be_a_native_fmu(plugins, tmp_path):
     """--backend native names why, and which backend to use instead; nothing is written."""
     from noisesel.errors import ConfigError
-    from noisesel.fmu_export import export_fmu
+    from noisesel.fmu.export import export_fmu
 
     cfg = with_overrides(load_config(CONFIGS / "paper.toml").variant("with-selection"), {
         "selection": {"kind": "k-least-noisy", "k": 2}})

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import noisesel
-from noisesel.sim import LocalGroup, Scenario
+from noisesel.sim.scenario import LocalGroup, Scenario
 
 from .conftest import CONFIGS, ROOT
 

@@ -12,8 +12,8 @@ import pytest
 
 import noisesel
 from noisesel.errors import ConfigError
-from noisesel.report import _reversals
-from noisesel.sim import LocalGroup, Scenario
+from noisesel.study.report import _reversals
+from noisesel.sim.scenario import LocalGroup, Scenario
 
 from .conftest import CONFIGS
 
@@ -126,13 +126,13 @@ def test_sign_flips_of_s_are_counted_per_second():
             sg = np.sign(r.s[:, a, j])
             sg = sg[sg != 0]
             assert flips[a, j] == pytest.approx(np.count_nonzero(sg[1:] != sg[:-1]) / span)
-    summary = noisesel.report.summarize(noisesel.sim.Results({"x": r}))
+    summary = noisesel.study.report.summarize(noisesel.sim.scenario.Results({"x": r}))
     assert np.array(summary.variants["x"].s_sign_flips_per_s) == pytest.approx(flips)
 
 
 def test_a_policy_reads_its_own_noise_level_fresh_whatever_the_inbox_holds():
     """huber scales by the receiver's own ω; under a delay the inbox's own row is late, the policy's input is not."""
-    from noisesel.build import build_follower
+    from noisesel.sim.follower import build_follower
 
     sc = Scenario(_paper(**{"selection": {"kind": "huber"}}))
     everyone = sc.follower

@@ -12,9 +12,9 @@ from hypothesis import strategies as st
 
 import noisesel
 from noisesel.errors import ConfigError, DivergenceError, SelectionWarning
-from noisesel.graph import CutLog, assumption2_problems, named_topology, unreached
-from noisesel.selection import connectivity_preserving_weights, noise_threshold_weights
-from noisesel.sim import Scenario
+from noisesel.model.graph import CutLog, assumption2_problems, named_topology, unreached
+from noisesel.components.selection import connectivity_preserving_weights, noise_threshold_weights
+from noisesel.sim.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "configs" / "paper.toml"
@@ -53,7 +53,7 @@ def test_the_log_records_changes_only():
 
 def test_a_cut_is_warned_counted_and_summarised():
     """ξ = 0.02 on the paper scenario: from 6.1 s agents 2 and 3 hear only each other on joint 2."""
-    from noisesel.report import summarize
+    from noisesel.study.report import summarize
 
     cfg = _paper(**{"selection.xi": 0.02, "simulation.duration": 7.0})
     with warnings.catch_warnings(record=True) as caught:
@@ -178,8 +178,8 @@ def test_the_review_case_runs_to_the_end_with_connectivity_preserving():
 
 # ---------------------------------------------------------------- hysteresis and the other baselines
 def test_hysteresis_keeps_a_dropped_joint_out_until_the_readmission_level():
-    from noisesel.selection import NoiseThresholdConfig
-    from noisesel.build import build_context, load_robot
+    from noisesel.components.selection import NoiseThresholdConfig
+    from noisesel.config.build import build_context, load_robot
 
     cfg = _paper()
     ctx = build_context(cfg, load_robot(cfg))
@@ -196,7 +196,7 @@ def test_hysteresis_keeps_a_dropped_joint_out_until_the_readmission_level():
 @pytest.mark.slow
 def test_hysteresis_flips_less_on_the_paper_scenario():
     """Agent 1's 0.3 rad² is only 1.5 ξ, and its estimate dips below ξ now and then."""
-    from noisesel.report import summarize
+    from noisesel.study.report import summarize
 
     def flips(**sel):
         s = summarize(noisesel.simulate(_paper(**{f"selection.{k}": v for k, v in sel.items()})))
@@ -212,8 +212,8 @@ def test_readmission_above_xi_is_refused():
 
 
 def test_the_oracle_selects_by_the_true_schedule():
-    from noisesel.build import build_context, load_robot
-    from noisesel.selection import OracleSelectionConfig
+    from noisesel.config.build import build_context, load_robot
+    from noisesel.components.selection import OracleSelectionConfig
 
     cfg = _paper()
     ctx = build_context(cfg, load_robot(cfg))
@@ -225,8 +225,8 @@ def test_the_oracle_selects_by_the_true_schedule():
 
 
 def test_inverse_variance_is_soft_and_halves_at_xi():
-    from noisesel.build import build_context, load_robot
-    from noisesel.selection import InverseVarianceConfig
+    from noisesel.config.build import build_context, load_robot
+    from noisesel.components.selection import InverseVarianceConfig
 
     cfg = _paper()
     pol = InverseVarianceConfig(xi=0.2).build(build_context(cfg, load_robot(cfg)))
@@ -236,7 +236,7 @@ def test_inverse_variance_is_soft_and_halves_at_xi():
 
 
 def test_huber_weights():
-    from noisesel.selection import HuberConfig
+    from noisesel.components.selection import HuberConfig
 
     pol = HuberConfig(c=1.0).build(None)
     nl = np.array([[0.01], [0.03]])          # σ between them: 0.2

@@ -10,7 +10,8 @@ import pytest
 import noisesel
 from noisesel.config import load_config, parse_config, with_overrides
 from noisesel.errors import DivergenceError, NumericalWarning
-from noisesel.sim import Scenario, _Stream
+from noisesel.sim.scenario import Scenario
+from noisesel.sim.streams import NormalStream
 
 from .conftest import CONFIGS
 
@@ -55,7 +56,7 @@ def test_same_seed_gives_identical_arrays(paper):
 
 
 def test_adding_an_agent_keeps_the_others_noise():
-    s4, s5 = _Stream(3, 1, 4, 6), _Stream(3, 1, 5, 6)
+    s4, s5 = NormalStream(3, 1, 4, 6), NormalStream(3, 1, 5, 6)
     for _ in range(2000):  # across a chunk boundary
         assert np.array_equal(s4.next(), s5.next()[:4])
 
@@ -100,12 +101,12 @@ def test_noise_free_paper_setup_converges(paper):
 
 
 def test_plant_divergence_names_agent_joint_and_time():
-    from noisesel.sim import _divergence
+    from noisesel.sim.results import check_finite
 
     q = np.zeros((2, 3))
     q[1, 2] = np.nan
     with pytest.raises(DivergenceError, match=r"agent 2, joint 3 \(c\) position is not finite at t = 1\.5 s"):
-        _divergence(q, np.zeros((2, 3)), np.zeros((2, 3)), 1.5, ("a", "b", "c"))
+        check_finite(q, np.zeros((2, 3)), np.zeros((2, 3)), 1.5, ("a", "b", "c"))
 
 
 def _ring_config(robot: dict, offset: list, **estimator):

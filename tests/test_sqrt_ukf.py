@@ -16,10 +16,10 @@ import pytest
 import scipy.linalg as sla
 
 import noisesel
-from noisesel import kernels
+from noisesel.model import kernels
 from noisesel.errors import ConfigError, NumericalWarning
-from noisesel.sim import LocalGroup, Scenario
-from noisesel.ukf import CDUKF
+from noisesel.sim.scenario import LocalGroup, Scenario
+from noisesel.model.ukf import CDUKF
 
 from .conftest import CONFIGS
 from .test_ukf import _exact_discretisation, _spd, linear  # noqa: F401  (linear is a fixture)
@@ -177,7 +177,7 @@ class _Shadow(LocalGroup):
 
 
 def _shadow_run(substeps: int, duration: float = 2.0) -> tuple[float, float]:
-    from noisesel.build import build_follower
+    from noisesel.sim.follower import build_follower
 
     cfg = noisesel.load_config(CONFIGS / "paper.toml").variant("with-selection")
     base = {"simulation.duration": duration, "simulation.engine": "python", "estimator.ukf.substeps": substeps}
@@ -280,7 +280,7 @@ def test_in_the_closed_loop_only_the_covariance_form_repairs():
     cfg = noisesel.with_overrides(noisesel.load_config(CONFIGS / "paper.toml").variant("with-selection"),
                                   {"simulation.duration": 0.3, "estimator.ukf.measure": "position",
                                    "estimator.ukf.initial_velocity_variance": 1e4})
-    from noisesel.native.engine import available
+    from noisesel.sim.native import available
 
     for engine in ("python", "native") if available() else ("python",):
         err = {}

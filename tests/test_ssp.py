@@ -1,4 +1,4 @@
-"""The scenario as an SSP system (noisesel export-ssp, noisesel.ssp): plant and leader FMUs, the SSD,
+"""The scenario as an SSP system (noisesel export-ssp, noisesel.fmu.ssp): plant and leader FMUs, the SSD,
 and libcosim running it against the in-process run with simulation.exchange = "jacobi"."""
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ from typer.testing import CliRunner
 import noisesel
 from noisesel.cli import app
 from noisesel.config import load_config, with_overrides
-from noisesel.sim import Scenario
-from noisesel import ssp
+from noisesel.sim.scenario import Scenario
+from noisesel.fmu import ssp
 
 from .conftest import CONFIGS
 
@@ -90,7 +90,7 @@ def test_the_ssd_is_valid_ssp_and_wires_every_link(short_ssp):
     assert ends == inputs and len(system.connections) == len(inputs)
     m, p, links = 3, 6, 0
     for a in range(1, 5):
-        links += p + m + 3 * m + 4 * m * len(noisesel.fmu_export.neighbors_of(cfg, a))
+        links += p + m + 3 * m + 4 * m * len(noisesel.fmu.units.neighbors_of(cfg, a))
     assert len(system.connections) == links
 
 
@@ -103,7 +103,7 @@ def test_the_schema_check_can_fail(short_ssp):
 
 
 def test_the_parts_need_no_python(short_ssp):
-    from noisesel.fmu_native import _dynamic
+    from noisesel.fmu.native import _dynamic
 
     _, path = short_ssp
     tmp = path.parent / "parts"
@@ -248,7 +248,7 @@ def test_cosim_engine_errors_name_the_option(tmp_path, args, field):
 
 def test_a_system_follower_is_refused_by_the_ordered_master(short_ssp, tmp_path):
     """The followers inside an SSP publish one step late: noisesel's ordered master must not take them."""
-    from noisesel.cosim import cosimulate
+    from noisesel.fmu.master import cosimulate
     from noisesel.errors import ConfigError
 
     cfg, path = short_ssp

@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 
 from noisesel.errors import ConfigError
-from noisesel.sweep import make_plan, parse_grid, parse_seeds
-from noisesel.sweep.runs import WALL_COLUMNS, execute
-from noisesel.sweep.tables import cell_stats, comparisons, run_rows
+from noisesel.study.sweep import make_plan, parse_grid, parse_seeds
+from noisesel.study.sweep.runs import WALL_COLUMNS, execute
+from noisesel.study.sweep.tables import cell_stats, comparisons, run_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "configs" / "paper.toml"
@@ -433,7 +433,7 @@ def test_a_tls_cluster_takes_the_tls_options(tmp_path):
 
 @pytest.mark.slow
 def test_a_failed_record_is_run_again_but_a_divergence_is_kept(tmp_path):
-    from noisesel.sweep.runs import RunStore
+    from noisesel.study.sweep.runs import RunStore
 
     store = RunStore(tmp_path)
     for key, status in (("a", "ok"), ("b", "diverged"), ("c", "failed")):

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from noisesel.errors import DivergenceError, NumericalWarning
-from noisesel.ukf import CDUKF, literal_weight_matrix, safe_cholesky, unscented_weights
+from noisesel.model.ukf import CDUKF, literal_weight_matrix, safe_cholesky, unscented_weights
 
 from .ukf_reference import sigma_deviations, sigma_point_update
 

@@ -71,7 +71,7 @@ def test_no_compiler_is_visible_and_the_native_core_runs(wheel_venv):
     bin_, work = wheel_venv
     for cc in ("gcc", "g++", "cc", "c++", "clang"):  # (the pin wheel brings a cmake of its own; no compiler)
         assert shutil.which(cc, path=str(bin_)) is None, cc
-    code = ("import noisesel; from noisesel.sim import Scenario; import noisesel.resources as r; "
+    code = ("import noisesel; from noisesel.sim.scenario import Scenario; import noisesel.resources as r; "
             "cfg = noisesel.with_overrides(noisesel.load_config(r.shipped_config('paper')).variant('with-selection'), "
             "{'simulation.duration': 0.2}); res = Scenario(cfg).run(); print(res.engine, res.q.shape)")
     out = _run([str(bin_ / "python"), "-c", code], work, env=_env(bin_))

@@ -11,7 +11,7 @@ leader's pose and a noise step on follower 2 (6 s), so ``neighbor_acceleration``
 derives from the graph.
 
 Each run records: whether and when it diverged, the covariance repairs, the largest torque against the
-URDF's effort limit, the graph's chatter gain 1/(1 + λ_min(D⁻¹A)) (noisesel.graph.chatter_gain), and
+URDF's effort limit, the graph's chatter gain 1/(1 + λ_min(D⁻¹A)) (noisesel.model.graph.chatter_gain), and
 the tracking error over the last second (RMS and max over agents and joints).  The JSON is what
 docs/theory.md and docs/robots.md cite; it takes about ten minutes on two cores (``--quick``: n ≤ 8).
 """
@@ -55,8 +55,8 @@ def measure(cfg_dict: dict, label: dict) -> dict:
 
     from noisesel.config import parse_config
     from noisesel.errors import DivergenceError
-    from noisesel.graph import chatter_gain
-    from noisesel.sim import Scenario
+    from noisesel.model.graph import chatter_gain
+    from noisesel.sim.scenario import Scenario
 
     cfg = parse_config(cfg_dict)
     scenario = Scenario(cfg)

@@ -14,8 +14,8 @@
 // outputs are only those the last fmi2DoStep computed.  A plant instance integrates one robot's
 // forward dynamics and measures it; a leader instance plays the leader's reference from a table.
 //
-// The resources folder holds what noisesel export-fmu / export-ssp wrote (noisesel/fmu_native.py,
-// noisesel/ssp.py):
+// The resources folder holds what noisesel export-fmu / export-ssp wrote (noisesel/fmu/native.py,
+// noisesel/fmu/ssp.py):
 //   engine.txt    the core's EngineConfig in its text form, read by the core's own reader
 //                 (noisesel/native/config.hpp): the follower's and the plant's settings
 //   model.txt     Pinocchio's text serialization of the reduced robot model (not for the leader)

@@ -1,5 +1,5 @@
 // The plant and leader FMUs (fmu.hpp): the other parts of the scenario as a system (noisesel export-ssp,
-// noisesel/ssp.py), from the same library.  Everything that depends only on time and the seed was
+// noisesel/fmu/ssp.py), from the same library.  Everything that depends only on time and the seed was
 // computed at export, as the in-process run computes it, and ships in resources/*.f64 (little-endian
 // float64, C order).
 #include <cmath>

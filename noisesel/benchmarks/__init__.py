@@ -12,9 +12,9 @@ import json
 import os
 import sys
 
-from .core import (bench_aba, bench_components, bench_forms, bench_memory, bench_native, bench_paper, bench_robots,
+from noisesel.benchmarks.core import (bench_aba, bench_components, bench_forms, bench_memory, bench_native, bench_paper, bench_robots,
                    bench_scaling)
-from .harness import median_time
+from noisesel.benchmarks.harness import median_time
 
 __all__ = ["NAMES", "median_time", "bench_aba", "bench_paper", "bench_scaling", "bench_components", "bench_forms", "bench_robots",
            "bench_memory", "run_all", "dumps"]
@@ -30,20 +30,20 @@ def run_all(repeats: int = 5, quick: bool = False, memory: bool = True, fmu: boo
     """Every benchmark (or ``only`` one); ``quick`` shortens the runs (for a smoke test, not for numbers)."""
     reps = 1 if quick else repeats
     res = {"machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}, "repeats": reps}
-    from ..native.engine import available
+    from noisesel.sim.native import available
 
     def fmu_bench():
-        from .fmu import bench_fmu
+        from noisesel.benchmarks.fmu import bench_fmu
 
         return bench_fmu(repeats=reps, steps=20 if quick else 500)
 
     def system_bench():
-        from .fmu import bench_system
+        from noisesel.benchmarks.fmu import bench_system
 
         return bench_system(duration=0.3 if quick else 3.0, repeats=1 if quick else 3)
 
     def sweep_bench():
-        from .sweep import bench_sweep
+        from noisesel.benchmarks.sweep import bench_sweep
 
         return bench_sweep(runs=2, duration=0.2, workers=(1,)) if quick else bench_sweep()
 

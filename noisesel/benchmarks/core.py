@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from .harness import median_time, network, omni, paper, run_time
+from noisesel.benchmarks.harness import median_time, network, omni, paper, run_time
 
 __all__ = ["bench_aba", "bench_paper", "bench_scaling", "bench_components", "bench_forms", "bench_robots",
            "bench_memory", "bench_native"]
@@ -78,10 +78,10 @@ def bench_scaling(ns=(4, 16, 64), topologies=("ring", "complete"), repeats: int 
 def bench_components(repeats: int = 5, steps: int = 200, agents=(4, 64)) -> list[dict]:
     """µs per filter step (predict + update + noise estimate) for n agents, and, for 4 agents,
     per controller step (selection + NTSM) and per plant step."""
-    from ..config import with_overrides
-    from ..follower import Message
-    from ..plant import Plant
-    from ..sim import Scenario
+    from noisesel.config import with_overrides
+    from noisesel.sim.follower import Message
+    from noisesel.model.plant import Plant
+    from noisesel.sim.scenario import Scenario
 
     rows = []
     for n_agents in agents:
@@ -131,7 +131,7 @@ def bench_components(repeats: int = 5, steps: int = 200, agents=(4, 64)) -> list
 
 
 def _inputs(state, inbox, A, b, lead, fol):
-    from ..control import ControlInputs
+    from noisesel.components.control import ControlInputs
 
     m = fol.ctx.m
     return ControlInputs(q=state.est.mean[:, :m].copy(), qd=state.est.mean[:, m:].copy(), qdd_var=state.est.qdd_var,
@@ -147,9 +147,9 @@ def bench_forms(repeats: int = 5, steps: int = 200) -> list[dict]:
     The two forms are timed alternately, ``repeats`` times each after a warm-up, and the best time of
     each is kept, so that a disturbance of this shared machine does not land on one form only.
     """
-    from ..config import with_overrides
-    from ..native.engine import available, build_engine
-    from ..sim import Scenario
+    from noisesel.config import with_overrides
+    from noisesel.sim.native import available, build_engine
+    from noisesel.sim.scenario import Scenario
 
     forms = ("covariance", "square-root")
     rows = []
@@ -215,7 +215,7 @@ _MEMORY_SCRIPT = """
 import resource, sys, noisesel
 from noisesel.benchmarks.harness import network
 from noisesel.config import with_overrides
-from noisesel.sim import Scenario
+from noisesel.sim.scenario import Scenario
 cfg = with_overrides(network(64, "ring"), {"simulation.duration": float(sys.argv[1]),
                                             "output.decimation": int(sys.argv[2])})
 r = Scenario(cfg).run()
@@ -236,7 +236,7 @@ def _native_walls(sc, threads: int = 1, repeats: int = 3, between=None) -> list[
     """Wall times (s) of ``repeats`` runs of the compiled core on scenario ``sc`` after a warm-up;
     ``between()``, if given, is called before each timed run (so that another measurement alternates
     with them)."""
-    from ..native.engine import run_native
+    from noisesel.sim.native import run_native
 
     run_native(sc, "bench", None, None, threads=threads)
     walls = []
@@ -266,11 +266,11 @@ def bench_native(duration: float = 3.0, repeats: int = 3, pairs: int = 5) -> lis
     are medians, so ``rtf_native / rtf_bound`` is close to the share but not
     it.
     """
-    from ..config import with_overrides
-    from ..integrators import tableau
-    from ..native import _native
-    from ..native.engine import model as native_model
-    from ..sim import Scenario
+    from noisesel.config import with_overrides
+    from noisesel.model.integrators import tableau
+    from noisesel.native import _native
+    from noisesel.sim.native import model as native_model
+    from noisesel.sim.scenario import Scenario
 
     rows = []
     cases = [("paper, with selection", paper({"simulation.duration": duration})),

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .harness import median_time, paper
+from noisesel.benchmarks.harness import median_time, paper
 
 __all__ = ["bench_fmu"]
 
@@ -18,10 +18,10 @@ def bench_fmu(repeats: int = 5, steps: int = 500, cosim_duration: float = 1.0,
     """Per backend: µs per FMU exchange (set y, read message, set inputs, read tau, doStep), of doStep
     alone within it (the work happens at the reads), of set-inputs-and-doStep without reads, and the
     co-simulation RTF against the in-process run, all in the same run."""
-    from ..cosim import FMUGroup, cosimulate
-    from ..fmu_export import export_fmu
-    from ..follower import Message
-    from ..sim import Scenario
+    from noisesel.fmu.master import FMUGroup, cosimulate
+    from noisesel.fmu.export import export_fmu
+    from noisesel.sim.follower import Message
+    from noisesel.sim.scenario import Scenario
 
     cfg = paper({"simulation.duration": cosim_duration})
     rows = []
@@ -95,8 +95,8 @@ def bench_system(duration: float = 3.0, repeats: int = 3) -> list[dict]:
     """The paper's system (``noisesel export-ssp``) in libcosim against the in-process native run with
     ``exchange = "jacobi"``, which it equals: real-time factors of the two, timed alternately in the same
     run, best of ``repeats`` (the export is timed once, and is not part of the libcosim figure)."""
-    from .. import ssp
-    from ..sim import Scenario
+    from noisesel.fmu import ssp
+    from noisesel.sim.scenario import Scenario
 
     cfg = paper({"simulation.duration": duration})
     vcfg, name = ssp.system_config(cfg)

@@ -23,16 +23,16 @@ def median_time(fn: Callable[[], object], *, repeats: int = 5, inner: int = 1) -
 
 def omni():
     """The Phantom Omni model of the paper (g = 9.8)."""
-    from ..resources import omni_urdf
-    from ..robot import RobotModel
+    from noisesel.resources import omni_urdf
+    from noisesel.model.robot import RobotModel
 
     return RobotModel.from_urdf(omni_urdf(), gravity=9.8)
 
 
 def paper(overrides: dict | None = None, variant: str = "with-selection"):
     """One variant of the shipped ``configs/paper.toml``, with optional overrides."""
-    from ..config import load_config, with_overrides
-    from ..resources import shipped_config
+    from noisesel.config import load_config, with_overrides
+    from noisesel.resources import shipped_config
 
     cfg = load_config(shipped_config("paper")).variant(variant)
     return with_overrides(cfg, overrides) if overrides else cfg
@@ -40,8 +40,8 @@ def paper(overrides: dict | None = None, variant: str = "with-selection"):
 
 def run_time(cfg, per_agent: bool = False, repeats: int = 5) -> float:
     """Median wall time of one simulation of ``cfg`` (the Scenario is built once)."""
-    from ..build import build_follower
-    from ..sim import LocalGroup, Scenario
+    from noisesel.sim.follower import build_follower
+    from noisesel.sim.scenario import LocalGroup, Scenario
 
     sc = Scenario(cfg)
 

@@ -17,7 +17,7 @@ __all__ = ["bench_sweep"]
 
 
 def _warm(_: int) -> None:
-    from ..sim import simulate  # noqa: F401 - imports noisesel and Pinocchio in the worker
+    from noisesel.sim.scenario import simulate  # noqa: F401 - imports noisesel and Pinocchio in the worker
 
 
 def bench_sweep(runs: int = 8, duration: float | None = None, workers: tuple[int, ...] | None = None) -> list[dict]:
@@ -26,9 +26,9 @@ def bench_sweep(runs: int = 8, duration: float | None = None, workers: tuple[int
     ``duration`` shortens the scenario (default: the paper's 15 s); ``workers``
     defaults to 1, 2 and the number of cores.
     """
-    from ..resources import shipped_config
-    from ..sweep import make_plan, open_client, run_plan
-    from ..sweep.runs import execute
+    from noisesel.resources import shipped_config
+    from noisesel.study.sweep import make_plan, open_client, run_plan
+    from noisesel.study.sweep.runs import execute
 
     sets = {} if duration is None else {"simulation.duration": duration}
     ncpu = os.cpu_count() or 1

@@ -1,7 +1,7 @@
 // The compiled core's one configuration contract: every setting of the engine, declared once.
 //
 // EngineConfig is what both front ends hand to an Engine: the Python extension fills it from the
-// dict that noisesel/native/engine.py builds (engine_config), the native FMU reads it from its
+// dict that noisesel/sim/native.py builds (engine_config), the native FMU reads it from its
 // resources/engine.txt.  Both go through the same field visitor (EngineConfig::visit), as Drake's
 // *Config structs do with Serialize: a new setting is one line here and one key on the Python side
 // (tests/test_native.py holds the two key sets equal).

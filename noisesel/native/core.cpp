@@ -2,7 +2,7 @@
 //
 // The numerics are the core library (engine.hpp and the headers it names), which the native FMU
 // links too.  The boundary is crossed once per chunk of steps, with numpy arrays whose shapes are
-// documented in noisesel/native/engine.py.  EngineConfig crosses as a dict keyed by its visitor's
+// documented in noisesel/sim/native.py.  EngineConfig crosses as a dict keyed by its visitor's
 // keys; choices cross by name.  This file also gives the engine its threads (OpenMP), which the FMU
 // has none of.
 
@@ -169,7 +169,7 @@ std::vector<double> vec(const Arr& a) { return std::vector<double>(a.data(), a.d
 }  // namespace
 
 NB_MODULE(_native, mod) {
-  mod.doc() = "noisesel's compiled simulation core (see noisesel/native/engine.py)";
+  mod.doc() = "noisesel's compiled simulation core (see noisesel/sim/native.py)";
 
   // ---- the configuration contract
   nb::class_<EngineConfig>(mod, "EngineConfig", "every setting of the core (noisesel/native/config.hpp)")
@@ -300,7 +300,7 @@ NB_MODULE(_native, mod) {
 #endif
   });
 
-  // ---- the kernels, one by one, for the twin tests against noisesel/kernels.py (tests/test_native.py)
+  // ---- the kernels, one by one, for the twin tests against noisesel/model/kernels.py (tests/test_native.py)
   nb::module_ k = mod.def_submodule("kernels", "the core's kernels on single inputs (for identity tests)");
   k.def("cholesky", [](Arr P) {
     const int L = int(P.shape(0));

@@ -1,4 +1,4 @@
-// The engine's step (engine.hpp), in the order of noisesel/sim.py Scenario._run.
+// The engine's step (engine.hpp), in the order of noisesel/sim/scenario.py Scenario._run.
 #include "engine.hpp"
 
 #include <algorithm>

@@ -3,7 +3,7 @@
 // This header is the orchestration of a step; the algorithms live in headers of their own, each
 // mirroring its Python twin:
 //
-//   config.hpp    EngineConfig: every setting, its visitor, its validation    <- noisesel/native/engine.py
+//   config.hpp    EngineConfig: every setting, its visitor, its validation    <- noisesel/sim/native.py
 //   linalg.hpp    cholesky, spd_solve, tria, linear_flow, sqrt_rate, combine   <- kernels.py, integrators.py
 //   ukf.hpp       eqs. (5)-(9): weights, sigma points, moments, the update       <- ukf.py, kernels.py
 //   iw.hpp        eqs. (11)-(15): the inverse-Wishart estimators                 <- noise.py, kernels.iw_step

@@ -1,4 +1,4 @@
-// The inverse-Wishart noise estimators of section 3.2 on the diagonal (noisesel/noise.py InverseWishart,
+// The inverse-Wishart noise estimators of section 3.2 on the diagonal (noisesel/model/noise.py InverseWishart,
 // kernels.iw_step): eqs. (11)-(12) with a cumulative, windowed or forgetting memory, and the mode (15).
 #pragma once
 

@@ -1,5 +1,5 @@
 // Neighbour selection (eqs. 16-17) and the NTSM law (eqs. 18-21) for one receiver, as the Python engine's
-// noisesel/selection.py noise_threshold_weights and kernels.ntsm_law compute them.
+// noisesel/components/selection.py noise_threshold_weights and kernels.ntsm_law compute them.
 #pragma once
 
 #include <algorithm>

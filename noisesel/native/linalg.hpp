@@ -1,4 +1,4 @@
-// Linear algebra of the core, as the Python engine's kernels (noisesel/kernels.py) compute it: the same
+// Linear algebra of the core, as the Python engine's kernels (noisesel/model/kernels.py) compute it: the same
 // operations on each element, in the same order, so that both round alike.  Row-major arrays.
 //
 //   cholesky, spd_solve           <- kernels.cholesky, kernels.spd_solve

@@ -1,4 +1,4 @@
-// The true plants (noisesel/plant.py Plant.step, Scenario._run's measure): one robot's forward
+// The true plants (noisesel/model/plant.py Plant.step, Scenario._run's measure): one robot's forward
 // dynamics over a sensor period with the torque held, its process noise, and its noisy measurement.
 // The simulation's engine and the plant FMU both step a plant with these functions.
 #pragma once

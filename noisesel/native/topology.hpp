@@ -1,4 +1,4 @@
-// The communication graph as the core walks it (noisesel/graph.py Graph): its phases, the local agents'
+// The communication graph as the core walks it (noisesel/model/graph.py Graph): its phases, the local agents'
 // rows of A, and the index of their nonzero links, built once.
 #pragma once
 

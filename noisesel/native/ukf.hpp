@@ -1,4 +1,4 @@
-// The continuous-discrete UKF of section 3.1 for one agent (noisesel/ukf.py CDUKF, noisesel/kernels.py):
+// The continuous-discrete UKF of section 3.1 for one agent (noisesel/model/ukf.py CDUKF, noisesel/model/kernels.py):
 // the moment ODEs (8)-(9) over one sensor period, and the linear measurement update.
 //
 // The hot functions take a template size M (the joint count when it is one of the sizes compiled

@@ -1,0 +1,375 @@
+"""Neighbour-selection policies (section 3.2, eqs. 16-17).
+
+The contract, shared by built-in and plugin policies: a policy is built from
+its config and gives, for a batch of receivers, the weight each receiver
+puts on each sender's joint signal:
+
+    weights(noise_level, adjacency, receivers) -> Ω  of shape (r, n, m)
+
+``noise_level (n, m)`` is every sender's transmitted ω (positions),
+``adjacency (r, n)`` the receivers' rows of the current A, ``receivers`` the
+0-based indices of the receiving agents.  The controller multiplies Ω by
+``a_ij``, so a policy need not zero non-neighbours.  ``period`` (s) says how
+often the selection is refreshed (``None``: at every sensor step); between
+refreshes the last Ω is held.
+
+A policy that needs more declares keyword-only parameters of ``weights``, and
+receives exactly those (:data:`OPTIONAL_INPUTS`):
+
+- ``t``: the time (s), e.g. to look up the topology phase in the build
+  context's graph;
+- ``previous``: the weights held until now, ``(r, n, m)`` (ones at the start),
+  for a policy with memory such as hysteresis;
+- ``positions``: every sender's transmitted q, ``(n, m)``;
+- ``own``: the receivers' own q (as they use it in the law), ``(r, m)``;
+- ``own_noise_level``: the receivers' own current ω, ``(r, m)``.  Read it
+  rather than the receivers' rows of ``noise_level``: with a communication
+  delay (``simulation.message_delay``) the inbox holds every sender's message
+  as it arrives, the receiver's own included.
+
+The weights each receiver computes must follow from what it receives, so that
+a follower exported alone as an FMU selects as it does in the simulator.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, Optional, Protocol, Sequence, Union
+
+import numpy as np
+from pydantic import PositiveFloat, field_validator
+
+from noisesel.components.base import BuildContext, CheckContext, Component, param
+from noisesel.errors import Problem
+
+__all__ = ["SelectionPolicy", "OPTIONAL_INPUTS", "policy_inputs", "NoiseThresholdConfig", "AllNeighborsConfig",
+           "ConnectivityPreservingConfig", "OracleSelectionConfig", "InverseVarianceConfig", "HuberConfig",
+           "noise_threshold_weights", "connectivity_preserving_weights", "BUILTIN_SELECTION"]
+
+#: the keyword-only inputs a policy's ``weights`` may declare
+OPTIONAL_INPUTS = ("t", "previous", "positions", "own", "own_noise_level")
+
+
+def policy_inputs(policy) -> frozenset[str]:
+    """The optional inputs (:data:`OPTIONAL_INPUTS`) that ``policy.weights`` declares."""
+    import inspect
+
+    params = inspect.signature(policy.weights).parameters
+    return frozenset(k for k in OPTIONAL_INPUTS if k in params)
+
+
+class SelectionPolicy(Protocol):
+    """Runtime interface of a selection policy."""
+
+    period: float | None
+
+    def weights(self, noise_level: np.ndarray, adjacency: np.ndarray,
+                receivers: Sequence[int]) -> np.ndarray:  # pragma: no cover - protocol
+        ...
+
+
+def noise_threshold_weights(noise_level: np.ndarray, xi: np.ndarray) -> np.ndarray:
+    """Eqs. (16)-(17): ``Ω_j = diag((1 − ω_j) ⊙ (sgn(ξ − ω_j) + 1) / 2)``.
+
+    Parameters
+    ----------
+    noise_level : (n, m) transmitted ω of each sender (rad²)
+    xi : (m,) threshold ξ, in [0, 1)
+
+    Returns
+    -------
+    (n, m) the diagonal of Ω_j for every sender.
+
+    Notes
+    -----
+    At ``ω = ξ`` exactly, sgn(0) = 0 and the weight is ``(1 − ξ)/2``: half
+    the weight it would have just below the threshold, as printed.  For
+    ``ω ≥ 1`` the factor ``1 − ω`` would be ≤ 0, but since ξ < 1 such a
+    sender is already above the threshold and its weight is 0.
+    """
+    return (1.0 - noise_level) * (np.sign(xi - noise_level) + 1.0) / 2.0
+
+
+class _ThresholdPolicy:
+    def __init__(self, xi: np.ndarray, period: float) -> None:
+        self.xi = np.asarray(xi, dtype=float)
+        self.period = float(period)
+
+    def weights(self, noise_level, adjacency, receivers):
+        om = noise_threshold_weights(noise_level, self.xi)
+        return np.broadcast_to(om, (len(receivers),) + om.shape)
+
+
+class _HysteresisPolicy(_ThresholdPolicy):
+    """Eq. (16), except that a sender's joint once dropped stays dropped until ω < readmit (≤ ξ)."""
+
+    def __init__(self, xi: np.ndarray, period: float, readmit: np.ndarray) -> None:
+        super().__init__(xi, period)
+        self.readmit = np.asarray(readmit, dtype=float)
+
+    def weights(self, noise_level, adjacency, receivers, *, previous):
+        om = np.broadcast_to(noise_threshold_weights(noise_level, self.xi), np.shape(previous))
+        stay_out = (np.asarray(previous) == 0) & (noise_level >= self.readmit)[None]
+        return np.where(stay_out, 0.0, om)
+
+
+class _AllPolicy:
+    period = None
+
+    def weights(self, noise_level, adjacency, receivers):
+        return np.ones((len(receivers),) + noise_level.shape)
+
+
+class _Threshold(Component):
+    """What every policy with a threshold ξ and an update period T_ns shares."""
+
+    xi: Union[float, list[float]] = param(0.2, description="ξ, the noise-level threshold per joint, in [0, 1)",
+                                          unit="rad2", fmu="joint")
+    period: PositiveFloat = param(0.1, description="T_ns, the time between selection updates; a multiple "
+                                  "of the sensor period", unit="s", fmu="scalar", allow_inf_nan=False)
+
+    @field_validator("xi")
+    @classmethod
+    def _xi_range(cls, v):
+        a = np.atleast_1d(np.asarray(v, dtype=float))
+        if not np.all(np.isfinite(a)) or np.any(a < 0) or np.any(a >= 1):
+            raise ValueError("ξ must lie in [0, 1): the weight 1 − ω must stay positive below the threshold")
+        return v
+
+    def check(self, ctx: CheckContext) -> list[Problem]:
+        """ξ has one value or one per joint; T_ns is a whole multiple of the sensor period."""
+        problems = ctx.per_joint("xi", self.xi, "ξ")
+        h = ctx.sensor_period
+        ratio = self.period / h
+        if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
+            problems.append(Problem("period", f"T_ns = {self.period} s must be a whole multiple of the sensor "
+                                    f"period {h} s"))
+        return problems
+
+    def noise_threshold(self, m: int) -> np.ndarray:
+        return np.array(np.broadcast_to(np.asarray(self.xi, dtype=float), (m,)))
+
+
+class NoiseThresholdConfig(_Threshold):
+    """The paper's policy: drop a neighbour's joint when its noise level exceeds ξ (optionally with hysteresis)."""
+
+    kind: Literal["noise-threshold"] = "noise-threshold"
+    readmit: Optional[Union[float, list[float]]] = param(
+        None, description="hysteresis: a joint once dropped is readmitted only when its ω falls below this "
+        "level (≤ ξ); unset: readmitted below ξ, as eq. (16)", unit="rad2")
+
+    def check(self, ctx: CheckContext) -> list[Problem]:
+        problems = super().check(ctx)
+        if self.readmit is not None:
+            problems += ctx.per_joint("readmit", self.readmit, "the readmission level")
+            if not problems:
+                r = np.broadcast_to(np.asarray(self.readmit, dtype=float), (ctx.m,))
+                if not np.all(np.isfinite(r)) or np.any(r < 0) or np.any(r > self.noise_threshold(ctx.m)):
+                    problems.append(Problem("readmit", f"must lie in [0, ξ] per joint; got {self.readmit} "
+                                            f"with ξ = {self.xi}"))
+        return problems
+
+    def advice(self, ctx: CheckContext) -> list:
+        """The Assumption 2 cuts the noise schedule predicts: in each noise phase a sender's joint whose
+        true R exceeds ξ will be dropped (its noise level converges to R), and the followers that then have
+        no path from the leader on that joint are named."""
+        from noisesel.components.base import Advice
+
+        cuts = predicted_cuts(ctx, self.noise_threshold(ctx.m))
+        if not cuts:
+            return []
+        t, joints, agents, senders = cuts[0]
+        names = ", ".join(str(ctx.robot.joint_names[k]) for k in joints[:3]) + (" ..." if len(joints) > 3 else "")
+        more = f"; {len(cuts) - 1} more phase(s) cut as well" if len(cuts) > 1 else ""
+        return [Advice("kind", f"the noise schedule puts follower(s) {senders} above ξ from t = {t:g} s: dropping "
+                       f"them leaves follower(s) {agents} without a path from the leader on {len(joints)} joint(s) "
+                       f"({names}), so those followers drift (Assumption 2 on the selected graph){more}; "
+                       "kind = \"connectivity-preserving\" never drops such a link", risky=True)]
+
+    def native_spec(self, ctx: BuildContext) -> Optional[dict]:
+        if self.readmit is not None:
+            return None  # hysteresis runs in the Python engine
+        return {"selection.kind": self.kind, "selection.period": self.period, "selection.xi": self.noise_threshold(ctx.m)}
+
+    def build(self, ctx: BuildContext) -> _ThresholdPolicy:
+        xi = self.noise_threshold(ctx.m)
+        if self.readmit is None:
+            return _ThresholdPolicy(xi, self.period)
+        return _HysteresisPolicy(xi, self.period, np.broadcast_to(np.asarray(self.readmit, float), (ctx.m,)))
+
+
+def predicted_cuts(ctx: CheckContext, xi: np.ndarray) -> list[tuple[float, list[int], list[int], list[int]]]:
+    """Where eq. (16) will cut followers off from the leader, read from the schedule alone.
+
+    In every noise phase (and the topology phase active at its start) a sender's joint whose true position
+    variance exceeds ξ is assumed dropped by every receiver.  Returns one ``(t, joints, agents, senders)``
+    per noise phase that leaves some follower unreached: 0-based joints, 1-based followers.
+    """
+    from noisesel.model.graph import unreached
+
+    if ctx.graph is None or ctx.noise_times is None or ctx.noise_R is None:
+        return []
+    out = []
+    for t, R in zip(ctx.noise_times, ctx.noise_R):
+        dropped = R > xi[None, :]                                       # (n, m) per sender
+        if not dropped.any():
+            continue
+        W = np.repeat((~dropped).astype(float)[None], ctx.n, axis=0)     # (i, j, k)
+        cut = unreached(ctx.graph.at(float(t)), ctx.graph.b, W)          # (m, n)
+        if cut.any():
+            out.append((float(t), [int(k) for k in np.flatnonzero(cut.any(axis=1))],
+                        [int(i) + 1 for i in np.flatnonzero(cut.any(axis=0))],
+                        [int(j) + 1 for j in np.flatnonzero(dropped.any(axis=1))]))
+    return out
+
+
+def _all_reached(live: np.ndarray, b: np.ndarray) -> bool:
+    """Every follower has a path from the leader in ``live (n, n)`` (i hears j where ``live[i, j]``)."""
+    from noisesel.model.graph import unreached
+
+    return not unreached(live.astype(float), b, np.ones(live.shape + (1,))).any()
+
+
+def connectivity_preserving_weights(noise_level: np.ndarray, xi: np.ndarray, A: np.ndarray,
+                                    b: np.ndarray) -> np.ndarray:
+    """Eq. (16), except that no link is dropped whose loss would cut a follower off from the leader.
+
+    Per joint k, the links from senders that (16) drops (weight 0: ω > ξ) are considered noisiest
+    sender first (ties: the lower index), and each sender's links in the order of their receivers;
+    a link is dropped when every follower is still reached from the leader without it, and is
+    otherwise kept with the weight 1 − ξ_k that (16) gives just below the threshold.
+
+    Returns ``(n, n, m)``: ``[i, j, k]`` the weight receiver i gives sender j's joint k.
+    """
+    n, m = noise_level.shape
+    base = noise_threshold_weights(noise_level, xi)                   # (n, m) per sender
+    W = np.repeat(base[None], n, axis=0)                              # (i, j, k)
+    for k in range(m):
+        live = A > 0
+        dropped = np.flatnonzero(base[:, k] <= 0)
+        for j in dropped[np.argsort(-noise_level[dropped, k], kind="stable")]:
+            for i in np.flatnonzero(A[:, j] > 0):
+                live[i, j] = False
+                if not _all_reached(live, b):
+                    live[i, j] = True
+                    W[i, j, k] = 1.0 - xi[k]
+    return W
+
+
+class _ConnectivityPolicy(_ThresholdPolicy):
+    def __init__(self, xi: np.ndarray, period: float, graph) -> None:
+        super().__init__(xi, period)
+        self.graph = graph
+
+    def weights(self, noise_level, adjacency, receivers, *, t):
+        W = connectivity_preserving_weights(np.asarray(noise_level, float), self.xi, self.graph.at(t), self.graph.b)
+        return W[list(receivers)]
+
+
+class ConnectivityPreservingConfig(_Threshold):
+    """Eq. (16) that never cuts a follower off from the leader (Assumption 2 on the selected graph).
+
+    The noisiest links above ξ are dropped first, and a link whose loss would
+    break Assumption 2 on that joint is kept, with weight 1 − ξ.
+    """
+
+    kind: Literal["connectivity-preserving"] = "connectivity-preserving"
+
+    def build(self, ctx: BuildContext) -> _ConnectivityPolicy:
+        if ctx.graph is None:
+            raise ValueError("connectivity-preserving selection needs the scenario's graph (BuildContext.graph)")
+        return _ConnectivityPolicy(self.noise_threshold(ctx.m), self.period, ctx.graph)
+
+
+class _OraclePolicy(_ThresholdPolicy):
+    def __init__(self, xi: np.ndarray, period: float, schedule) -> None:
+        super().__init__(xi, period)
+        self.times, self.R = schedule
+
+    def weights(self, noise_level, adjacency, receivers, *, t):
+        R = self.R[int(np.searchsorted(self.times, t, side="right") - 1)][:, : self.xi.shape[0]]  # positions
+        om = noise_threshold_weights(R, self.xi)
+        return np.broadcast_to(om, (len(receivers),) + om.shape)
+
+
+class OracleSelectionConfig(_Threshold):
+    """Baseline: eq. (16) on the true R of the noise schedule instead of the estimate ω.
+
+    The rule's effect can so be told from the estimator's errors; no real
+    follower could do this.
+    """
+
+    kind: Literal["oracle"] = "oracle"
+
+    def build(self, ctx: BuildContext) -> _OraclePolicy:
+        if ctx.noise_schedule is None:
+            raise ValueError("oracle selection needs the scenario's noise schedule (BuildContext.noise_schedule)")
+        return _OraclePolicy(self.noise_threshold(ctx.m), self.period, ctx.noise_schedule)
+
+
+class _InverseVariancePolicy(_ThresholdPolicy):
+    def weights(self, noise_level, adjacency, receivers):
+        om = self.xi / (self.xi + np.maximum(noise_level, 0.0))
+        return np.broadcast_to(om, (len(receivers),) + om.shape)
+
+
+class InverseVarianceConfig(_Threshold):
+    """Baseline without a hard cut: the weight ξ / (ξ + ω).
+
+    It is 1 for a perfect sensor, 1/2 at ω = ξ (where (16) halves it too) and
+    proportional to 1/ω for ω ≫ ξ.
+    """
+
+    kind: Literal["inverse-variance"] = "inverse-variance"
+
+    def build(self, ctx: BuildContext) -> _InverseVariancePolicy:
+        return _InverseVariancePolicy(self.noise_threshold(ctx.m), self.period)
+
+
+class _HuberPolicy:
+    period = None
+
+    def __init__(self, c: float) -> None:
+        self.c = float(c)
+
+    def weights(self, noise_level, adjacency, receivers, *, positions, own, own_noise_level):
+        nl = np.maximum(np.asarray(noise_level, float), 0.0)
+        mine = np.maximum(np.asarray(own_noise_level, float), 0.0)
+        scale = np.sqrt(nl[None, :, :] + mine[:, None, :])                    # (r, n, m)
+        resid = np.abs(np.asarray(positions)[None, :, :] - np.asarray(own)[:, None, :])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            w = np.where(resid > self.c * scale, self.c * scale / resid, 1.0)
+        return w
+
+
+class HuberConfig(Component):
+    """Robust consensus baseline: Huber weights of the standardised disagreement, at every step.
+
+    Receiver i weighs sender j's joint k by ``min(1, c σ / |q_j − q_i|)`` with
+    ``σ = sqrt(ω_j + ω_i)``, the disagreement's standard deviation if both were
+    measurements of the same angle: an M-estimate of the consensus term that
+    lets a sender far outside its own noise count as c σ rather than its full
+    distance.  No threshold, no estimate of who is noisy beyond ω.
+    """
+
+    kind: Literal["huber"] = "huber"
+    c: PositiveFloat = param(1.345, description="Huber's constant, in standard deviations (1.345: 95 % "
+                             "efficiency for Gaussian residuals)", unit="1")
+
+    def build(self, ctx: BuildContext) -> _HuberPolicy:
+        return _HuberPolicy(self.c)
+
+
+class AllNeighborsConfig(Component):
+    """The baseline without selection: Ω = I for every neighbour."""
+
+    kind: Literal["all-neighbors"] = "all-neighbors"
+
+    def build(self, ctx: BuildContext) -> _AllPolicy:
+        return _AllPolicy()
+
+    def native_spec(self, ctx: BuildContext) -> dict:
+        return {"selection.kind": self.kind, "selection.period": ctx.sensor_period, "selection.xi": np.zeros(ctx.m)}
+
+
+BUILTIN_SELECTION = (NoiseThresholdConfig, AllNeighborsConfig, ConnectivityPreservingConfig, OracleSelectionConfig,
+                     InverseVarianceConfig, HuberConfig)

@@ -1,0 +1,522 @@
+"""What a run writes: summary numbers, time series, figures, written atomically.
+
+A results folder holds
+
+* ``config.toml``: the resolved config (CLI overrides applied, defaults filled in);
+* ``summary.json``: per variant, tracking-error statistics per agent and
+  joint over the whole run and over each noise phase, the times at which
+  selection weights dropped to 0 or came back, the times at which noise
+  levels crossed ξ, the torque peaks, the wall time and the real-time factor;
+  its schema is :class:`Summary` (``noisesel.study.report.Summary.model_json_schema()``);
+* ``timeseries_<variant>.npz``: every time series (NumPy's documented
+  ``.npz`` format: a zip of ``.npy`` arrays), readable with ``numpy.load``
+  alone; ``README.txt`` lists the arrays and their units;
+* ``fig2_noise_estimate.png`` … ``fig5_tracking.png``: the paper's Figs. 2-5.
+
+The folder is assembled under a hidden temporary name and renamed into place
+only when complete, so an interrupted or failed run never leaves a folder
+that looks finished.
+
+The folder replaces only an earlier results folder (:func:`is_results_folder`),
+an empty folder or nothing: a file, or a folder holding anything noisesel did
+not write, is refused with a :class:`~noisesel.errors.ConfigError`
+(:func:`check_out_dir`) and left untouched.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import fnmatch
+import json
+import os
+import shutil
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from noisesel.sim.scenario import Results, SimulationResult
+
+__all__ = ["Summary", "summarize", "write_results", "check_out_dir", "is_results_folder", "phase_windows",
+           "threshold_crossings"]
+
+
+# ---------------------------------------------------------------- schema
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class ErrorStats(_Model):
+    """Statistics of |q_i − q_0| (rad), ``[agent][joint]``."""
+
+    max: list[list[float]]
+    rms: list[list[float]]
+
+
+class Window(_Model):
+    name: str
+    start: float
+    end: float
+
+
+class Crossings(_Model):
+    """Times (s) at which a signal of one agent's joint crossed a level."""
+
+    agent: int
+    joint: int
+    down: list[float]
+    up: list[float]
+
+
+class Detection(_Model):
+    """How long after a noise step the noise level ω crossed ξ (``delay`` null: never)."""
+
+    agent: int
+    joint: int
+    t_step: float
+    direction: str
+    delay: Optional[float]
+
+
+class Cut(_Model):
+    """From ``t`` on, the selection left followers ``agents`` of ``joint`` without a path from the leader
+    (Assumption 2 broken on the selected graph); an empty list: all reached again."""
+
+    t: float
+    joint: int
+    agents: list[int]
+
+
+class VariantSummary(_Model):
+    selection_kind: str
+    engine: str = "python"
+    engine_note: str = ""
+    wall_time_s: float
+    real_time_factor: float
+    tracking_error: dict[str, ErrorStats]
+    selection_changes: list[Crossings]
+    noise_level_crossings: list[Crossings]
+    noise_step_detection: list[Detection]
+    torque_max: list[list[float]]
+    effort_exceeded: list[list[bool]]
+    #: every change of the followers the selection cut off from the leader, per joint
+    assumption2: list[Cut] = []
+    #: sign reversals of the torque per second, ``[agent][joint]``, a measure of chattering (from the
+    #: recorded samples: with output.decimation > 1 it counts fewer)
+    torque_reversals_per_s: list[list[float]] = []
+    #: sign changes of the sliding variable s (eq. 20) per second, ``[agent][joint]``: how often sgn(s) in
+    #: eq. (21) switches, from the recorded samples like the torque reversals (empty when the run has no s,
+    #: NaN for the agents whose controller does not report it)
+    s_sign_flips_per_s: list[list[float]] = []
+    #: times ω rose above ξ while the true variance was below it (a false detection), over agents and joints
+    false_alarms: int = 0
+    #: how often a joint went from every follower reached to some cut off
+    assumption2_violations: int = 0
+    #: the time (s), summed over joints, during which some follower was cut off
+    cut_off_s: float = 0.0
+
+
+class Summary(_Model):
+    """Schema of ``summary.json``."""
+
+    name: str
+    config: Optional[str]
+    created: str
+    noisesel_version: str
+    agents: list[int]
+    joints: list[str]
+    duration: float
+    sensor_period: float
+    seed: int
+    xi: Optional[list[float]]
+    windows: list[Window]
+    focus_agent: int
+    focus_agents: list[int]
+    focus_joints: list[int]
+    variants: dict[str, VariantSummary]
+
+
+# ---------------------------------------------------------------- numbers
+def phase_windows(res: SimulationResult) -> list[tuple[str, float, float]]:
+    """The whole run and each noise phase: ``(name, start, end)``."""
+    end = float(res.t[-1])
+    starts = [float(ph.t) for ph in res.config.noise.schedule if ph.t < end]
+    out = [("all", 0.0, end)]
+    if len(starts) > 1:
+        bounds = starts + [end]
+        out += [(f"{a:g}-{b:g} s", a, b) for a, b in zip(bounds[:-1], bounds[1:])]
+    return out
+
+
+def _stats(err: np.ndarray) -> ErrorStats:
+    a = np.abs(err)
+    return ErrorStats(max=a.max(axis=0).tolist(), rms=np.sqrt((a**2).mean(axis=0)).tolist())
+
+
+def threshold_crossings(t: np.ndarray, x: np.ndarray, level: np.ndarray | float, *, strict_zero: bool = False):
+    """Times at which ``x (T, n, m)`` goes below/above ``level`` (per agent and joint).
+
+    With ``strict_zero`` the "down" event is ``x`` becoming exactly 0 (a
+    selection weight dropping out) and "up" is leaving 0.
+    """
+    lev = np.broadcast_to(np.asarray(level, dtype=float), x.shape[1:])
+    above = x > 0 if strict_zero else x > lev
+    out = []
+    for a in range(x.shape[1]):
+        for j in range(x.shape[2]):
+            s = above[:, a, j]
+            ch = np.flatnonzero(s[1:] != s[:-1]) + 1
+            down = [round(float(t[i]), 9) for i in ch if not s[i]]
+            up = [round(float(t[i]), 9) for i in ch if s[i]]
+            if down or up:
+                out.append(Crossings(agent=a + 1, joint=j + 1, down=down, up=up))
+    return out
+
+
+def detection_delays(r: SimulationResult, xi) -> list[Detection]:
+    """For every noise step that moves a true variance across ξ, the delay until ω follows."""
+    out = []
+    if xi is None:
+        return out
+    xi = np.asarray(xi, dtype=float)
+    sched = r.config.noise.schedule
+    R = r.R_true
+    for ph in sched[1:]:
+        if ph.t >= r.t[-1]:
+            continue
+        i = int(np.searchsorted(r.t, ph.t))
+        if i == 0 or i >= len(r.t):
+            continue
+        before, after = R[i - 1], R[i]
+        for a, j in zip(*np.nonzero((before < xi) != (after < xi))):
+            up = bool(after[a, j] >= xi[j])
+            w = r.noise_level[i:, a, j]
+            hit = np.flatnonzero(w > xi[j]) if up else np.flatnonzero(w < xi[j])
+            delay = float(r.t[i + hit[0]] - ph.t) if hit.size else None
+            out.append(Detection(agent=int(a) + 1, joint=int(j) + 1, t_step=float(ph.t),
+                                 direction="up" if up else "down",
+                                 delay=None if delay is None else round(delay, 9)))
+    return out
+
+
+def _reversals(r: SimulationResult, signal: str = "tau") -> np.ndarray:
+    """Sign changes of τ (or of another recorded signal, e.g. the sliding variable ``s``) per second of
+    run, ``(n, m)``; exact zeros and NaN (a signal the controller does not report) are skipped."""
+    x = getattr(r, signal)
+    if x is None or np.isnan(x).all():  # not recorded, or not reported by the controller
+        return np.full(r.tau.shape[1:], np.nan)
+    sgn = np.where(np.isnan(x), 0.0, np.sign(x))
+    flips = np.zeros(x.shape[1:])
+    for a in range(sgn.shape[1]):
+        for j in range(sgn.shape[2]):
+            s = sgn[:, a, j][sgn[:, a, j] != 0]
+            flips[a, j] = np.count_nonzero(s[1:] != s[:-1])
+    span = float(r.t[-1] - r.t[0])
+    return flips / span if span > 0 else flips
+
+
+def _s_flips(r: SimulationResult) -> list[list[float]]:
+    """Sign flips of s per second, ``[agent][joint]``; empty when the run has no s at all."""
+    flips = _reversals(r, "s")
+    return [] if np.isnan(flips).all() else flips.tolist()
+
+
+def _false_alarms(r: SimulationResult, crossings: list[Crossings], xi) -> int:
+    """Up-crossings of ξ by ω at which the agent-joint's true variance was below ξ."""
+    if xi is None:
+        return 0
+    count = 0
+    for c in crossings:
+        for t in c.up:
+            i = min(int(np.searchsorted(r.t, t - 1e-12)), len(r.t) - 1)
+            count += bool(r.R_true[i, c.agent - 1, c.joint - 1] < xi[c.joint - 1])
+    return count
+
+
+def _cut_summary(events, end: float) -> dict:
+    """``assumption2``, ``assumption2_violations`` and ``cut_off_s`` of a run's selection cuts."""
+    cuts = [Cut(t=e.t, joint=e.joint, agents=list(e.agents)) for e in events]
+    violations, cut_time = 0, 0.0
+    for joint in {c.joint for c in cuts}:
+        since = None
+        for c in (c for c in cuts if c.joint == joint):
+            if c.agents and since is None:
+                violations += 1
+                since = c.t
+            elif not c.agents and since is not None:
+                cut_time += c.t - since
+                since = None
+        if since is not None:
+            cut_time += end - since
+    return {"assumption2": cuts, "assumption2_violations": violations, "cut_off_s": round(cut_time, 9)}
+
+
+def summarize(results: Results, *, config_path: Optional[str] = None) -> Summary:
+    """The :class:`Summary` of a set of variant results."""
+    from noisesel._version import __version__
+
+    first = next(iter(results.values()))
+    cfg = first.config
+    n, m = first.q.shape[1:]
+    windows = phase_windows(first)
+    agents, joints = focus(cfg, n, m)
+    # the level noise levels are compared with, if the selection policy has one (the first variant that does)
+    levels = [r.config.selection.noise_threshold(m) for r in results.values()]
+    xi = next((x for x in levels if x is not None), None)
+    xi_vec = None if xi is None else np.asarray(xi, dtype=float).tolist()
+    variants = {}
+    for name, r in results.items():
+        err = r.tracking_error
+        te = {}
+        for wname, a, b in windows:
+            mask = (r.t >= a) & ((r.t < b) if wname != "all" else (r.t <= b))
+            te[wname] = _stats(err[mask])
+        lim = r.effort_limit if r.effort_limit.size else np.full(m, np.inf)
+        tmax = np.abs(r.tau).max(axis=0)
+        crossings = [] if xi_vec is None else threshold_crossings(r.t, r.noise_level, xi_vec)
+        variants[name] = VariantSummary(
+            selection_kind=r.config.selection.kind, engine=r.engine, engine_note=r.engine_note,
+            wall_time_s=r.wall_time, real_time_factor=r.real_time_factor,
+            tracking_error=te, selection_changes=threshold_crossings(r.t, r.selection, 0.0, strict_zero=True),
+            noise_level_crossings=crossings,
+            false_alarms=_false_alarms(r, crossings, xi_vec),
+            torque_reversals_per_s=_reversals(r).tolist(),
+            s_sign_flips_per_s=_s_flips(r),
+            noise_step_detection=detection_delays(r, xi_vec),
+            torque_max=tmax.tolist(), effort_exceeded=(tmax > lim).tolist(),
+            **_cut_summary(r.selection_cuts, float(r.t[-1])))
+    return Summary(
+        name=cfg.name, config=config_path, created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        noisesel_version=__version__, agents=list(range(1, n + 1)), joints=list(first.joint_names),
+        duration=float(first.t[-1]), sensor_period=first.sensor_period, seed=cfg.simulation.seed, xi=xi_vec,
+        windows=[Window(name=w, start=a, end=b) for w, a, b in windows], focus_agent=agents[0],
+        focus_agents=agents, focus_joints=joints, variants=variants)
+
+
+def worst_joint(stats: ErrorStats, agents, joints) -> tuple[int, int]:
+    """The 0-based ``(agent, joint)`` among ``agents × joints`` with the largest RMS error (ties: the larger max)."""
+    return max(((a, j) for a in agents for j in joints), key=lambda aj: (stats.rms[aj[0]][aj[1]], stats.max[aj[0]][aj[1]]))
+
+
+def selection_harm(summary: Summary, rel: float = 0.1, floor: float = 1e-3):
+    """Where a variant with selection tracks worse than the one without it.
+
+    The reference is the only variant whose selection kind is ``all-neighbors``; ``None`` when there is
+    no such variant or nothing to compare with it.  Otherwise ``(reference, rows)``: one row per variant,
+    window (the noise phases; ``all`` only when there is no other) and agent whose RMS error over its
+    joints exceeds the reference's by more than ``rel`` (relative) and ``floor`` (rad) both.
+    """
+    refs = [k for k, v in summary.variants.items() if v.selection_kind == "all-neighbors"]
+    if len(refs) != 1 or len(summary.variants) < 2:
+        return None
+    ref = refs[0]
+    windows = [w.name for w in summary.windows if w.name != "all"] or ["all"]
+    agent_rms = lambda st, a: float(np.sqrt(np.mean(np.square(st.rms[a]))))  # noqa: E731 (equal samples per joint)
+    rows = []
+    for name, v in summary.variants.items():
+        if name == ref:
+            continue
+        for w in windows:
+            st, st_ref = v.tracking_error[w], summary.variants[ref].tracking_error[w]
+            for a in range(len(st.rms)):
+                x, x_ref = agent_rms(st, a), agent_rms(st_ref, a)
+                if x > x_ref * (1.0 + rel) and x - x_ref > floor:
+                    rows.append({"variant": name, "window": w, "agent": a + 1, "rms": x, "rms_reference": x_ref})
+    return ref, rows
+
+
+def focus(cfg, n: int, m: int) -> tuple[list[int], list[int]]:
+    """The 1-based agents and joints that figures and headline show (``output.focus``, else the defaults).
+
+    The default agent is the one most exposed to its neighbours' noise steps:
+    the largest sum, over its neighbours (over every topology phase) and
+    joints, of the rises of their true variance at each step of the schedule.
+    Ties go to the lowest number; without steps it is agent 2 (the paper's)
+    when there are two or more agents.  The default joints are all of them.
+    """
+    from noisesel.config.build import build_graph, noise_variances
+
+    f = cfg.output.focus
+    joints = list(f.joints) if f.joints else list(range(1, m + 1))
+    if f.agents:
+        return list(f.agents), joints
+    _, R = noise_variances(cfg, n, m)
+    rise = np.clip(np.diff(R, axis=0), 0.0, None).sum(axis=(0, 2)) if len(R) > 1 else np.zeros(n)   # (n,)
+    heard = (build_graph(cfg).adjacency > 0).any(axis=0)                                              # (n, n)
+    score = heard.astype(float) @ rise
+    if not np.any(score > 0):
+        return [2 if n >= 2 else 1], joints
+    return [int(np.argmax(score)) + 1], joints
+
+
+# ---------------------------------------------------------------- writing
+README = """noisesel results: {name}
+
+config.toml              the resolved scenario (defaults filled in, overrides applied)
+summary.json             numbers per variant; schema: noisesel.study.report.Summary
+timeseries_<variant>.npz NumPy .npz (zip of .npy arrays), read with numpy.load(path):
+    t            (T,)       time, s
+    q, qd        (T, n, m)  true joint positions (rad) and velocities (rad/s)
+    q_hat, qd_hat(T, n, m)  filter estimates (rad, rad/s)
+    tau          (T, n, m)  the controllers' torques, N m (held until the next sample; with
+                            simulation.exchange = "jacobi" each drives the plant one sample later)
+    noise_level  (T, n, m)  transmitted noise levels omega (eq. 15), rad^2
+    selection    (T, n, m)  selection weights diag(Omega_j) (eq. 16), 1
+    R_true       (T, n, m)  true position-noise variances, rad^2
+    s            (T, n, m)  the controller's sliding variable (eq. 20), rad (NaN if not reported)
+    q_leader, qd_leader (T, m) leader reference (rad, rad/s)
+  axes: T samples every {dec} sensor period(s) of {h} s; n = {n} agents; m = {m} joints ({joints})
+"""
+
+README_FIGURES = """fig2_noise_estimate.png  estimated vs true measurement-noise variance (paper Fig. 2)
+fig3_selection.png       noise levels of agent {focus}'s neighbours vs the threshold (Fig. 3)
+fig4_tracking_error.png  the tracking error of agent(s) {agents} in every variant (Fig. 4)
+fig5_tracking.png        joint tracking of all followers against the leader (Fig. 5)
+"""
+
+
+#: names a results folder may hold (what :func:`write_results` writes)
+_ARTEFACTS = ("config.toml", "summary.json", "README.txt", "timeseries_*.npz", "fig*.png")
+
+
+def is_results_folder(path: Path) -> bool:
+    """Whether ``path`` is a folder written by :func:`write_results`.
+
+    It must hold a ``README.txt`` that starts "noisesel results" and a
+    ``summary.json`` that parses and names the ``noisesel_version``.
+    """
+    path = Path(path)
+    if path.is_symlink() or not path.is_dir():
+        return False
+    try:
+        data = json.loads((path / "summary.json").read_text(encoding="utf-8"))
+        readme = (path / "README.txt").read_text(encoding="utf-8")
+    except (OSError, ValueError):
+        return False
+    return isinstance(data, dict) and "noisesel_version" in data and readme.startswith("noisesel results")
+
+
+def check_out_dir(out_dir: Path, where: str = "out_dir") -> bool:
+    """Check that a results folder may be written at ``out_dir``; True if it replaces earlier results.
+
+    Allowed: nothing there yet (below folders, not files), an empty folder,
+    or an earlier results folder holding only what noisesel writes.
+
+    Raises
+    ------
+    ConfigError
+        naming ``where`` (``--out`` on the command line) for anything else;
+        nothing is touched.
+    """
+    from noisesel.errors import ConfigError, Problem
+
+    out_dir = Path(out_dir)
+
+    def refuse(msg: str) -> ConfigError:
+        return ConfigError(Problem(where, f"{msg}; it was left untouched. Give a new folder, an empty one or an "
+                                   "earlier noisesel results folder"))
+
+    if out_dir.is_symlink():
+        raise refuse(f"{out_dir} is a symbolic link")
+    if out_dir.exists() and not out_dir.is_dir():
+        raise refuse(f"{out_dir} is an existing file, not a results folder")
+    if not out_dir.exists():
+        for parent in out_dir.absolute().parents:
+            if parent.exists():
+                if not parent.is_dir():
+                    raise refuse(f"{parent} is a file, so {out_dir} cannot be created")
+                break
+        return False
+    try:
+        entries = sorted(p.name for p in out_dir.iterdir())
+    except OSError as exc:
+        raise refuse(f"{out_dir} cannot be read ({exc.strerror})") from None
+    if not entries:
+        return False
+    if not is_results_folder(out_dir):
+        listed = ", ".join(entries[:5]) + (", ..." if len(entries) > 5 else "")
+        raise refuse(f"{out_dir} is a folder that is not empty and holds no noisesel results ({listed})")
+    foreign = [e for e in entries if not any(fnmatch.fnmatchcase(e, pat) for pat in _ARTEFACTS)
+               or not (out_dir / e).is_file()]
+    if foreign:
+        listed = ", ".join(foreign[:5]) + (", ..." if len(foreign) > 5 else "")
+        raise refuse(f"{out_dir} holds earlier results but also files noisesel did not write ({listed})")
+    return True
+
+
+def _remove_orphans(out_dir: Path) -> None:
+    """Remove the hidden ``.<out>.partial-<pid>`` and ``.<out>.old-<pid>`` folders of writes whose process
+    is gone (killed while writing); a live process's folder is left alone."""
+    for leftover in out_dir.parent.glob(f".{out_dir.name}.*-*"):
+        kind, _, pid = leftover.name[len(out_dir.name) + 2:].partition("-")
+        if kind not in ("partial", "old") or not pid.isdigit() or not leftover.is_dir() or leftover.is_symlink():
+            continue
+        try:
+            os.kill(int(pid), 0)
+            continue                                  # still running (or not ours to judge): keep it
+        except ProcessLookupError:
+            pass
+        except (PermissionError, OverflowError, OSError):
+            continue
+        shutil.rmtree(leftover, ignore_errors=True)
+
+
+def write_results(results: Results, out_dir: Path, *, config_text: Optional[str] = None,
+                  config_path: Optional[str] = None, figures: bool = True) -> Summary:
+    """Write every artefact into ``out_dir``, atomically (see module docstring): what ``noisesel run``
+    writes, from the API::
+
+        results = noisesel.simulate(cfg)
+        noisesel.write_results(results, "results/mine")      # config.toml, time series, summary, figures
+
+    ``config_text`` is the config.toml written (default: the first result's config, with paths relative to
+    ``out_dir``); ``config_path`` is recorded in summary.json.
+
+    Raises
+    ------
+    ConfigError
+        if ``out_dir`` is a file, or a folder other than an empty one or an
+        earlier results folder (see :func:`check_out_dir`); nothing is written.
+    """
+    out_dir = Path(out_dir)
+    check_out_dir(out_dir)
+    if config_text is None:
+        config_text = next(iter(results.values())).config.to_toml(relative_to=out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    _remove_orphans(out_dir)
+    tmp = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    try:
+        summary = summarize(results, config_path=config_path)
+        (tmp / "config.toml").write_text(config_text)
+        first = next(iter(results.values()))
+        for name, r in results.items():
+            np.savez_compressed(tmp / f"timeseries_{name}.npz", **r.arrays())
+        n, m = first.q.shape[1:]
+        readme = README.format(name=summary.name, dec=first.config.output.decimation, h=first.sensor_period, n=n,
+                               m=m, joints=", ".join(first.joint_names))
+        if figures:
+            readme += README_FIGURES.format(focus=summary.focus_agent,
+                                            agents=", ".join(map(str, summary.focus_agents)))
+        (tmp / "README.txt").write_text(readme)
+        if figures:
+            from noisesel.study.plots import make_run_figures
+
+            make_run_figures(results, tmp, summary)
+        # summary last: its presence marks a complete folder
+        (tmp / "summary.json").write_text(json.dumps(summary.model_dump(), indent=2))
+        old = None
+        if out_dir.exists() or out_dir.is_symlink():
+            check_out_dir(out_dir)  # again: it may have changed while the figures were drawn
+            old = out_dir.parent / f".{out_dir.name}.old-{os.getpid()}"
+            os.replace(out_dir, old)
+        os.replace(tmp, out_dir)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return summary

@@ -1,0 +1,192 @@
+"""A sweep's tables: one row per run, statistics per grid cell, paired comparisons of variants.
+
+- ``runs.csv``: the plan's runs in plan order (not completion order), with
+  their grid values, seed, variant, status and every metric;
+- ``cells.csv`` (long form): per cell, variant and metric, the number of
+  finished runs, mean, standard deviation and a 95 % BCa bootstrap confidence
+  interval of the mean (scipy.stats.bootstrap, a fixed seed, so the same
+  records give the same table);
+- ``comparisons.csv`` (long form): per cell, pair of variants (a, b) and
+  metric, over the seeds both finished, the mean paired difference a - b with
+  its bootstrap CI, the ratio of means b/a, how many seeds had a below b, and
+  the two-sided Wilcoxon signed-rank p-value (scipy.stats.wilcoxon).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import math
+import warnings
+from typing import Iterable
+
+import numpy as np
+
+from noisesel.study.sweep.runs import WALL_COLUMNS
+
+__all__ = ["RUN_COLUMNS", "run_rows", "cell_stats", "comparisons", "write_csv", "N_RESAMPLES"]
+
+RUN_COLUMNS = ("key", "seed", "variant", "status", "error", "engine") + WALL_COLUMNS
+#: bootstrap resamples per confidence interval
+N_RESAMPLES = 4999
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, (list, dict)):
+        import json
+
+        return json.dumps(v)
+    return str(v)
+
+
+def write_csv(rows: list[dict], columns: list[str]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(columns)
+    for r in rows:
+        w.writerow([_fmt(r.get(c)) for c in columns])
+    return buf.getvalue()
+
+
+def run_rows(manifest: dict, records: dict[str, dict]) -> tuple[list[dict], list[str], list[str]]:
+    """``(rows, columns, metric names)`` of ``runs.csv``; a run without a record is ``status = missing``."""
+    grid = list(manifest["grid"])
+    metrics: dict[str, None] = {}
+    for r in records.values():
+        metrics.update(dict.fromkeys(r.get("metrics", {})))
+    rows = []
+    for run in manifest["runs"]:
+        rec = records.get(run["key"], {"status": "missing", "error": "not run (interrupted, or its worker died)"})
+        row = {"key": run["key"], **{f"grid:{k}": run["cell"][k] for k in grid}, "seed": run["seed"],
+               "variant": run["variant"]}
+        row.update({c: rec.get(c) for c in RUN_COLUMNS[3:]})
+        row.update(rec.get("metrics", {}))
+        rows.append(row)
+    cols = ["key", *[f"grid:{k}" for k in grid], *RUN_COLUMNS[1:], *metrics]
+    return rows, cols, list(metrics)
+
+
+def _groups(rows: list[dict], grid: list[str]):
+    """``(cell values tuple, variant) -> rows`` in first-seen order."""
+    out: dict[tuple, list[dict]] = {}
+    for r in rows:
+        out.setdefault((tuple(_fmt(r[f"grid:{k}"]) for k in grid), r["variant"]), []).append(r)
+    return out
+
+
+def _bootstrap_ci(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """95 % BCa intervals of the mean of each row of ``x (metrics, samples)`` (all finite)."""
+    from scipy.stats import bootstrap
+
+    lo = np.full(x.shape[0], math.nan)
+    hi = lo.copy()
+    if x.shape[1] < 2:
+        return lo, hi
+    flat = np.ptp(x, axis=1) == 0
+    lo[flat] = hi[flat] = x[flat, 0]
+    live = ~flat
+    if live.any():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = bootstrap((x[live],), np.mean, axis=-1, vectorized=True, n_resamples=N_RESAMPLES,
+                            confidence_level=0.95, method="BCa", rng=np.random.default_rng(20261215))
+        lo[live], hi[live] = res.confidence_interval
+    return lo, hi
+
+
+def _stats_rows(values: np.ndarray) -> list[dict]:
+    """Per row of ``values (metrics, samples)`` (NaN: no value): n, mean, std, CI."""
+    ok = np.isfinite(values)
+    out: list[dict] = [{} for _ in range(values.shape[0])]
+    # rows with the same pattern of finite samples share one vectorised bootstrap
+    patterns: dict[bytes, list[int]] = {}
+    for i in range(values.shape[0]):
+        patterns.setdefault(ok[i].tobytes(), []).append(i)
+    for idx in patterns.values():
+        x = values[np.ix_(idx, np.flatnonzero(ok[idx[0]]))]
+        n = x.shape[1]
+        mean = x.mean(axis=1) if n else np.full(len(idx), math.nan)
+        std = x.std(axis=1, ddof=1) if n > 1 else np.full(len(idx), math.nan)
+        lo, hi = _bootstrap_ci(x) if n else (mean, mean)
+        for k, i in enumerate(idx):
+            out[i] = {"n": n, "mean": float(mean[k]), "std": float(std[k]), "ci95_low": float(lo[k]),
+                      "ci95_high": float(hi[k])}
+    return out
+
+
+def _matrix(rows: list[dict], metrics: list[str]) -> np.ndarray:
+    v = np.full((len(metrics), len(rows)), math.nan)
+    for j, r in enumerate(rows):
+        if r.get("status") == "ok":
+            for i, m in enumerate(metrics):
+                x = r.get(m)
+                if isinstance(x, (int, float)):
+                    v[i, j] = x
+    return v
+
+
+def cell_stats(manifest: dict, rows: list[dict], metrics: list[str]) -> tuple[list[dict], list[str]]:
+    grid = list(manifest["grid"])
+    metrics = [*metrics, *WALL_COLUMNS]
+    out = []
+    for (cell, variant), group in _groups(rows, grid).items():
+        failed = sum(r["status"] not in ("ok",) for r in group)
+        for m, st in zip(metrics, _stats_rows(_matrix(group, metrics))):
+            out.append({**{f"grid:{k}": v for k, v in zip(grid, cell)}, "variant": variant, "metric": m,
+                        "runs": len(group), "not_ok": failed, **st})
+    cols = [*[f"grid:{k}" for k in grid], "variant", "metric", "runs", "not_ok", "n", "mean", "std",
+            "ci95_low", "ci95_high"]
+    return out, cols
+
+
+def _wilcoxon(d: np.ndarray) -> float:
+    from scipy.stats import wilcoxon
+
+    if d.size == 0 or not np.any(d != 0):
+        return math.nan
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            return float(wilcoxon(d).pvalue)
+        except ValueError:
+            return math.nan
+
+
+def comparisons(manifest: dict, rows: list[dict], metrics: list[str]) -> tuple[list[dict], list[str]]:
+    """Paired (same cell, same seed) differences between every two variants, in the plan's variant order."""
+    grid = list(manifest["grid"])
+    groups = _groups(rows, grid)
+    cells = list(dict.fromkeys(c for c, _ in groups))
+    out = []
+    for cell in cells:
+        for a, b in itertools.combinations(manifest["variants"], 2):
+            ra = {r["seed"]: r for r in groups.get((cell, a), [])}
+            rb = {r["seed"]: r for r in groups.get((cell, b), [])}
+            seeds = [s for s in ra if s in rb]
+            xa = _matrix([ra[s] for s in seeds], metrics)
+            xb = _matrix([rb[s] for s in seeds], metrics)
+            d = xa - xb
+            st = _stats_rows(d)
+            for i, m in enumerate(metrics):
+                both = np.isfinite(d[i])
+                ma, mb = (float(x[i, both].mean()) if both.any() else math.nan for x in (xa, xb))
+                out.append({**{f"grid:{k}": v for k, v in zip(grid, cell)}, "a": a, "b": b, "metric": m,
+                            "n": int(both.sum()), "mean_a": ma, "mean_b": mb, "mean_diff": st[i]["mean"],
+                            "diff_ci95_low": st[i]["ci95_low"], "diff_ci95_high": st[i]["ci95_high"],
+                            "ratio_b_over_a": mb / ma if ma else math.nan,
+                            "a_lower": int((d[i, both] < 0).sum()), "wilcoxon_p": _wilcoxon(d[i, both])})
+    cols = [*[f"grid:{k}" for k in grid], "a", "b", "metric", "n", "mean_a", "mean_b", "mean_diff",
+            "diff_ci95_low", "diff_ci95_high", "ratio_b_over_a", "a_lower", "wilcoxon_p"]
+    return out, cols
+
+
+def focus_metrics(metrics: Iterable[str], agents: list[int], joints: list[int]) -> list[str]:
+    """The RMS errors of the focus agents and joints in every window, then the selection flips."""
+    want = {f"_a{a}_j{j}" for a in agents for j in joints}
+    out = [m for m in metrics if m.startswith("rms_") and any(m.endswith(w) for w in want)]
+    return out + [m for m in ("selection_flips", "missed_detections", "false_alarms", "assumption2_violations") if m in metrics]
