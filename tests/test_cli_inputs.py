@@ -363,10 +363,11 @@ def test_rerun_announces_the_replacement(tmp_path, monkeypatch):
 
 
 def test_cosim_honours_output_dir(tmp_path, monkeypatch):
-    from noisesel import cli
+    from noisesel.cli import cosim, run
 
     seen = {}
-    monkeypatch.setattr(cli, "_simulate_write_report", lambda cfg, config, out_dir, *a, **k: seen.update(d=out_dir))
+    for mod in (cosim, run):
+        monkeypatch.setattr(mod, "simulate_write_report", lambda cfg, config, out_dir, *a, **k: seen.update(d=out_dir))
     cfg = _config_with_output_dir(tmp_path, "out")
     res = runner.invoke(app, ["cosim", str(cfg)])
     assert res.exit_code == 0, res.output

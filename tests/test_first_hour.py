@@ -129,7 +129,7 @@ def test_the_paper_config_validates_without_a_warning():
 
 def test_a_divergence_names_the_variant_and_lists_the_risky_settings_first():
     """The advice printed with a divergence: the failing variant's settings, the risky ones first."""
-    from noisesel.cli import _divergence_advice
+    from noisesel.sim.diagnostics import divergence_advice as _divergence_advice
     from noisesel.errors import DivergenceError
 
     cfg = _line(simulation={"variants": {"forced": {"controller": {"neighbor_acceleration": "estimate"}},
@@ -167,7 +167,7 @@ def _summary(n=16, m=7):
 
 
 def test_the_headline_fits_80_columns_and_shows_the_worst_agent_joint():
-    from noisesel.cli import _headline
+    from noisesel.cli.output import headline as _headline
 
     con = Console(width=80, record=True, file=io.StringIO())
     con.print(_headline(_summary()))
@@ -177,7 +177,7 @@ def test_the_headline_fits_80_columns_and_shows_the_worst_agent_joint():
 
 
 def test_the_harm_line_names_the_agents_selection_made_worse():
-    from noisesel.cli import _harm_line
+    from noisesel.study.report import harm_line as _harm_line
     from noisesel.study.report import selection_harm
 
     s = _summary()
@@ -192,17 +192,17 @@ def test_the_harm_line_names_the_agents_selection_made_worse():
 
 
 def test_the_same_cut_on_several_joints_is_one_line(monkeypatch):
-    from noisesel import cli
+    from noisesel.cli import output
     from noisesel.errors import SelectionWarning
 
     buf = io.StringIO()
-    monkeypatch.setattr(cli, "err_console", Console(file=buf, width=200))
+    monkeypatch.setattr(output, "err_console", Console(file=buf, width=200))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         for j in (1, 2, 3):
             warnings.warn(SelectionWarning(f"v: the selection cut follower(s) [3, 4] of joint {j} off from the "
                                            "leader at t = 2 s, never reached again", joint=j, t=2.0, agents=(3, 4)))
-    cli._print_warnings(caught)
+    output.print_warnings(caught)
     lines = buf.getvalue().strip().splitlines()
     assert len(lines) == 1 and "of joint(s) 1, 2, 3 off" in lines[0], lines
 
@@ -221,7 +221,7 @@ def test_the_api_warns_about_an_effort_limit_excess():
 @pytest.mark.parametrize("spec, n, want", [("all", 4, [1, 2, 3, 4]), ("2", 4, [2]), ("2-4", 4, [2, 3, 4]),
                                             ("1,3", 4, [1, 3]), ("1-2,2,4", 4, [1, 2, 4])])
 def test_agent_lists(spec, n, want):
-    from noisesel.cli import _agent_list
+    from noisesel.cli.fmu import _agent_list
 
     assert _agent_list(spec, n) == want
 
@@ -264,7 +264,7 @@ def test_the_schema_names_its_dialect():
 
 
 def test_figures_write_outside_the_committed_docs_by_default():
-    from noisesel.cli import figures
+    from noisesel.cli.inspect import figures
 
     import inspect
 
@@ -313,7 +313,7 @@ def test_a_killed_write_leaves_no_hidden_folder_behind(tmp_path):
 @pytest.mark.parametrize("engine", ["native", "python"])
 def test_a_divergence_names_the_joint_with_the_largest_torque(engine):
     """The issue-18 Panda that diverges in both engines: the advice names the failing agent's joint."""
-    from noisesel.cli import _divergence_advice
+    from noisesel.sim.diagnostics import divergence_advice as _divergence_advice
     from noisesel.errors import DivergenceError
     from noisesel.sim.scenario import Scenario
 

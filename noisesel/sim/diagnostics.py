@@ -12,6 +12,7 @@ every component's own (:meth:`noisesel.components.base.Component.advice`).
 from __future__ import annotations
 
 import os
+import re
 import warnings
 from dataclasses import dataclass
 from typing import Optional
@@ -19,9 +20,10 @@ from typing import Optional
 import numpy as np
 
 from noisesel.components.base import PRIOR_RISK_RATIO, Advice, value_range
-from noisesel.errors import NumericalWarning
+from noisesel.errors import NumericalWarning, SelectionWarning
 
-__all__ = ["NumericalEvent", "capture_numerical", "Advice", "advice", "risks", "value_range", "PRIOR_RISK_RATIO"]
+__all__ = ["NumericalEvent", "capture_numerical", "Advice", "advice", "risks", "value_range", "PRIOR_RISK_RATIO",
+           "divergence_advice", "torque_hint", "warning_lines"]
 
 @dataclass(frozen=True)
 class NumericalEvent:
@@ -144,3 +146,88 @@ def advice(cfg, robot=None) -> list[Advice]:
 def risks(cfg, robot=None) -> list[Advice]:
     """The settings of :func:`advice` that look risky (``noisesel validate`` warns about them)."""
     return [a for a in advice(cfg, robot) if a.risky]
+
+
+#: settings by how often they were the cause of a divergence in the measured runs (lower: more often)
+LIKELY_CAUSES = {"controller.neighbor_acceleration": 0, "estimator.prior_scale": 1, "selection.kind": 2}
+
+
+def torque_hint(cfg, exc) -> Optional[str]:
+    """The failing agent's joint with the largest torque against its URDF limit when the run diverged."""
+    tau, hit = getattr(exc, "torque", None), re.search(r"agent (\d+)", str(exc))
+    if tau is None or hit is None:
+        return None
+    try:
+        from noisesel.config.build import load_robot
+
+        robot = load_robot(cfg)
+        a = int(hit.group(1)) - 1
+        row = np.abs(np.asarray(tau, dtype=float)[a])
+        lim = np.asarray(robot.limits.effort, dtype=float)
+        ratio = np.where(np.isfinite(lim) & (lim > 0), row / np.where(lim > 0, lim, 1.0), 0.0)
+        j = int(np.argmax(ratio)) if np.any(ratio > 0) else int(np.argmax(row))
+    except Exception:  # the hint must never hide the divergence being reported
+        return None
+    if not np.isfinite(row[j]):
+        return f"  then agent {a + 1}'s joint {j + 1} ({robot.joint_names[j]}) had a torque that is not finite"
+    of = f", {ratio[j]:.2g}× its URDF limit" if ratio[j] > 0 else ""
+    return (f"  then agent {a + 1}'s largest torque against its limit was joint {j + 1} ({robot.joint_names[j]}): "
+            f"{row[j]:.3g} N m{of}")
+
+
+def divergence_advice(cfg, exc) -> str:
+    """What happened first, and the settings that usually cause a divergence, with this config's values."""
+    lines = []
+    events = getattr(exc, "events", ())
+    if events:
+        first = events[0]
+        more = sum(e.count for e in events) - 1
+        lines.append(f"  first symptom: {first.first()}" + (f" (then {more} more numerical warning(s))" if more else ""))
+    else:
+        lines.append("  first symptom: the divergence itself (no numerical warning before it)")
+    cut = next((c for c in getattr(exc, "selection_cuts", ()) if c.agents), None)
+    if cut is not None:
+        lines.append(f"  before it, the selection cut follower(s) {list(cut.agents)} of joint {cut.joint} off from "
+                     f"the leader at t = {cut.t:g} s (Assumption 2 on the selected graph); "
+                     "selection.kind = \"connectivity-preserving\" never drops such a link")
+    variant = getattr(exc, "variant", None)
+    hint = torque_hint(cfg.variant(variant) if variant in cfg.variant_names() else cfg, exc)
+    if hint:
+        lines.append(hint)
+    try:
+        vcfg = cfg.variant(variant) if variant in cfg.variant_names() else cfg
+        # the risky ones first; among them the causes the conformance runs saw (docs/theory.md: every divergence
+        # of docs/data/neighbor_acceleration.json is the feedforward on a sparse graph), then each list's order
+        items = sorted(advice(vcfg), key=lambda a: (not a.risky, LIKELY_CAUSES.get(a.where, len(LIKELY_CAUSES))))
+    except Exception:  # the advice must never hide the divergence being reported
+        items = []
+    if items:
+        where = f"variant {variant!r}" if variant in cfg.variant_names() else "this config"
+        lines.append(f"  settings that usually cause it, in {where}" + (", the risky ones first:" if any(
+            a.risky for a in items) else ":"))
+        lines += [f"    - {a}" + ("  <- risky" if a.risky else "") for a in items]
+    lines.append("  see docs/robots.md, 'Bring your own arm', for what each setting does")
+    return "\n".join(lines)
+
+
+def warning_lines(messages) -> tuple[list[str], int, int]:
+    """The lines a person reads for a run's warnings (``warnings.WarningMessage.message`` objects, in order):
+    one per warning, the same Assumption 2 cut on several joints folded into one ("of joint(s) 1, 2, 3");
+    with the number of numerical events and of their groups."""
+    numerical = [w for w in messages if isinstance(w, NumericalWarning)]
+    lines: dict[str, list[int]] = {}          # message (joint left out) -> joints, in order of arrival
+    for w in messages:
+        text = str(w)
+        if isinstance(w, SelectionWarning):
+            key = re.sub(r"of joint \d+ ", "of joint(s) {} ", text, count=1)
+            if key != text:
+                lines.setdefault(key, []).append(w.joint)
+                continue
+        lines.setdefault(text, [])
+    out = []
+    for text, joints in lines.items():
+        if joints:
+            text = (text.replace("joint(s) {}", f"joint {joints[0]}") if len(joints) == 1 else
+                    text.replace("{}", ", ".join(map(str, joints))))
+        out.append(text)
+    return out, sum(getattr(w, "count", 1) for w in numerical), len(numerical)

@@ -18,7 +18,6 @@ import builtins
 import collections
 import time
 import warnings
-from dataclasses import dataclass, field
 from typing import Callable, Iterable, Optional
 
 import numpy as np
@@ -26,7 +25,7 @@ import numpy as np
 from noisesel.components.base import BuildContext
 from noisesel.config.build import build_graph, load_robot, noise_variances
 from noisesel.errors import DivergenceError, EffortWarning, NumericalWarning, SelectionWarning
-from noisesel.sim.follower import Message, build_follower
+from noisesel.sim.follower import FollowerController, Message, build_follower
 from noisesel.sim.results import Results, SimulationResult, check_finite
 from noisesel.sim.streams import STREAM_INITIAL, STREAM_MEASUREMENT, STREAM_PROCESS, NormalStream
 from noisesel.model.graph import CutLog

@@ -38,7 +38,7 @@ from pydantic import BaseModel, ConfigDict
 
 from noisesel.sim.scenario import Results, SimulationResult
 
-__all__ = ["Summary", "summarize", "write_results", "check_out_dir", "is_results_folder", "phase_windows",
+__all__ = ["Summary", "summarize", "harm_line", "write_results", "check_out_dir", "is_results_folder", "phase_windows",
            "threshold_crossings"]
 
 
@@ -520,3 +520,26 @@ def write_results(results: Results, out_dir: Path, *, config_text: Optional[str]
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return summary
+
+
+def harm_line(summary) -> Optional[str]:
+    """One line on whether selection raised any agent's error against the variant without selection: it starts
+    with ``selection harmed no agent`` or ``harm:``; ``None`` without such a pair of variants."""
+    found = selection_harm(summary)
+    if found is None:
+        return None
+    ref, rows = found
+    if not rows:
+        return (f"selection harmed no agent: every agent's RMS error in every window is within 10 % "
+                f"(or 1 mrad) of {ref!r} or below it")
+    by_variant: dict = {}
+    for r in rows:
+        by_variant.setdefault(r["variant"], []).append(r)
+    parts = []
+    for name, rs in by_variant.items():
+        agents = sorted({r["agent"] for r in rs})
+        w = max(rs, key=lambda r: r["rms"] / max(r["rms_reference"], 1e-12))
+        parts.append(f"{name} raised the RMS error of agent(s) {', '.join(map(str, agents))} against {ref!r} "
+                     f"(worst: agent {w['agent']} over {w['window']}, {w['rms']:.3g} against "
+                     f"{w['rms_reference']:.3g} rad)")
+    return "harm: " + "; ".join(parts)

@@ -1,0 +1,5 @@
+"""``python -m noisesel.cli``: the console script."""
+
+from noisesel.cli import main
+
+main()
