@@ -30,7 +30,7 @@ MOVED: dict[str, tuple[str, ...]] = {
     "noisesel.build": ("noisesel.config.build", "noisesel.sim.follower"),
     "noisesel.follower": ("noisesel.sim.follower",), "noisesel.diagnostics": ("noisesel.sim.diagnostics",),
     "noisesel.native.engine": ("noisesel.sim.native",),
-    "noisesel.fmu_export": ("noisesel.fmu.export", "noisesel.fmu.units"),
+    "noisesel.fmu_export": ("noisesel.fmu.export", "noisesel.fmu.units", "noisesel.units"),
     "noisesel.fmu_native": ("noisesel.fmu.native",), "noisesel.cosim": ("noisesel.fmu.master",),
     "noisesel.ssp": ("noisesel.fmu.ssp",),
     "noisesel.report": ("noisesel.study.report",), "noisesel.plots": ("noisesel.study.plots",),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import re
 import subprocess
@@ -10,14 +11,11 @@ import tomllib
 
 import numpy as np
 import pytest
-import tomli_w
 
 from noisesel.components import registry
 from noisesel.config.build import build_graph, check_context
 from noisesel.config import load_config, with_overrides
-from noisesel.components.control import ControlInputs
-from noisesel.errors import ConfigError, Problem
-from noisesel.fmu.units import base_units
+from noisesel.errors import ConfigError
 
 from .conftest import CONFIGS, ROOT
 
@@ -79,21 +77,29 @@ def test_docs_show_the_tested_plugin_code():
         assert m.group(0).strip() in docs, f"docs/plugins.md is out of date for {cls}"
 
 
-def test_a_broken_plugin_is_skipped_with_a_warning(tmp_path):
-    dist = tmp_path / "broken_plugin-0.1.dist-info"
+@contextlib.contextmanager
+def _installed(folder, name: str, entry: str):
+    """A distribution ``name`` in ``folder`` whose only entry point is ``entry`` (a line of entry_points.txt
+    under [noisesel.selection]), importable while the block runs."""
+    dist = folder / f"{name}-0.1.dist-info"
     dist.mkdir()
-    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: broken-plugin\nVersion: 0.1\n")
-    (dist / "entry_points.txt").write_text("[noisesel.selection]\nbroken = no_such_module_xyz:Thing\n")
-    sys.path.insert(0, str(tmp_path))
+    (dist / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name}\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text(f"[noisesel.selection]\n{entry}\n")
+    sys.path.insert(0, str(folder))
     importlib.invalidate_caches()
     registry.clear_cache()
     try:
+        yield
+    finally:
+        sys.path.remove(str(folder))
+        registry.clear_cache()
+
+
+def test_a_broken_plugin_is_skipped_with_a_warning(tmp_path):
+    with _installed(tmp_path, "broken_plugin", "broken = no_such_module_xyz:Thing"):
         with pytest.warns(RuntimeWarning, match="skipping plugin 'broken'"):
             kinds = registry.kinds("selection")
         assert "noise-threshold" in kinds and "broken" not in kinds
-    finally:
-        sys.path.remove(str(tmp_path))
-        registry.clear_cache()
 
 
 # ---------------------------------------------------------------- conformance
@@ -102,75 +108,102 @@ def _all_kinds():
     return [(sec, kind, cls) for sec in registry.GROUPS for kind, cls in registry.kinds(sec).items()]
 
 
-def _round_trip(comp):
-    cls = type(comp)
-    text = tomli_w.dumps({k: v for k, v in comp.model_dump(mode="json").items() if v is not None})
-    assert cls.model_validate(tomllib.loads(text)) == comp
-
-
-def _contract(comp, check_ctx, n, m):
-    """The component contract: checks return problems, FMU parameters read back and round-trip."""
-    problems = comp.check(check_ctx)
-    assert isinstance(problems, list) and all(isinstance(p, Problem) for p in problems)
-    assert problems == [], f"{comp.kind}: its defaults fail its own check on the paper scenario: {problems}"
-    for tun in comp.fmu_parameters():
-        full = comp.parameter_array(tun.path, n, m)
-        assert full.shape == {"scalar": (), "agent": (n,), "joint": (m,)}[tun.per], tun
-        assert tun.unit is None or base_units(tun.unit) is not None
-        own = full[1] if tun.per == "agent" else full
-        assert comp.with_parameters({tun.path: own}, agent=1, n=n, m=m) == comp, tun
-    for sig in comp.message_signals():
-        assert sig.name and sig.unit and sig.description
-
-
-def test_every_kind_conforms(plugins, omni_model, rng):
-    """Every registered kind: build -> one step -> finite outputs of the right shapes -> TOML round trip."""
+def test_every_kind_conforms(plugins, omni_model):
+    """Every registered kind, built-ins and the example plugins, passes the shipped conformance check, on its
+    reference scenario and on the paper's."""
+    from noisesel.components.testing import check_component
     from noisesel.config.build import build_context
-    from noisesel.components.selection import policy_inputs
 
-    n, m = 4, 3
     paper = load_config(CONFIGS / "paper.toml")
     ctx = build_context(paper, omni_model)  # with the graph and the noise schedule (the oracles need them)
-    check_ctx = check_context(paper, omni_model, n, build_graph(paper))
-    A = 1.0 - np.eye(n)
-    q = np.column_stack([rng.uniform(-0.5, 0.5, n), rng.uniform(0.5, 1.5, n), rng.uniform(-2.0, -1.0, n)])
+    check_ctx = check_context(paper, omni_model, 4, build_graph(paper))
     seen = []
     for section, kind, cls in _all_kinds():
-        comp = cls()
-        assert comp.kind == kind
-        rt = comp.build(ctx)
-        if section == "estimator":
-            y = np.hstack([q, np.zeros((n, m))])[:, : rt.p]
-            s = rt.init(y, 0.0)
-            s = rt.update(rt.predict(s, np.zeros((n, m)), 1e-3), y + 0.01, 1e-3)
-            assert s.mean.shape == (n, 2 * m) and np.all(np.isfinite(s.mean))
-            assert s.qdd_hat.shape == (n, m) and s.qdd_var.shape == (n, m)
-            w = rt.noise_level(s)
-            assert w.shape == (n, m) and np.all(np.isfinite(w)) and np.all(w > 0)
-        elif section == "selection":
-            nl = rng.uniform(0, 0.5, (n, m))
-            offered = {"t": 0.3, "previous": np.ones((n, n, m)), "positions": q, "own": q, "own_noise_level": nl}
-            W = rt.weights(nl, A, ctx.receivers,
-                           **{k: offered[k] for k in policy_inputs(rt)})
-            assert np.shape(W) == (n, n, m) and np.all(np.isfinite(W)) and np.all(np.asarray(W) >= 0)
-            assert rt.period is None or rt.period > 0
-        elif section == "controller":
-            inp = ControlInputs(q=q, qd=np.zeros((n, m)), qdd_var=np.full((n, m), 1e-4), nbr_q=q[::-1].copy(),
-                                nbr_qd=np.zeros((n, m)), nbr_qdd=np.zeros((n, m)), weights=A[:, :, None] * np.ones(m),
-                                adjacency=A, b=np.array([1.0, 0, 0, 1]), q0=np.zeros(m), qd0=np.zeros(m),
-                                qdd0=np.zeros(m))
-            tau, diag = rt.torque(inp)
-            assert tau.shape == (n, m) and np.all(np.isfinite(tau)) and isinstance(diag, dict)
-        elif section == "leader":
-            q0, qd0, qdd0 = rt(0.3)
-            assert np.shape(q0) == (m,) and np.all(np.isfinite(q0))
-            Q0, _, _ = rt(np.linspace(0, 1, 5)[:, None])
-            assert np.shape(Q0) == (5, m) and np.allclose(Q0[0], rt(0.0)[0])
-        _round_trip(comp)
-        _contract(comp, check_ctx, n, m)
+        check_component(cls)
+        check_component(cls, build_ctx=ctx, check_ctx=check_ctx)
         seen.append((section, kind))
     assert ("selection", "k-least-noisy") in seen and ("controller", "computed-torque-pd") in seen
     assert {s for s, _ in seen} == set(registry.GROUPS)
+
+
+def _policy(**methods):
+    """A selection kind whose runtime object has the given methods (the rest of the contract is right)."""
+    from typing import Literal
+
+    from noisesel.components.base import Component
+
+    runtime = type("Runtime", (), {"period": None, **methods})
+
+    class Probe(Component):
+        kind: Literal["probe"] = "probe"
+
+        def build(self, ctx):
+            return runtime()
+
+    return Probe
+
+
+def test_the_conformance_check_names_what_falls_short():
+    from noisesel.components.testing import check_component
+
+    good = _policy(weights=lambda self, nl, A, receivers: np.ones((len(receivers), *A.shape[:1], nl.shape[1])))
+    check_component(good, "selection")
+    cases = [
+        (_policy(weights=lambda self, nl, A, receivers: np.ones((2, 2))), "weights() must be finite and non-negative"),
+        (_policy(weights=lambda self, nl, A, receivers, postions=None: np.ones((4, 4, 3))),
+         "declares ['postions'], which noisesel never passes"),
+        (_policy(), "lacks weights of noisesel.components.protocols.SelectionPolicy"),
+        (_policy(weights=lambda self, nl, A, receivers: 1 / 0), "one step raised ZeroDivisionError"),
+    ]
+    for cls, msg in cases:
+        with pytest.raises(AssertionError, match=re.escape(msg)):
+            check_component(cls, "selection")
+    with pytest.raises(ValueError, match="give section="):
+        check_component(good)
+
+
+def test_registration_refuses_a_kind_that_would_fail_silently():
+    """The registration checks: what used to load and then misbehave (a plain pydantic sub-model loses its
+    FMU parameters, a default that its own field refuses, a field shadowing the contract)."""
+    from typing import Literal
+
+    from pydantic import BaseModel
+
+    from noisesel.components.base import Component, param
+
+    class Plain(BaseModel):
+        gain: float = param(1.0, description="g", unit="1", fmu="scalar")
+
+    with pytest.warns(UserWarning, match="shadows an attribute"):
+        class Broken(Component):
+            kind: Literal["Broken_Kind"] = "Broken_Kind"
+            rate: float = param(-1.0, gt=0, description="r", unit="furlong/s")
+            check: int = 0
+            nested: Plain = Plain()
+
+            def advice(self, context):
+                return []
+
+    found = " | ".join(registry.contract_problems(Broken))
+    for msg in ("kind 'Broken_Kind' must be lower-case words joined by '-'", "does not define build(self, ctx)",
+                "advice takes (context)", "unit 'furlong/s' is not one FMI can express",
+                "its default -1.0 does not validate", "the field shadows the contract's check",
+                "the nested section Plain must derive from noisesel.components.base.Section"):
+        assert msg in found, (msg, found)
+    assert all(registry.contract_problems(c) == [] for s in registry.GROUPS for c in registry.builtin_kinds(s).values())
+
+
+def test_a_plugin_that_breaks_the_contract_is_skipped_with_its_problems(tmp_path):
+    (tmp_path / "bad_kind_plugin.py").write_text(
+        "from typing import Literal\nfrom noisesel.components.base import Component\n\n"
+        "class NoBuild(Component):\n    kind: Literal['no-build'] = 'no-build'\n")
+    try:
+        with _installed(tmp_path, "bad_kind_plugin", "no-build = bad_kind_plugin:NoBuild"):
+            with pytest.warns(RuntimeWarning, match=r"skipping plugin 'no-build'.*NoBuild does not define build"):
+                kinds = registry.kinds("selection")
+            assert "no-build" not in kinds
+    finally:
+        sys.modules.pop("bad_kind_plugin", None)
 
 
 # ---------------------------------------------------------------- the contract, through the plugin example

@@ -137,6 +137,16 @@ class Component(BaseModel):
 
     kind: str
 
+    # ------------------------------------------------------------ the runtime object
+    def build(self, ctx: "BuildContext") -> Any:
+        """The runtime object of this kind for ``ctx.receivers``: an
+        :class:`~noisesel.components.protocols.Estimator`, a
+        :class:`~noisesel.components.protocols.SelectionPolicy`, a
+        :class:`~noisesel.components.protocols.Controller` or a
+        :class:`~noisesel.components.protocols.Leader`, by section.  Every kind defines it.
+        """
+        raise NotImplementedError(f"{type(self).__name__} does not define build(ctx)")
+
     # ------------------------------------------------------------ checks
     def check(self, ctx: "CheckContext") -> list[Problem]:
         """Problems of this component in the built scenario; paths relative to the component."""

@@ -21,13 +21,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from fractions import Fraction
-from typing import Literal, Protocol, Union
+from typing import Literal, Union
 
 import numpy as np
 from pydantic import NonNegativeFloat, field_validator
 
 from noisesel.model import kernels
 from noisesel.arrays import f64
+from noisesel.components.protocols import Controller
 from noisesel.components.base import BuildContext, CheckContext, Component, param
 from noisesel.errors import Problem
 
@@ -70,13 +71,6 @@ class ControlInputs:
     q0: np.ndarray
     qd0: np.ndarray
     qdd0: np.ndarray
-
-
-class Controller(Protocol):
-    """Runtime interface of a controller."""
-
-    def torque(self, inp: ControlInputs) -> tuple[np.ndarray, dict[str, np.ndarray]]:  # pragma: no cover
-        ...
 
 
 def parse_odd_ratio(v) -> Fraction:

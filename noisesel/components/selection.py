@@ -33,11 +33,12 @@ a follower exported alone as an FMU selects as it does in the simulator.
 
 from __future__ import annotations
 
-from typing import Literal, Optional, Protocol, Sequence, Union
+from typing import Literal, Optional, Union
 
 import numpy as np
 from pydantic import PositiveFloat, field_validator
 
+from noisesel.components.protocols import SelectionPolicy
 from noisesel.components.base import BuildContext, CheckContext, Component, param
 from noisesel.errors import Problem
 
@@ -55,16 +56,6 @@ def policy_inputs(policy) -> frozenset[str]:
 
     params = inspect.signature(policy.weights).parameters
     return frozenset(k for k in OPTIONAL_INPUTS if k in params)
-
-
-class SelectionPolicy(Protocol):
-    """Runtime interface of a selection policy."""
-
-    period: float | None
-
-    def weights(self, noise_level: np.ndarray, adjacency: np.ndarray,
-                receivers: Sequence[int]) -> np.ndarray:  # pragma: no cover - protocol
-        ...
 
 
 def noise_threshold_weights(noise_level: np.ndarray, xi: np.ndarray) -> np.ndarray:

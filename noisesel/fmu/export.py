@@ -27,7 +27,8 @@ from noisesel import signals as S
 from noisesel.config.build import load_robot
 from noisesel.config.schema import Config, toml_safe
 from noisesel.errors import ConfigError, Problem
-from noisesel.fmu.units import base_units, neighbors_of
+from noisesel.fmu.units import neighbors_of
+from noisesel.units import base_units
 
 __all__ = ["export_fmu", "fmu_source", "choose_backend", "BACKENDS"]
 

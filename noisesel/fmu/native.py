@@ -237,7 +237,7 @@ def model_description(cfg, ident: str, guid: str, description: str, variables: l
     ``feedthrough``: whether outputs depend on the inputs at the same communication point (a
     follower's do; without, its outputs are those of the last doStep, as the plant's and the leader's).
     """
-    from noisesel.fmu.units import base_units
+    from noisesel.units import base_units
 
     root = ET.Element("fmiModelDescription", {
         "fmiVersion": "2.0", "modelName": ident, "guid": guid, "description": description,
