@@ -47,9 +47,9 @@ class NoiseselFollower(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         from noisesel.config.build import load_robot
-        from noisesel.sim.follower import build_follower
         from noisesel.config.loading import parse_config
         from noisesel.signals import message_signals
+        from noisesel.sim.follower import build_follower
 
         res = Path(self.resources)
         meta = json.loads((res / "agent.json").read_text())
@@ -170,8 +170,8 @@ class NoiseselFollower(Fmi2Slave):
     def _build(self) -> None:
         """Apply the parameters (only the agent's own entries change) and build the controller."""
         from noisesel.config.build import build_graph
-        from noisesel.sim.follower import build_follower
         from noisesel.config.loading import parse_config
+        from noisesel.sim.follower import build_follower
 
         i = self.agent - 1
         data = self.cfg.model_dump(mode="python")

@@ -45,7 +45,9 @@ REMOVED_IN = "0.3"
 def _importer() -> tuple[str, int, str]:
     """The file, line and module of the import statement that reached the old path (not importlib's frames)."""
     f = sys._getframe(1)
-    while f is not None and (f.f_code.co_filename.startswith("<frozen") or f.f_globals.get("__name__") == __name__):
+    while f is not None and (f.f_code.co_filename.startswith("<frozen")
+                             or f.f_globals.get("__name__", "").split(".")[0] == "importlib"
+                             or f.f_globals.get("__name__") == __name__):
         f = f.f_back
     if f is None:  # pragma: no cover - an import always has a caller
         return "<unknown>", 0, "<unknown>"

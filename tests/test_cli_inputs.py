@@ -56,8 +56,8 @@ def guarded(tmp_path, monkeypatch):
 
     from noisesel import benchmarks
     from noisesel.fmu import master as cosim
-    from noisesel.study import estimation_figures, sweep
     from noisesel.sim import scenario as sim
+    from noisesel.study import estimation_figures, sweep
 
     monkeypatch.chdir(tmp_path)
     (tmp_path / "notes.txt").write_text(NOTES)

@@ -16,8 +16,8 @@ from rich.console import Console
 from typer.testing import CliRunner
 
 from noisesel.cli import app
-from noisesel.config import load_config, parse_config, with_overrides
 from noisesel.components.control import CHATTER_GAIN_LIMIT
+from noisesel.config import load_config, parse_config, with_overrides
 from noisesel.model.graph import Graph, chatter_gain, named_topology
 
 from .conftest import CONFIGS, ROOT
@@ -129,8 +129,8 @@ def test_the_paper_config_validates_without_a_warning():
 
 def test_a_divergence_names_the_variant_and_lists_the_risky_settings_first():
     """The advice printed with a divergence: the failing variant's settings, the risky ones first."""
-    from noisesel.sim.diagnostics import divergence_advice as _divergence_advice
     from noisesel.errors import DivergenceError
+    from noisesel.sim.diagnostics import divergence_advice as _divergence_advice
 
     cfg = _line(simulation={"variants": {"forced": {"controller": {"neighbor_acceleration": "estimate"}},
                                          "safe": {}}})
@@ -264,9 +264,9 @@ def test_the_schema_names_its_dialect():
 
 
 def test_figures_write_outside_the_committed_docs_by_default():
-    from noisesel.cli.inspect import figures
-
     import inspect
+
+    from noisesel.cli.inspect import figures
 
     default = inspect.signature(figures).parameters["out"].default.default
     assert str(default) == "results/figures"
@@ -313,8 +313,8 @@ def test_a_killed_write_leaves_no_hidden_folder_behind(tmp_path):
 @pytest.mark.parametrize("engine", ["native", "python"])
 def test_a_divergence_names_the_joint_with_the_largest_torque(engine):
     """The issue-18 Panda that diverges in both engines: the advice names the failing agent's joint."""
-    from noisesel.sim.diagnostics import divergence_advice as _divergence_advice
     from noisesel.errors import DivergenceError
+    from noisesel.sim.diagnostics import divergence_advice as _divergence_advice
     from noisesel.sim.scenario import Scenario
 
     from .test_native import _panda

@@ -12,8 +12,8 @@ from fmpy.fmi1 import FMICallException
 
 import noisesel
 from noisesel.config import load_config, with_overrides
-from noisesel.fmu.master import FMUGroup, cosimulate, export_all
 from noisesel.errors import ConfigError
+from noisesel.fmu.master import FMUGroup, cosimulate, export_all
 
 from .conftest import CONFIGS
 

@@ -25,8 +25,8 @@ from fmpy.fmi1 import FMICallException
 
 import noisesel
 from noisesel.config import load_config, with_overrides
-from noisesel.fmu.master import FMUGroup, cosimulate
 from noisesel.fmu.export import export_fmu
+from noisesel.fmu.master import FMUGroup, cosimulate
 from noisesel.sim.follower import Message
 
 from .conftest import CONFIGS, shipped_configs

@@ -75,8 +75,8 @@ def test_a_urdf_path_that_is_not_a_sane_file(tmp_path, urdf, why):
 
 
 def test_more_threads_than_cores_are_capped_with_a_warning(tmp_path):
-    from noisesel.config.build import load_robot
     from noisesel.config import parse_config
+    from noisesel.config.build import load_robot
 
     res = _validate(tmp_path, BASE, "--set", "robot.threads=1000")
     assert res.exit_code == 0 and "robot.threads" in res.output and "capped" in res.output

@@ -55,3 +55,45 @@ def test_an_import_against_the_layers_breaks_the_contract(tmp_path, where, line,
     res = _lint(tmp_path, src)
     assert res.returncode == 1 and re.search(rf"{broken}.* BROKEN", res.stdout), res.stdout
 
+
+
+@pytest.mark.parametrize("old, name, new", [
+    ("noisesel.base", "Component", "noisesel.components.base"),
+    ("noisesel.control", "ControlInputs", "noisesel.components.control"),
+    ("noisesel.graph", "Graph", "noisesel.model.graph"),
+    ("noisesel.fmu_export", "export_fmu", "noisesel.fmu.export"),
+    ("noisesel.fmu_export", "base_units", "noisesel.units"),
+    ("noisesel.build", "build_follower", "noisesel.sim.follower"),
+    ("noisesel.build", "load_robot", "noisesel.config.build"),
+    ("noisesel.native.engine", "engine_config", "noisesel.sim.native"),
+])
+def test_an_old_path_still_imports_with_a_deprecation_warning(old, name, new):
+    import importlib
+
+    sys.modules.pop(old, None)
+    with pytest.warns(DeprecationWarning, match=rf"{re.escape(old)} moved to .*{re.escape(new)}") as rec:
+        mod = importlib.import_module(old)
+    assert getattr(mod, name) is getattr(importlib.import_module(new), name)
+    assert rec[0].filename == __file__  # attributed to the importing line, not to importlib
+    sys.modules.pop(old, None)
+
+
+def test_the_public_api_and_the_console_script_are_where_they_were():
+    import noisesel
+    from noisesel import cli, config, sim
+
+    for name in ("load_config", "with_overrides", "simulate", "RobotModel", "ConfigError", "DivergenceError",
+                 "SimulationResult", "Results", "write_results"):
+        assert getattr(noisesel, name) is not None
+    assert config.load_config is noisesel.load_config and sim.simulate is noisesel.simulate
+    assert callable(cli.main)
+    text = (ROOT / "pyproject.toml").read_text()
+    assert 'noisesel = "noisesel.cli:main"' in text
+
+
+def test_the_architecture_document_lists_every_module():
+    doc = (ROOT / "docs/architecture.md").read_text()
+    mods = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "noisesel").rglob("*.py")
+                  if "__pycache__" not in p.parts and "fmu_slave" not in p.parts and p.name != "__init__.py")
+    missing = [m for m in mods if f"`{m}`" not in doc]
+    assert not missing, f"docs/architecture.md does not list {missing}"

@@ -21,8 +21,6 @@ from noisesel.sim.scenario import Scenario
 
 from .conftest import CONFIGS, shipped_configs
 
-
-
 FIELDS = ("q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection", "s")
 
 
@@ -157,8 +155,8 @@ def test_threads_give_the_same_result():
 def test_the_cli_says_which_engine_ran_and_why(tmp_path, monkeypatch):
     from typer.testing import CliRunner
 
-    from noisesel.components import control
     from noisesel.cli import app
+    from noisesel.components import control
 
     args = ["run", str(CONFIGS / "paper.toml"), "--variant", "with-selection", "--set", "simulation.duration=0.05",
             "--no-figures"]

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from noisesel.components import registry
-from noisesel.config.build import build_graph, check_context
 from noisesel.config import load_config, with_overrides
+from noisesel.config.build import build_graph, check_context
 from noisesel.errors import ConfigError
 
 from .conftest import CONFIGS, ROOT
@@ -227,9 +227,8 @@ def test_a_plugin_fmu_exposes_its_parameters_and_runs(plugins, tmp_path):
     from fmpy import read_model_description
     from fmpy.validation import validate_fmu
 
-    from noisesel.fmu.master import cosimulate, export_all
-
     import noisesel
+    from noisesel.fmu.master import cosimulate, export_all
 
     cfg = with_overrides(load_config(CONFIGS / "paper.toml").variant("with-selection"), {
         "simulation.duration": 0.05,

@@ -9,8 +9,8 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from noisesel.model import omni
 from noisesel.errors import ConfigError
+from noisesel.model import omni
 from noisesel.model.robot import RobotModel, example_robots
 
 from .conftest import OMNI_URDF

@@ -12,8 +12,8 @@ import pytest
 
 import noisesel
 from noisesel.errors import ConfigError
-from noisesel.study.report import _reversals
 from noisesel.sim.scenario import LocalGroup, Scenario
+from noisesel.study.report import _reversals
 
 from .conftest import CONFIGS
 

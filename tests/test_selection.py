@@ -11,9 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import noisesel
+from noisesel.components.selection import connectivity_preserving_weights, noise_threshold_weights
 from noisesel.errors import ConfigError, DivergenceError, SelectionWarning
 from noisesel.model.graph import CutLog, assumption2_problems, named_topology, unreached
-from noisesel.components.selection import connectivity_preserving_weights, noise_threshold_weights
 from noisesel.sim.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -212,8 +212,8 @@ def test_readmission_above_xi_is_refused():
 
 
 def test_the_oracle_selects_by_the_true_schedule():
-    from noisesel.config.build import build_context, load_robot
     from noisesel.components.selection import OracleSelectionConfig
+    from noisesel.config.build import build_context, load_robot
 
     cfg = _paper()
     ctx = build_context(cfg, load_robot(cfg))
@@ -225,8 +225,8 @@ def test_the_oracle_selects_by_the_true_schedule():
 
 
 def test_inverse_variance_is_soft_and_halves_at_xi():
-    from noisesel.config.build import build_context, load_robot
     from noisesel.components.selection import InverseVarianceConfig
+    from noisesel.config.build import build_context, load_robot
 
     cfg = _paper()
     pol = InverseVarianceConfig(xi=0.2).build(build_context(cfg, load_robot(cfg)))

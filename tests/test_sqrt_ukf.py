@@ -16,10 +16,10 @@ import pytest
 import scipy.linalg as sla
 
 import noisesel
-from noisesel.model import kernels
 from noisesel.errors import ConfigError, NumericalWarning
-from noisesel.sim.scenario import LocalGroup, Scenario
+from noisesel.model import kernels
 from noisesel.model.ukf import CDUKF
+from noisesel.sim.scenario import LocalGroup, Scenario
 
 from .conftest import CONFIGS
 from .test_ukf import _exact_discretisation, _spd, linear  # noqa: F401  (linear is a fixture)

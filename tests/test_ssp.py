@@ -18,8 +18,8 @@ from typer.testing import CliRunner
 import noisesel
 from noisesel.cli import app
 from noisesel.config import load_config, with_overrides
-from noisesel.sim.scenario import Scenario
 from noisesel.fmu import ssp
+from noisesel.sim.scenario import Scenario
 
 from .conftest import CONFIGS
 
@@ -248,8 +248,8 @@ def test_cosim_engine_errors_name_the_option(tmp_path, args, field):
 
 def test_a_system_follower_is_refused_by_the_ordered_master(short_ssp, tmp_path):
     """The followers inside an SSP publish one step late: noisesel's ordered master must not take them."""
-    from noisesel.fmu.master import cosimulate
     from noisesel.errors import ConfigError
+    from noisesel.fmu.master import cosimulate
 
     cfg, path = short_ssp
     with zipfile.ZipFile(path) as z:

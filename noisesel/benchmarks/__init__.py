@@ -12,8 +12,16 @@ import json
 import os
 import sys
 
-from noisesel.benchmarks.core import (bench_aba, bench_components, bench_forms, bench_memory, bench_native, bench_paper, bench_robots,
-                   bench_scaling)
+from noisesel.benchmarks.core import (
+    bench_aba,
+    bench_components,
+    bench_forms,
+    bench_memory,
+    bench_native,
+    bench_paper,
+    bench_robots,
+    bench_scaling,
+)
 from noisesel.benchmarks.harness import median_time
 
 __all__ = ["NAMES", "median_time", "bench_aba", "bench_paper", "bench_scaling", "bench_components", "bench_forms", "bench_robots",

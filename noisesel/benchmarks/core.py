@@ -9,7 +9,6 @@ from __future__ import annotations
 import subprocess
 import sys
 import time
-
 from typing import Callable
 
 import numpy as np
@@ -79,8 +78,8 @@ def bench_components(repeats: int = 5, steps: int = 200, agents=(4, 64)) -> list
     """µs per filter step (predict + update + noise estimate) for n agents, and, for 4 agents,
     per controller step (selection + NTSM) and per plant step."""
     from noisesel.config import with_overrides
-    from noisesel.sim.follower import Message
     from noisesel.model.plant import Plant
+    from noisesel.sim.follower import Message
     from noisesel.sim.scenario import Scenario
 
     rows = []

@@ -18,8 +18,8 @@ def bench_fmu(repeats: int = 5, steps: int = 500, cosim_duration: float = 1.0,
     """Per backend: µs per FMU exchange (set y, read message, set inputs, read tau, doStep), of doStep
     alone within it (the work happens at the reads), of set-inputs-and-doStep without reads, and the
     co-simulation RTF against the in-process run, all in the same run."""
-    from noisesel.fmu.master import FMUGroup, cosimulate
     from noisesel.fmu.export import export_fmu
+    from noisesel.fmu.master import FMUGroup, cosimulate
     from noisesel.sim.follower import Message
     from noisesel.sim.scenario import Scenario
 

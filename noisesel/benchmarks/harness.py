@@ -23,8 +23,8 @@ def median_time(fn: Callable[[], object], *, repeats: int = 5, inner: int = 1) -
 
 def omni():
     """The Phantom Omni model of the paper (g = 9.8)."""
-    from noisesel.resources import omni_urdf
     from noisesel.model.robot import RobotModel
+    from noisesel.resources import omni_urdf
 
     return RobotModel.from_urdf(omni_urdf(), gravity=9.8)
 

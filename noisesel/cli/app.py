@@ -16,7 +16,6 @@ from rich.console import Console
 
 from noisesel.errors import ConfigError, Problem
 
-
 app = typer.Typer(
     name="noisesel",
     help="Noise-estimation-based neighbour selection for networked manipulators.",

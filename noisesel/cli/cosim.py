@@ -7,8 +7,18 @@ from typing import Optional
 
 import typer
 
-from noisesel.cli.app import (BACKEND_HELP, SET_HELP, VARIANT_HELP, app, check_results_out, console, examples,
-                              load_with_overrides, results_dir, user_errors)
+from noisesel.cli.app import (
+    BACKEND_HELP,
+    SET_HELP,
+    VARIANT_HELP,
+    app,
+    check_results_out,
+    console,
+    examples,
+    load_with_overrides,
+    results_dir,
+    user_errors,
+)
 from noisesel.cli.output import simulate_write_report
 from noisesel.errors import ConfigError, Problem
 
@@ -45,8 +55,8 @@ def cosim(
             raise ConfigError(Problem(given[0], "an SSP file runs as it was exported; export it again with the "
                                       "change (noisesel export-ssp CONFIG --set ...)"))
         return _cosim_ssp_file(config, out, figures)
-    from noisesel.fmu.master import cosimulate
     from noisesel.fmu.export import choose_backend
+    from noisesel.fmu.master import cosimulate
 
     cfg = load_with_overrides(config, sets, seed)
     if engine == "libcosim":
@@ -79,8 +89,8 @@ def cosim(
 def _cosim_libcosim(cfg, config: Path, out: Optional[Path], fmu_dir, variant: list[str], figures: bool,
                     backend: str) -> None:
     """cosim --engine libcosim: every variant's SSP system, exported on the fly, run in libcosim."""
-    from noisesel.sim.scenario import Results
     from noisesel.fmu.ssp import _libcosim, run_libcosim, system_config, with_jacobi
+    from noisesel.sim.scenario import Results
 
     if fmu_dir is not None:
         raise ConfigError(Problem("--fmu-dir", "libcosim runs the system that noisesel export-ssp writes, with "
@@ -124,8 +134,8 @@ def _cosim_ssp_file(ssp: Path, out: Optional[Path], figures: bool) -> None:
 
     from noisesel.archives import check_archive, read_member
     from noisesel.config import load_config
-    from noisesel.sim.scenario import Results
     from noisesel.fmu.ssp import _libcosim, run_libcosim
+    from noisesel.sim.scenario import Results
 
     _libcosim()
     check_archive(ssp, "CONFIG", "SSP")

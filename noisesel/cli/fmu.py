@@ -9,7 +9,7 @@ import typer
 
 from noisesel.cli.app import BACKEND_HELP, SET_HELP, app, console, err_console, load_with_overrides, user_errors
 from noisesel.errors import ConfigError, Problem
-from noisesel.files import check_folder_out, check_fmu_out, check_ssp_out
+from noisesel.files import check_fmu_out, check_folder_out, check_ssp_out
 
 
 def _agent_list(spec: str, n: int) -> list[int]:

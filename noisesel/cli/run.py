@@ -7,8 +7,16 @@ from typing import Optional
 
 import typer
 
-from noisesel.cli.app import (SET_HELP, VARIANT_HELP, app, check_results_out, examples, load_with_overrides,
-                              results_dir, user_errors)
+from noisesel.cli.app import (
+    SET_HELP,
+    VARIANT_HELP,
+    app,
+    check_results_out,
+    examples,
+    load_with_overrides,
+    results_dir,
+    user_errors,
+)
 from noisesel.cli.output import simulate_write_report
 
 

@@ -8,10 +8,18 @@ from typing import Optional
 import typer
 from rich.table import Table
 
-from noisesel.cli.app import (SET_HELP, VARIANT_HELP, app, console, err_console, load_with_overrides, results_dir,
-                              parse_sets, user_errors)
+from noisesel.cli.app import (
+    SET_HELP,
+    VARIANT_HELP,
+    app,
+    console,
+    err_console,
+    load_with_overrides,
+    parse_sets,
+    results_dir,
+    user_errors,
+)
 from noisesel.errors import ConfigError, Problem
-
 
 SWEEP_EPILOG = (
     "Examples: noisesel sweep configs/paper.toml --seeds 1-32 ; noisesel sweep configs/paper.toml --seeds 1-32 "
@@ -88,8 +96,14 @@ def sweep(
     """Run a scenario over a grid of values and seeds on Dask; write per-run and per-cell tables with CIs."""
     import time
 
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, \
-        TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     from noisesel.study import sweep as sw
 

@@ -27,8 +27,14 @@ import numpy as np
 from pydantic import PositiveInt
 
 from noisesel.components.base import BuildContext, CheckContext, param, shape_problem
+from noisesel.components.estimator import (
+    EstimatorState,
+    FollowerEstimator,
+    ScalarOrList,
+    WindowedInverseWishartConfig,
+    _channels,
+)
 from noisesel.errors import Problem
-from noisesel.components.estimator import (EstimatorState, FollowerEstimator, ScalarOrList, WindowedInverseWishartConfig, _channels)
 
 __all__ = ["FixedNoise", "SageHusa", "VariationalBayes", "VBState", "FixedNoiseConfig", "OracleNoiseConfig",
            "SageHusaConfig", "VariationalBayesConfig", "BASELINE_ESTIMATORS"]

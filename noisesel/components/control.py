@@ -26,11 +26,11 @@ from typing import Literal, Union
 import numpy as np
 from pydantic import NonNegativeFloat, field_validator
 
-from noisesel.model import kernels
 from noisesel.arrays import f64
-from noisesel.components.protocols import Controller
 from noisesel.components.base import BuildContext, CheckContext, Component, param
+from noisesel.components.protocols import Controller
 from noisesel.errors import Problem
+from noisesel.model import kernels
 
 __all__ = ["spow", "ControlInputs", "Controller", "NTSMConfig", "NTSM",
            "BUILTIN_CONTROLLERS", "parse_odd_ratio"]

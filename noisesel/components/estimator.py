@@ -24,7 +24,15 @@ from typing import Literal, Optional, Sequence, Union
 import numpy as np
 from pydantic import NonNegativeFloat, PositiveFloat, PositiveInt, field_validator
 
-from noisesel.components.base import BuildContext, CheckContext, Component, Section, finite_nonnegative, param, shape_problem
+from noisesel.components.base import (
+    BuildContext,
+    CheckContext,
+    Component,
+    Section,
+    finite_nonnegative,
+    param,
+    shape_problem,
+)
 from noisesel.errors import Problem
 from noisesel.model.noise import InverseWishart, IWState
 from noisesel.model.ukf import CDUKF

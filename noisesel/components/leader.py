@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
+
 from noisesel.components.base import BuildContext, CheckContext, Component, param
 from noisesel.errors import Problem
 from noisesel.expr import NumberOrList

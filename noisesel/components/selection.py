@@ -38,8 +38,8 @@ from typing import Literal, Optional, Union
 import numpy as np
 from pydantic import PositiveFloat, field_validator
 
-from noisesel.components.protocols import SelectionPolicy
 from noisesel.components.base import BuildContext, CheckContext, Component, param
+from noisesel.components.protocols import SelectionPolicy
 from noisesel.errors import Problem
 
 __all__ = ["SelectionPolicy", "OPTIONAL_INPUTS", "policy_inputs", "NoiseThresholdConfig", "AllNeighborsConfig",

@@ -14,8 +14,8 @@ from typing import Iterable, Optional
 import numpy as np
 
 from noisesel.components.base import BuildContext, CheckContext
-from noisesel.errors import ConfigError, Problem
 from noisesel.config.schema import Config
+from noisesel.errors import ConfigError, Problem
 
 __all__ = ["load_robot", "follower_model", "build_graph", "build_context", "noise_variances", "check_context"]
 

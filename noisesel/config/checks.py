@@ -12,10 +12,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from noisesel.components.base import shape_problem
-from noisesel.errors import ConfigError, Problem
-from noisesel.config.limits import FootprintProblem, footprint_problems
 from noisesel.components.registry import GROUPS
+from noisesel.config.limits import FootprintProblem, footprint_problems
 from noisesel.config.schema import Config
+from noisesel.errors import ConfigError, Problem
 
 __all__ = ["check_config"]
 

@@ -20,11 +20,11 @@ from typing import Any, Optional
 
 from pydantic import BaseModel, ValidationError
 
-from noisesel.config.checks import check_config
-from noisesel.errors import ConfigError, Problem
 from noisesel.components.registry import GROUPS, kinds
 from noisesel.config import schema
+from noisesel.config.checks import check_config
 from noisesel.config.schema import Config, config_model
+from noisesel.errors import ConfigError, Problem
 
 __all__ = ["validate", "parse_config", "load_config", "apply_overrides", "with_overrides"]
 

@@ -29,11 +29,11 @@ from pydantic import (
     model_validator,
 )
 
+from noisesel.components import registry
 from noisesel.components.base import Section, finite_nonnegative, param
+from noisesel.components.registry import kinds
 from noisesel.errors import ConfigError, Problem
 from noisesel.expr import Number
-from noisesel.components import registry
-from noisesel.components.registry import kinds
 
 __all__ = [
     "RobotSection", "GraphSection", "GraphEvent", "NoisePhase", "NoiseSection", "SimulationSection",

@@ -30,8 +30,8 @@ from typing import Optional
 import numpy as np
 
 from noisesel import signals as S
-from noisesel.sim.follower import Message
 from noisesel.config.schema import Config
+from noisesel.sim.follower import Message
 
 __all__ = ["FMUGroup", "cosimulate", "export_all"]
 
@@ -173,13 +173,13 @@ class _Exchange:
 
 def _callbacks(logger):
     """fmpy callbacks that pass every FMU log message to ``logger(status_name, message)``."""
+    from fmpy.fmi1 import calloc, free
     from fmpy.fmi2 import (
         fmi2CallbackAllocateMemoryTYPE,
         fmi2CallbackFreeMemoryTYPE,
         fmi2CallbackFunctions,
         fmi2CallbackLoggerTYPE,
     )
-    from fmpy.fmi1 import calloc, free
 
     labels = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 

@@ -39,8 +39,8 @@ from typing import Optional
 
 import numpy as np
 
-from noisesel._version import __version__
 from noisesel import signals as S
+from noisesel._version import __version__
 from noisesel.errors import ConfigError, Problem
 
 __all__ = ["library", "bundled_libraries", "unsupported", "export_native", "model_description", "write_fmu",

@@ -39,8 +39,8 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from noisesel._version import __version__
 from noisesel import signals as S
+from noisesel._version import __version__
 from noisesel.errors import ConfigError, Problem
 
 __all__ = ["system_config", "with_jacobi", "export_ssp", "validate_ssd", "run_libcosim", "SSD_NAMESPACES"]
@@ -256,8 +256,8 @@ def validate_ssd(xml: bytes) -> list[str]:
 def export_ssp(cfg, out: Path, variant: Optional[str] = None,
                progress: Optional[Callable[[str], None]] = None) -> Path:
     """Write the system of ``cfg`` (its variant ``variant``, or its first) to ``out`` (a ``.ssp`` file)."""
-    from noisesel.fmu.units import neighbors_of
     from noisesel.fmu.native import export_native, people_resources
+    from noisesel.fmu.units import neighbors_of
     from noisesel.sim.native import scenario_inputs
     from noisesel.sim.scenario import Scenario
 
@@ -399,8 +399,8 @@ def _fmi_messages(f) -> list[tuple[str, str]]:
 
 def _repairs(messages) -> tuple:
     """The followers' logged covariance repairs as the in-process run's grouped NumericalEvents."""
-    from noisesel.sim.diagnostics import capture_numerical
     from noisesel.errors import NumericalWarning
+    from noisesel.sim.diagnostics import capture_numerical
 
     with capture_numerical() as cap:
         for level, text in messages:

@@ -34,9 +34,9 @@ from typing import Callable, Literal, Sequence
 
 import numpy as np
 
-from noisesel.model import kernels
 from noisesel.arrays import f64, f64_shaped
 from noisesel.errors import DivergenceError, NumericalWarning
+from noisesel.model import kernels
 from noisesel.model.integrators import Integrator, rk_step, tableau
 
 __all__ = [

@@ -123,8 +123,8 @@ def _core_advice(cfg, robot) -> list[Advice]:
 
 def advice(cfg, robot=None) -> list[Advice]:
     """Every robustness-relevant setting of ``cfg``, with its value (components' own advice included)."""
-    from noisesel.config.build import build_graph, check_context, load_robot
     from noisesel.components.registry import GROUPS
+    from noisesel.config.build import build_graph, check_context, load_robot
 
     robot = robot if robot is not None else load_robot(cfg)
     try:

@@ -24,13 +24,13 @@ import numpy as np
 
 from noisesel.components.base import BuildContext
 from noisesel.config.build import build_graph, load_robot, noise_variances
+from noisesel.config.schema import Config
 from noisesel.errors import DivergenceError, EffortWarning, NumericalWarning, SelectionWarning
+from noisesel.model.graph import CutLog
+from noisesel.model.plant import Plant
 from noisesel.sim.follower import FollowerController, Message, build_follower
 from noisesel.sim.results import Results, SimulationResult, check_finite
 from noisesel.sim.streams import STREAM_INITIAL, STREAM_MEASUREMENT, STREAM_PROCESS, NormalStream
-from noisesel.model.graph import CutLog
-from noisesel.model.plant import Plant
-from noisesel.config.schema import Config
 
 __all__ = ["SimulationResult", "Results", "Scenario", "LocalGroup", "build_follower", "simulate", "noise_variances"]
 

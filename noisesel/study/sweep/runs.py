@@ -86,10 +86,10 @@ def execute(toml_text: str, source: Optional[str]) -> dict:
     """Simulate one resolved config and return its record (a failure is a record too, not an exception)."""
     import tomllib
 
-    from noisesel.errors import DivergenceError
     from noisesel.config.loading import parse_config
-    from noisesel.study.report import summarize
+    from noisesel.errors import DivergenceError
     from noisesel.sim.scenario import simulate
+    from noisesel.study.report import summarize
 
     t0 = time.perf_counter()
     cfg = parse_config(tomllib.loads(toml_text), source=source, check=False)
