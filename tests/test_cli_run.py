@@ -86,6 +86,27 @@ def test_interrupted_run_leaves_no_complete_looking_folder(tmp_path, monkeypatch
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
+def test_sigterm_during_a_run_exits_143_and_leaves_nothing(tmp_path):
+    """A SIGTERM while the scenario runs: the message, exit 128 + 15, no traceback, no results folder and no
+    hidden partial one."""
+    import signal
+    import time
+
+    out = tmp_path / "paper"
+    proc = subprocess.Popen([sys.executable, "-m", "noisesel.cli", "run", PAPER, "--out", str(out), "--no-figures",
+                             "--set", "simulation.duration=120", "--set", "simulation.engine=python"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(6.0)  # past the imports and the checks, inside the (Python engine's, minutes-long) run
+    if proc.poll() is not None:
+        pytest.skip(f"the run ended before the signal (exit {proc.returncode})")
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert "terminated: no results were written" in " ".join(err.split()) and "Traceback" not in err, err
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_failure_while_writing_leaves_nothing(tmp_path, monkeypatch):
     from noisesel.study import plots
 

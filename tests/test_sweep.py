@@ -179,6 +179,65 @@ def test_cell_statistics_and_paired_tests_match_numpy_and_scipy():
     assert cell_stats(manifest, rows, metrics)[0] == cell_stats(manifest, rows, metrics)[0]
 
 
+def test_holm_matches_the_step_down_by_hand():
+    from noisesel.study.sweep.tables import holm
+
+    got = holm([0.01, 0.04, 0.03, 0.005, math.nan])
+    # sorted 0.005, 0.01, 0.03, 0.04 times 4, 3, 2, 1 -> 0.02, 0.03, 0.06, 0.04 -> running max 0.02, 0.03, 0.06, 0.06
+    assert np.allclose(got[:4], [0.03, 0.06, 0.06, 0.02]) and math.isnan(got[4])
+    assert holm([0.5, 0.9]).tolist() == [1.0, 1.0]
+
+
+def test_the_equivalence_test_tells_no_effect_from_an_effect_and_from_too_few_seeds():
+    from scipy.stats import ttest_1samp
+
+    from noisesel.study.sweep.tables import tost_ratio
+
+    rng = np.random.default_rng(11)
+    a = rng.uniform(0.01, 0.02, 32)
+    same = a * np.exp(rng.normal(0.0, 0.01, 32))          # within ±1 %: equivalent at ±5 %
+    worse = a * np.exp(rng.normal(0.15, 0.01, 32))        # +16 %: not equivalent
+    assert tost_ratio(a, same) < 1e-6 and tost_ratio(a, worse) > 0.5
+    noisy = a * np.exp(rng.normal(0.0, 0.2, 4))[np.arange(32) % 4]  # no effect, but spread far wider than ±5 %
+    assert tost_ratio(a[:4], noisy[:4]) > 0.05
+    d = np.log(same) - np.log(a)
+    by_hand = max(ttest_1samp(d, -math.log(1.05), alternative="greater").pvalue,
+                  ttest_1samp(d, math.log(1.05), alternative="less").pvalue)
+    assert tost_ratio(a, same) == pytest.approx(by_hand, rel=1e-12)
+    assert math.isnan(tost_ratio(np.zeros(5), np.ones(5)))   # a metric that is not positive gets no test
+
+
+def test_comparisons_keep_the_runs_that_did_not_finish_and_correct_per_family():
+    from scipy.stats import wilcoxon
+
+    rng = np.random.default_rng(3)
+    a = rng.uniform(1.0, 2.0, 16)
+    b = a * 1.3
+    manifest, records = _synthetic(a, b, status_b={3: "diverged", 9: "diverged"})
+    rows, _, metrics = run_rows(manifest, records)
+    comp = {s["metric"]: s for s in comparisons(manifest, rows, metrics)[0]}
+    e = comp["e"]
+    assert e["n"] == 14 and (e["a_not_ok"], e["b_not_ok"]) == (0, 2)
+    assert e["ratio_ci95_low"] <= 1.3 <= e["ratio_ci95_high"] and e["ratio_ci95_high"] - e["ratio_ci95_low"] < 1e-9
+    # the two diverged runs ranked worst: every one of the 16 pairs has a lower
+    assert e["wilcoxon_p_worst_rank"] == pytest.approx(wilcoxon(-np.ones(16) * np.arange(1, 17)).pvalue, rel=1e-12)
+    assert e["family"] == comp["c"]["family"] == "secondary" and math.isnan(comp["c"]["wilcoxon_p"])
+    assert e["wilcoxon_p_holm"] == e["wilcoxon_p"]  # c (equal in every seed) is not a test, so e is alone
+    # the endpoints are their own family: two of them, each corrected against the other only
+    for k, (ra, rb) in enumerate(zip(a, b), start=1):
+        for v, x in (("a", ra), ("b", rb)):
+            records[f"{v}{k}"]["metrics"] = {"rms_all_network": x, "rms_all_worst": x * (1.1 if k % 3 else 0.8),
+                                             "e": x} if records[f"{v}{k}"]["status"] == "ok" else {}
+    rows, _, metrics = run_rows(manifest, records)
+    comp = {s["metric"]: s for s in comparisons(manifest, rows, metrics)[0]}
+    ends = [comp["rms_all_network"], comp["rms_all_worst"]]
+    assert [c["family"] for c in ends] == ["endpoint", "endpoint"]
+    from noisesel.study.sweep.tables import holm
+
+    assert [c["wilcoxon_p_holm"] for c in ends] == holm([c["wilcoxon_p"] for c in ends]).tolist()
+    assert ends[0]["wilcoxon_p_holm"] > ends[0]["wilcoxon_p"]
+
+
 def test_a_missing_record_is_a_missing_row():
     manifest, records = _synthetic([1.0, 2.0], [1.5, 2.5])
     del records["b2"]
@@ -224,9 +283,8 @@ def test_a_local_sweep_writes_every_table_and_resumes(local_sweep):
     assert _model_columns(out / "runs.csv") == before
 
 
-@pytest.mark.slow
-def test_ctrl_c_loses_only_the_runs_in_flight(tmp_path, local_sweep):
-    out = tmp_path / "interrupted"
+def _sweep_until_a_run_is_saved(out: Path) -> tuple[subprocess.Popen, list]:
+    """A 16-run sweep into ``out`` in a child process, once its first run is saved (or it ended)."""
     args = ["sweep", PAPER, "--seeds", "1-4", "--grid", "controller.kappa=4,8", *SHORT, "--workers", "2",
             "--out", out]
     proc = subprocess.Popen([*NOISESEL, *map(str, args)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -234,6 +292,13 @@ def test_ctrl_c_loses_only_the_runs_in_flight(tmp_path, local_sweep):
     deadline = time.monotonic() + 300
     while not list((out / "runs").glob("*.json")) and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.02)
+    return proc, args
+
+
+@pytest.mark.slow
+def test_ctrl_c_loses_only_the_runs_in_flight(tmp_path, local_sweep):
+    out = tmp_path / "interrupted"
+    proc, args = _sweep_until_a_run_is_saved(out)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     saved = list((out / "runs").glob("*.json"))
@@ -245,6 +310,29 @@ def test_ctrl_c_loses_only_the_runs_in_flight(tmp_path, local_sweep):
     res = _cli(*args)
     assert res.returncode == 0 and "resuming" in res.stdout
     assert _model_columns(out / "runs.csv") == _model_columns(local_sweep[0] / "runs.csv")
+
+
+@pytest.mark.slow
+def test_sigterm_stops_the_workers_and_keeps_the_finished_runs(tmp_path, local_sweep):
+    """SIGTERM (a scheduler's kill, a closed terminal) leaves what Ctrl-C leaves: the finished runs, no partial
+    record, no worker process, exit 143, and a resumable folder."""
+    import psutil
+
+    out = tmp_path / "terminated"
+    proc, args = _sweep_until_a_run_is_saved(out)
+    children = psutil.Process(proc.pid).children(recursive=True) if proc.poll() is None else []
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    if proc.returncode == 0:
+        pytest.skip("the sweep finished before the signal arrived")
+    assert proc.returncode == 143 and "terminated" in err and "Traceback" not in err, err
+    _, alive = psutil.wait_procs(children, timeout=30)
+    assert children and not alive, f"worker processes outlived the sweep: {alive}"
+    saved = list((out / "runs").glob("*.json"))
+    assert saved and all(json.loads(p.read_text())["status"] == "ok" for p in saved)
+    assert not list((out / "runs").glob(".*partial*"))
+    res = _cli(*args)
+    assert res.returncode == 0 and "resuming" in res.stdout
 
 
 @pytest.mark.slow

@@ -6,8 +6,11 @@ system refusal) is one message on stderr and exit code 2, without a traceback.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import functools
+import signal
+import threading
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -55,13 +58,45 @@ BACKEND_HELP = ("FMU backend: native (the compiled core; no Python needed at the
                 "or auto (native whenever every component of the config has a native implementation).")
 
 
+class Terminated(KeyboardInterrupt):
+    """A SIGTERM, raised where a Ctrl-C would be, so that both leave the same clean state behind."""
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt():
+    """Within the block, SIGTERM raises :class:`Terminated` in the main thread (a no-op in other threads)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise Terminated()
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def interrupt_exit(exc: KeyboardInterrupt) -> tuple[str, int]:
+    """How to name an interruption, and its exit code: 143 for SIGTERM, 130 for Ctrl-C (128 + the signal)."""
+    return ("terminated", 128 + signal.SIGTERM) if isinstance(exc, Terminated) else ("interrupted", 130)
+
+
 def user_errors(fn: Callable) -> Callable:
-    """Map user-fixable errors to exit code 2 with a one-screen message."""
+    """Map user-fixable errors to exit code 2 with a one-screen message; Ctrl-C and SIGTERM to 130 and 143
+    (a command that leaves something behind says what, before this catches it)."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
-            return fn(*args, **kwargs)
+            with sigterm_as_interrupt():
+                return fn(*args, **kwargs)
+        except KeyboardInterrupt as exc:
+            what, code = interrupt_exit(exc)
+            err_console.print(f"[bold red]{what}[/]", highlight=False)
+            raise typer.Exit(code=code) from None
         except ConfigError as exc:
             err_console.print(f"[bold red]error:[/] {exc}", highlight=False, markup=True, soft_wrap=True)
             raise typer.Exit(code=2) from None

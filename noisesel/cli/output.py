@@ -10,7 +10,7 @@ from typing import Optional
 import typer
 from rich.table import Table
 
-from noisesel.cli.app import console, err_console
+from noisesel.cli.app import console, err_console, interrupt_exit
 
 
 def headline(summary) -> Table:
@@ -75,9 +75,10 @@ def simulate_write_report(cfg, config: Path, out_dir: Path, figures: bool, simul
         with console.status(f"writing the {what}..."):
             summary = write_results(results, out_dir, config_text=config_text or cfg.to_toml(relative_to=out_dir),
                                     config_path=str(config), figures=figures and cfg.output.figures)
-    except KeyboardInterrupt:
-        err_console.print("[bold red]interrupted:[/] no results were written")
-        raise typer.Exit(code=130) from None
+    except KeyboardInterrupt as exc:
+        what, code = interrupt_exit(exc)
+        err_console.print(f"[bold red]{what}:[/] no results were written")
+        raise typer.Exit(code=code) from None
     except OSError as exc:  # a read-only folder, a full disk: the earlier results stay as they were
         where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
         err_console.print(f"[bold red]error:[/] cannot write the results to {out_dir}: {exc.strerror or exc}{where}; "

@@ -14,6 +14,7 @@ from noisesel.cli.app import (
     app,
     console,
     err_console,
+    interrupt_exit,
     load_with_overrides,
     parse_sets,
     results_dir,
@@ -138,11 +139,12 @@ def sweep(
 
         try:
             outcome = sw.run_plan(plan, out_dir, client, on_start=start, on_done=done)
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as exc:
             bar.stop()
-            err_console.print(f"interrupted: the finished runs are saved in {out_dir}; run the same command again "
+            what, code = interrupt_exit(exc)
+            err_console.print(f"{what}: the finished runs are saved in {out_dir}; run the same command again "
                               "to resume")
-            raise typer.Exit(code=130) from None
+            raise typer.Exit(code=code) from None
     tables = sw.write_tables(out_dir, plots=plots)
     console.print(_sweep_headline(tables, plan.manifest()))
     note = sw.small_sample_note(len(plan.manifest()["seeds"]))

@@ -109,6 +109,9 @@ class VariantSummary(_Model):
     #: eq. (21) switches, from the recorded samples like the torque reversals (empty when the run has no s,
     #: NaN for the agents whose controller does not report it)
     s_sign_flips_per_s: list[list[float]] = []
+    #: ∫ τ² dt per ``[agent][joint]`` (N² m² s), by the trapezoid rule over the recorded samples: the control
+    #: effort a gain in tracking is paid with
+    torque_sq_integral: list[list[float]] = []
     #: times ω rose above ξ while the true variance was below it (a false detection), over agents and joints
     false_alarms: int = 0
     #: how often a joint went from every follower reached to some cut off
@@ -134,6 +137,9 @@ class Summary(_Model):
     focus_agent: int
     focus_agents: list[int]
     focus_joints: list[int]
+    #: the 1-based agents whose true noise variance stays at or below ξ on every joint for the whole run (every
+    #: agent when the selection has no threshold): the network endpoint is over these
+    honest_agents: list[int] = []
     variants: dict[str, VariantSummary]
 
 
@@ -285,13 +291,31 @@ def summarize(results: Results, *, config_path: Optional[str] = None) -> Summary
             s_sign_flips_per_s=_s_flips(r),
             noise_step_detection=detection_delays(r, xi_vec),
             torque_max=tmax.tolist(), effort_exceeded=(tmax > lim).tolist(),
+            torque_sq_integral=_trapezoid(r.tau**2, r.t).tolist(),
             **_cut_summary(r.selection_cuts, float(r.t[-1])))
     return Summary(
         name=cfg.name, config=config_path, created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         noisesel_version=__version__, agents=list(range(1, n + 1)), joints=list(first.joint_names),
         duration=float(first.t[-1]), sensor_period=first.sensor_period, seed=cfg.simulation.seed, xi=xi_vec,
         windows=[Window(name=w, start=a, end=b) for w, a, b in windows], focus_agent=agents[0],
-        focus_agents=agents, focus_joints=joints, variants=variants)
+        focus_agents=agents, focus_joints=joints, honest_agents=_honest(first, xi_vec), variants=variants)
+
+
+def _trapezoid(y: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """∫ y dt over the first axis of ``y (T, ...)`` (zero for a single sample)."""
+    if len(t) < 2:
+        return np.zeros(y.shape[1:])
+    dt = np.diff(np.asarray(t, dtype=float)).reshape(-1, *([1] * (y.ndim - 1)))
+    return 0.5 * ((y[1:] + y[:-1]) * dt).sum(axis=0)
+
+
+def _honest(r, xi) -> list[int]:
+    """The agents whose true variance never exceeds ξ on any joint (all of them without a threshold)."""
+    n = r.q.shape[1]
+    if xi is None:
+        return list(range(1, n + 1))
+    over = (np.asarray(r.R_true) > np.asarray(xi)[None, None, :]).any(axis=(0, 2))
+    return [a + 1 for a in range(n) if not over[a]]
 
 
 def worst_joint(stats: ErrorStats, agents, joints) -> tuple[int, int]:

@@ -17,6 +17,8 @@ import warnings
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
+
 from noisesel.files import write_atomic
 
 __all__ = ["execute", "metrics_of", "RunStore", "WALL_COLUMNS"]
@@ -34,7 +36,13 @@ def metrics_of(summary) -> dict[str, float]:
 
     - ``rms_<window>_a<i>_j<j>``, ``max_<window>_a<i>_j<j>``: |q_i - q_0| (rad) per noise phase
       window (``all``, ``0-6s``, ...), every agent and joint;
+    - the study's fixed endpoints (``docs/study.md``), per window: ``rms_<window>_network``, the RMS error
+      over the honest agents (``Summary.honest_agents``) and every joint, and ``rms_<window>_worst``, the
+      largest RMS error of any agent-joint;
     - ``torque_max_a<i>_j<j>`` (N m) and ``effort_exceeded`` (how many agent-joints went past the limit);
+    - the control cost: ``torque_sq_int_a<i>_j<j>`` (∫τ² dt, N² m² s), and over the network
+      ``torque_max_network`` (the largest |τ|), ``torque_sq_int_network`` (the sum of ∫τ² dt) and
+      ``reversals_per_s_network`` (the mean of the torque reversals per second);
     - ``reversals_per_s_a<i>_j<j>``: sign reversals of the torque per second (chattering), and
       ``s_flips_per_s_a<i>_j<j>``: sign changes of the sliding variable s per second;
     - ``selection_flips`` (every change of a selection weight to or from 0) and ``flips_a<i>``;
@@ -55,9 +63,21 @@ def metrics_of(summary) -> dict[str, float]:
             for a in range(n):
                 for j in range(m):
                     out[f"{stat}_{_tag(w.name)}_a{a + 1}_j{j + 1}"] = table[a][j]
+    honest = [a - 1 for a in (summary.honest_agents or summary.agents)]
+    for w in summary.windows:
+        rms = np.asarray(vs.tracking_error[w.name].rms, dtype=float)
+        out[f"rms_{_tag(w.name)}_network"] = float(np.sqrt(np.mean(rms[honest] ** 2))) if honest else math.nan
+        out[f"rms_{_tag(w.name)}_worst"] = float(rms.max())
     for a in range(n):
         for j in range(m):
             out[f"torque_max_a{a + 1}_j{j + 1}"] = vs.torque_max[a][j]
+            if vs.torque_sq_integral:
+                out[f"torque_sq_int_a{a + 1}_j{j + 1}"] = vs.torque_sq_integral[a][j]
+    out["torque_max_network"] = float(np.max(vs.torque_max))
+    if vs.torque_sq_integral:
+        out["torque_sq_int_network"] = float(np.sum(vs.torque_sq_integral))
+    if vs.torque_reversals_per_s:
+        out["reversals_per_s_network"] = float(np.mean(vs.torque_reversals_per_s))
     out["effort_exceeded"] = float(sum(map(sum, vs.effort_exceeded)))
     for a in range(n):
         for j in range(m):

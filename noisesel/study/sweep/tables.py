@@ -7,9 +7,25 @@
   interval of the mean (scipy.stats.bootstrap, a fixed seed, so the same
   records give the same table);
 - ``comparisons.csv`` (long form): per cell, pair of variants (a, b) and
-  metric, over the seeds both finished, the mean paired difference a - b with
-  its bootstrap CI, the ratio of means b/a, how many seeds had a below b, and
-  the two-sided Wilcoxon signed-rank p-value (scipy.stats.wilcoxon).
+  metric, over the seeds both finished:
+  - the mean paired difference a - b with its bootstrap CI;
+  - the ratio of means b/a with its paired BCa bootstrap CI (seeds resampled
+    in pairs);
+  - how many seeds had a below b;
+  - the two-sided Wilcoxon signed-rank p-value (scipy.stats.wilcoxon), and
+    the same Holm-corrected within its family: for one pair of variants, the
+    study's fixed endpoints over every cell (``endpoint``), or every other
+    metric (``secondary``);
+  - ``equivalence_p``: the TOST p-value that b/a lies within
+    [1/(1 + margin), 1 + margin] (:data:`EQUIVALENCE_MARGIN`; two one-sided
+    t-tests on the seeds' log ratios), for metrics that are positive in every
+    seed. Below 0.05 is a "no effect" at that margin; a large p-value with a
+    small Wilcoxon p is an effect, and a large one with both large is a study
+    too small to tell;
+  - runs that did not finish (diverged, failed) are kept: ``a_not_ok`` and
+    ``b_not_ok`` count them, and ``wilcoxon_p_worst_rank`` pairs every seed
+    with such a run ranked worst (an error metric's run that diverged is
+    worse than any that finished).
 """
 
 from __future__ import annotations
@@ -25,11 +41,14 @@ import numpy as np
 
 from noisesel.study.sweep.runs import WALL_COLUMNS
 
-__all__ = ["RUN_COLUMNS", "run_rows", "cell_stats", "comparisons", "write_csv", "N_RESAMPLES"]
+__all__ = ["RUN_COLUMNS", "run_rows", "cell_stats", "comparisons", "write_csv", "N_RESAMPLES", "EQUIVALENCE_MARGIN",
+           "holm", "tost_ratio", "is_endpoint"]
 
 RUN_COLUMNS = ("key", "seed", "variant", "status", "error", "engine") + WALL_COLUMNS
 #: bootstrap resamples per confidence interval
 N_RESAMPLES = 4999
+#: the equivalence margin of ``equivalence_p``: a ratio within [1/1.05, 1.05] is "no effect"
+EQUIVALENCE_MARGIN = 0.05
 
 
 def _fmt(v) -> str:
@@ -157,6 +176,80 @@ def _wilcoxon(d: np.ndarray) -> float:
             return math.nan
 
 
+def holm(p) -> np.ndarray:
+    """Holm's step-down adjustment of the p-values ``p`` (NaN: not tested, left NaN)."""
+    p = np.asarray(p, dtype=float)
+    out = np.full(p.shape, math.nan)
+    live = np.flatnonzero(np.isfinite(p))
+    if live.size:
+        order = live[np.argsort(p[live], kind="stable")]
+        k = live.size
+        adj = np.minimum(1.0, np.maximum.accumulate(p[order] * (k - np.arange(k))))
+        out[order] = adj
+    return out
+
+
+def tost_ratio(a: np.ndarray, b: np.ndarray, margin: float = EQUIVALENCE_MARGIN) -> float:
+    """The TOST p-value that b/a is within [1/(1 + margin), 1 + margin], from paired positive samples."""
+    from scipy.stats import ttest_1samp
+
+    ok = np.isfinite(a) & np.isfinite(b) & (a > 0) & (b > 0)
+    if ok.sum() < 3 or ok.sum() < a.size:
+        return math.nan
+    d = np.log(b[ok]) - np.log(a[ok])
+    bound = math.log1p(margin)
+    if np.ptp(d) <= 1e-12 * max(1.0, float(np.abs(d).max())):  # the same ratio in every seed
+        return 0.0 if abs(d[0]) < bound else 1.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        lower = ttest_1samp(d, -bound, alternative="greater").pvalue
+        upper = ttest_1samp(d, bound, alternative="less").pvalue
+    return float(max(lower, upper))
+
+
+def is_endpoint(metric: str) -> bool:
+    """The study's fixed endpoints (docs/study.md): the network and worst-agent-joint RMS of every window."""
+    return metric.startswith("rms_") and metric.endswith(("_network", "_worst"))
+
+
+def _ratio_ci(xa: np.ndarray, xb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """95 % paired BCa intervals of mean(b)/mean(a), per row of ``xa, xb (metrics, seeds)`` (all finite)."""
+    from scipy.stats import bootstrap
+
+    lo = np.full(xa.shape[0], math.nan)
+    hi = lo.copy()
+    if xa.shape[1] < 2:
+        return lo, hi
+    ma = xa.mean(axis=1)
+    live = (ma != 0) & ((np.ptp(xa, axis=1) > 0) | (np.ptp(xb, axis=1) > 0))
+    flat = (ma != 0) & ~live
+    lo[flat] = hi[flat] = xb[flat].mean(axis=1) / ma[flat]
+    if live.any():
+        def ratio(a, b, axis=-1):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                return b.mean(axis=axis) / a.mean(axis=axis)
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = bootstrap((xa[live], xb[live]), ratio, paired=True, axis=-1, vectorized=True,
+                            n_resamples=N_RESAMPLES, confidence_level=0.95, method="BCa",
+                            rng=np.random.default_rng(20261222))
+        lo[live], hi[live] = res.confidence_interval
+    return lo, hi
+
+
+def _worst_rank_p(xa: np.ndarray, xb: np.ndarray, a_bad: np.ndarray, b_bad: np.ndarray) -> float:
+    """Wilcoxon over every seed, a run that did not finish ranked worse than any that did."""
+    if not (a_bad.any() or b_bad.any()):
+        return math.nan
+    finite = np.concatenate([xa[np.isfinite(xa)], xb[np.isfinite(xb)]])
+    worst = (np.abs(finite).max() if finite.size else 1.0) * 10.0 + 1.0
+    a = np.where(a_bad, worst, xa)
+    b = np.where(b_bad, worst, xb)
+    keep = np.isfinite(a) & np.isfinite(b)
+    return _wilcoxon(a[keep] - b[keep])
+
+
 def comparisons(manifest: dict, rows: list[dict], metrics: list[str]) -> tuple[list[dict], list[str]]:
     """Paired (same cell, same seed) differences between every two variants, in the plan's variant order."""
     grid = list(manifest["grid"])
@@ -170,18 +263,43 @@ def comparisons(manifest: dict, rows: list[dict], metrics: list[str]) -> tuple[l
             seeds = [s for s in ra if s in rb]
             xa = _matrix([ra[s] for s in seeds], metrics)
             xb = _matrix([rb[s] for s in seeds], metrics)
+            a_bad = np.array([ra[s].get("status") != "ok" for s in seeds], dtype=bool)
+            b_bad = np.array([rb[s].get("status") != "ok" for s in seeds], dtype=bool)
             d = xa - xb
             st = _stats_rows(d)
+            both = np.isfinite(d)
+            ratio_lo, ratio_hi = np.full(len(metrics), math.nan), np.full(len(metrics), math.nan)
+            patterns: dict[bytes, list[int]] = {}
+            for i in range(len(metrics)):
+                patterns.setdefault(both[i].tobytes(), []).append(i)
+            for idx in patterns.values():
+                cols = np.flatnonzero(both[idx[0]])
+                if cols.size:
+                    ratio_lo[idx], ratio_hi[idx] = _ratio_ci(xa[np.ix_(idx, cols)], xb[np.ix_(idx, cols)])
             for i, m in enumerate(metrics):
-                both = np.isfinite(d[i])
-                ma, mb = (float(x[i, both].mean()) if both.any() else math.nan for x in (xa, xb))
+                ok = both[i]
+                ma, mb = (float(x[i, ok].mean()) if ok.any() else math.nan for x in (xa, xb))
                 out.append({**{f"grid:{k}": v for k, v in zip(grid, cell)}, "a": a, "b": b, "metric": m,
-                            "n": int(both.sum()), "mean_a": ma, "mean_b": mb, "mean_diff": st[i]["mean"],
+                            "n": int(ok.sum()), "a_not_ok": int(a_bad.sum()), "b_not_ok": int(b_bad.sum()),
+                            "mean_a": ma, "mean_b": mb, "mean_diff": st[i]["mean"],
                             "diff_ci95_low": st[i]["ci95_low"], "diff_ci95_high": st[i]["ci95_high"],
                             "ratio_b_over_a": mb / ma if ma else math.nan,
-                            "a_lower": int((d[i, both] < 0).sum()), "wilcoxon_p": _wilcoxon(d[i, both])})
-    cols = [*[f"grid:{k}" for k in grid], "a", "b", "metric", "n", "mean_a", "mean_b", "mean_diff",
-            "diff_ci95_low", "diff_ci95_high", "ratio_b_over_a", "a_lower", "wilcoxon_p"]
+                            "ratio_ci95_low": float(ratio_lo[i]), "ratio_ci95_high": float(ratio_hi[i]),
+                            "a_lower": int((d[i, ok] < 0).sum()), "wilcoxon_p": _wilcoxon(d[i, ok]),
+                            "equivalence_p": tost_ratio(xa[i, ok], xb[i, ok]) if ok.any() else math.nan,
+                            "wilcoxon_p_worst_rank": _worst_rank_p(xa[i], xb[i], a_bad, b_bad),
+                            "family": "endpoint" if is_endpoint(m) else "secondary"})
+    # Holm within each family: one pair of variants, its endpoints over every cell, or its other metrics
+    fam: dict[tuple, list[int]] = {}
+    for k, r in enumerate(out):
+        fam.setdefault((r["a"], r["b"], r["family"]), []).append(k)
+    for idx in fam.values():
+        for k, p in zip(idx, holm([out[k]["wilcoxon_p"] for k in idx])):
+            out[k]["wilcoxon_p_holm"] = float(p)
+    cols = [*[f"grid:{k}" for k in grid], "a", "b", "metric", "family", "n", "a_not_ok", "b_not_ok", "mean_a",
+            "mean_b", "mean_diff", "diff_ci95_low", "diff_ci95_high", "ratio_b_over_a", "ratio_ci95_low",
+            "ratio_ci95_high", "a_lower", "wilcoxon_p", "wilcoxon_p_holm", "equivalence_p",
+            "wilcoxon_p_worst_rank"]
     return out, cols
 
 
