@@ -9,21 +9,53 @@ from typing import Optional
 
 from noisesel.errors import ConfigError, Problem
 
-__all__ = ["write_atomic", "check_parents", "check_folder_out", "check_json_out", "check_archive_out", "check_fmu_out",
+__all__ = ["write_atomic", "process_gone", "remove_orphans", "check_parents", "check_folder_out", "check_json_out", "check_archive_out", "check_fmu_out",
            "check_ssp_out"]
 
 
 def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to a temporary file beside ``path`` and rename it into place."""
+    """Write ``text`` to a temporary file beside ``path`` and rename it into place.
+
+    An ``OSError`` without a file name (a full disk on write) is raised with ``path`` as its name, so
+    that the message says where.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
     try:
         tmp.write_text(text)
         os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        if exc.filename is None:
+            raise OSError(exc.errno, exc.strerror, str(path)) from exc
+        raise
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def process_gone(pid: int) -> bool:
+    """Whether no process ``pid`` exists (False when it runs, or when that cannot be told)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except (PermissionError, OverflowError, OSError):
+        return False
+    return False
+
+
+def remove_orphans(folder: Path) -> list[Path]:
+    """Remove the hidden ``.<name>.partial-<pid>`` files that :func:`write_atomic` left in ``folder`` when
+    its process was killed mid-write (the process is gone); return them."""
+    gone = []
+    for p in Path(folder).glob(".*.partial-*"):
+        pid = p.name.rpartition("-")[2]
+        if pid.isdigit() and p.is_file() and not p.is_symlink() and process_gone(int(pid)):
+            p.unlink(missing_ok=True)
+            gone.append(p)
+    return gone
 
 
 def check_parents(path: Path, where: str) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import tomllib
+from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -203,20 +204,74 @@ def test_the_state_codec_checks_its_digest_and_version():
         datacodec.decode("not json")
 
 
-def test_a_full_disk_while_writing_is_a_clear_error(tmp_path, monkeypatch):
-    """The results cannot be written (ENOSPC, as from a full disk): exit 2 with what and where."""
-    import errno
-
+@pytest.mark.parametrize("error", [
+    OSError(28, "No space left on device"),          # ENOSPC: a full disk
+    OSError(30, "Read-only file system"),            # EROFS: a read-only mount
+    PermissionError(13, "Permission denied"),        # a folder the user may not write (the suite runs as root)
+])
+def test_a_results_folder_that_cannot_be_written_is_a_clear_error(tmp_path, monkeypatch, error):
+    """The results cannot be written: exit 2 with what and where, and the earlier results untouched."""
     from noisesel.study import report
 
-    def full(*args, **kwargs):
-        raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "res" / "timeseries.npz"))
+    def refuse(*args, **kwargs):
+        raise type(error)(error.errno, error.strerror, str(tmp_path / "res" / "timeseries.npz"))
 
-    monkeypatch.setattr(report, "write_results", full)
+    earlier = tmp_path / "res"
+    first = runner.invoke(app, ["run", str(CONFIGS / "paper.toml"), "--set", "simulation.duration=0.05",
+                                "--no-figures", "--out", str(earlier)])
+    assert first.exit_code == 0, first.output
+    before = (earlier / "summary.json").read_bytes()
+    monkeypatch.setattr(report, "write_results", refuse)
     res = runner.invoke(app, ["run", str(CONFIGS / "paper.toml"), "--set", "simulation.duration=0.05",
-                              "--out", str(tmp_path / "res")])
-    assert res.exit_code == 2 and "No space left on device" in res.output and "nothing was replaced" in res.output
+                              "--out", str(earlier)])
+    text = " ".join(res.output.split())
+    assert res.exit_code == 2 and error.strerror in text and "nothing was replaced" in text, res.output
     assert res.exception is None or isinstance(res.exception, SystemExit)
+    assert (earlier / "summary.json").read_bytes() == before
+
+
+def test_a_full_disk_in_a_sweep_record_names_the_file(tmp_path, monkeypatch):
+    """write_atomic gives the path to an OSError that has none (a write() that fills the disk)."""
+    import errno
+
+    from noisesel.files import write_atomic
+
+    def full(self, *a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(Path, "write_text", full)
+    with pytest.raises(OSError) as exc:
+        write_atomic(tmp_path / "runs" / "k.json", "{}")
+    assert exc.value.errno == errno.ENOSPC and exc.value.filename == str(tmp_path / "runs" / "k.json")
+    assert not list((tmp_path / "runs").iterdir())
+
+
+def test_hidden_leftovers_of_killed_writes_are_cleaned_up_and_earlier_results_restored(tmp_path):
+    """A killed sweep leaves .<file>.partial-<pid> files; a killed run between its two renames leaves the earlier
+    results only as .<out>.old-<pid>. Both are cleaned up by the next write, the earlier results first put back."""
+    import subprocess
+    import sys
+
+    from noisesel.files import remove_orphans
+    from noisesel.study.report import _remove_orphans
+    from noisesel.study.sweep.runs import RunStore
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True).stdout.strip()
+    runs = tmp_path / "sweep" / "runs"
+    runs.mkdir(parents=True)
+    (runs / f".k1.json.partial-{dead}").write_text("{")
+    (runs / f".k2.json.partial-{os.getpid()}").write_text("{")      # a live process's: left alone
+    (tmp_path / "sweep" / f".runs.csv.partial-{dead}").write_text("key")
+    RunStore(tmp_path / "sweep")
+    assert sorted(p.name for p in runs.iterdir()) == [f".k2.json.partial-{os.getpid()}"]
+    assert not list((tmp_path / "sweep").glob(".runs.csv.partial-*"))
+    assert remove_orphans(runs) == []
+    old = tmp_path / f".res.old-{dead}"
+    old.mkdir()
+    (old / "summary.json").write_text('{"earlier": true}')
+    _remove_orphans(tmp_path / "res")
+    assert (tmp_path / "res" / "summary.json").read_text() == '{"earlier": true}' and not old.exists()
 
 
 @pytest.mark.slow

@@ -193,6 +193,24 @@ def test_the_system_runs_in_a_venv_with_only_libcosimpy(short_ssp, tmp_path):
         assert np.array_equal(data[:, c], ref.q[:, a, k]), col
 
 
+@pytest.mark.parametrize("entry", ["../../outside.txt", "/abs.txt", "resources\\x.fmu"])
+def test_the_libcosim_example_refuses_an_archive_that_would_unpack_outside(tmp_path, entry):
+    """Exit 2 and the entry named, before libcosim sees the archive; nothing written outside."""
+    import zipfile
+
+    pytest.importorskip("libcosimpy")
+    bad = tmp_path / "work" / "bad.ssp"
+    bad.parent.mkdir()
+    with zipfile.ZipFile(bad, "w") as z:
+        z.writestr("SystemStructure.ssd", "<x/>")
+        z.writestr(entry, b"x")
+    example = Path(__file__).resolve().parents[1] / "docs" / "examples" / "libcosim_system.py"
+    run = subprocess.run([sys.executable, str(example), "bad.ssp", "q.csv"], cwd=bad.parent, capture_output=True,
+                         text=True, timeout=120)
+    assert run.returncode == 2 and "refusing to unpack the entry" in run.stderr, run.stderr
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["bad.ssp", "work"]
+
+
 # ---------------------------------------------------------------- the command line
 runner = CliRunner()
 

@@ -9,6 +9,11 @@ libcosim reads the system, its connections and its step from the archive; every 
 native code.  The CSV has one row per communication point: t, then plant<i>.q[k] for every robot
 and joint.  These are the q of ``noisesel run`` with ``simulation.exchange = "jacobi"`` (docs/fmu.md,
 "Systems").
+
+Exit codes: 0, 1 when libcosim stops with an error, 2 for an archive this script refuses to hand to
+libcosim (an entry that would unpack outside its folder).  This script checks the entries only: a
+crafted ParameterBinding that an FMU refuses makes libcosim abort the process.  ``noisesel cosim
+FILE.ssp`` checks every binding against the FMUs' own rules first.
 """
 
 import csv
@@ -26,7 +31,6 @@ SSD = "{http://ssp-standard.org/SSP1/SystemStructureDescription}"
 OSP = "{http://opensimulationplatform.com/SSP/OSPAnnotations}"
 
 
-
 def refuse_unsafe_entries(z: zipfile.ZipFile, label: str) -> None:
     """libcosim unpacks every entry where its path says, so check them first (as noisesel cosim does):
     no absolute path, drive letter or backslash, no '..', no symbolic link; the FMUs inside as well."""
@@ -37,7 +41,8 @@ def refuse_unsafe_entries(z: zipfile.ZipFile, label: str) -> None:
         name = info.filename
         if ("\\" in name or name.startswith("/") or name[1:2] == ":" or ".." in name.split("/")
                 or stat.S_ISLNK(info.external_attr >> 16)):
-            sys.exit(f"{label}: refusing to unpack the entry {name!r}")
+            print(f"{label}: refusing to unpack the entry {name!r}", file=sys.stderr)
+            sys.exit(2)
         if name.lower().endswith(".fmu"):
             with zipfile.ZipFile(io.BytesIO(z.read(info))) as inner:
                 refuse_unsafe_entries(inner, f"{label}: {name}")

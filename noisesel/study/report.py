@@ -36,6 +36,7 @@ from typing import Optional
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
+from noisesel.files import process_gone
 from noisesel.sim.scenario import Results, SimulationResult
 
 __all__ = ["Summary", "summarize", "harm_line", "write_results", "check_out_dir", "is_results_folder", "phase_windows",
@@ -470,18 +471,18 @@ def check_out_dir(out_dir: Path, where: str = "out_dir") -> bool:
 
 
 def _remove_orphans(out_dir: Path) -> None:
-    """Remove the hidden ``.<out>.partial-<pid>`` and ``.<out>.old-<pid>`` folders of writes whose process
-    is gone (killed while writing); a live process's folder is left alone."""
-    for leftover in out_dir.parent.glob(f".{out_dir.name}.*-*"):
+    """Clean up after writes whose process is gone (killed while writing); a live process's folders are
+    left alone.  A ``.<out>.partial-<pid>`` folder is removed.  A ``.<out>.old-<pid>`` folder holds the
+    earlier results: when the process died between its two renames, ``out_dir`` is missing and that folder
+    is the only copy, so it is renamed back; otherwise it is removed."""
+    for leftover in sorted(out_dir.parent.glob(f".{out_dir.name}.*-*")):
         kind, _, pid = leftover.name[len(out_dir.name) + 2:].partition("-")
         if kind not in ("partial", "old") or not pid.isdigit() or not leftover.is_dir() or leftover.is_symlink():
             continue
-        try:
-            os.kill(int(pid), 0)
-            continue                                  # still running (or not ours to judge): keep it
-        except ProcessLookupError:
-            pass
-        except (PermissionError, OverflowError, OSError):
+        if not process_gone(int(pid)):
+            continue
+        if kind == "old" and not (out_dir.exists() or out_dir.is_symlink()):
+            os.replace(leftover, out_dir)             # the earlier results, back where they were
             continue
         shutil.rmtree(leftover, ignore_errors=True)
 

@@ -19,7 +19,7 @@ from typing import Optional
 
 import numpy as np
 
-from noisesel.files import write_atomic
+from noisesel.files import remove_orphans, write_atomic
 
 __all__ = ["execute", "metrics_of", "RunStore", "WALL_COLUMNS"]
 
@@ -140,6 +140,9 @@ class RunStore:
     def __init__(self, out_dir: Path):
         self.dir = Path(out_dir) / "runs"
         self.dir.mkdir(parents=True, exist_ok=True)
+        # a sweep killed while writing a record (or a table) leaves a hidden partial file; clean up after it
+        remove_orphans(self.dir)
+        remove_orphans(Path(out_dir))
 
     def has(self, key: str) -> bool:
         """A record is on disk (whatever its status)."""
