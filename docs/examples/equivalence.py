@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "docs" / "data"
 ENDPOINTS = ("rms_6-8s_a2_j1", "rms_8-15s_a2_j2")
 
-#: (claim, where it is made, (folder, grid key or None, value, variant) for a, the same for b)
+#: (claim, where it is made, (folder, grid key or None, value, variant) for a, the same for b[, metrics])
 CLAIMS = [
     ("a one-step message delay changes nothing measurable", "study.md, message delay",
      ("studies/message_delay", "simulation.message_delay", "0", "with-selection"),
@@ -55,6 +55,9 @@ CLAIMS = [
     ("the window IW tracks the oracle filter", "study.md, estimators",
      ("studies/estimators", "estimator.kind", "oracle", "with-selection"),
      ("studies/estimators", "estimator.kind", "inverse-wishart-window", "with-selection")),
+    ("below the threshold (R = 0.5 ξ) selection does nothing", "study.md, the noise ratio",
+     ("studies/noise_ratio", "noise.schedule[1].R[2][0]", "0.1", "without-selection"),
+     ("studies/noise_ratio", "noise.schedule[1].R[2][0]", "0.1", "with-selection"), ("rms_6-12s_a2_j1",)),
 ]
 
 
@@ -91,10 +94,10 @@ def _value(r: dict, metric: str) -> float:
 
 def rows() -> list[dict]:
     out = []
-    for claim, where, a, b in CLAIMS:
+    for claim, where, a, b, *own in CLAIMS:
         ra, rb = _runs(*a), _runs(*b)
         seeds = sorted(set(ra) & set(rb))
-        for metric in ENDPOINTS:
+        for metric in (own[0] if own else ENDPOINTS):
             xa = np.array([_value(ra[s], metric) for s in seeds])
             xb = np.array([_value(rb[s], metric) for s in seeds])
             ok = np.isfinite(xa) & np.isfinite(xb)
