@@ -18,3 +18,5 @@ $S --out $D/transmit_estimate --set simulation.transmit=estimate
 $S --out $D/transmit_measurement --set simulation.transmit=measurement
 $S --out $D/window200 --set estimator.window=200
 $S --out $D/window50 --set estimator.window=50
+# the holdout: the headline on seeds the docs never looked at before (docs/reproduction.md, "Holdout")
+noisesel sweep configs/paper.toml --seeds 33-96 --out $D/holdout_baseline
