@@ -255,3 +255,21 @@ def test_every_new_policy_runs_in_the_python_engine_and_says_why(sel):
     cfg = _paper(**{"selection": sel, "simulation.duration": 0.5})
     res = noisesel.simulate(cfg)["base"]
     assert res.engine == "python" and "selection" in res.engine_note and np.isfinite(res.q).all()
+
+
+def test_normalised_inverse_variance_weights_keep_the_degree_and_follow_one_over_omega():
+    """Ω_ij ∝ 1/ω_j, scaled per receiver and joint so that Σ_j a_ij Ω_ij is the all-neighbours degree."""
+    from noisesel.components.selection import NormalisedInverseVarianceConfig
+    from noisesel.components.testing import check_component, reference_contexts
+
+    check_component(NormalisedInverseVarianceConfig)
+    ctx, _ = reference_contexts()
+    rt = NormalisedInverseVarianceConfig().build(ctx)
+    rng = np.random.default_rng(2)
+    nl = rng.uniform(0.005, 1.0, (4, 3))
+    A = np.array([[0, 1, 0, 1], [1, 0, 1, 1], [0, 1, 0, 0], [1, 1, 0, 0.5]], dtype=float)
+    W = rt.weights(nl, A, range(4))
+    assert np.allclose((A[:, :, None] * W).sum(axis=1), A.sum(axis=1)[:, None])
+    # between two neighbours of one receiver the weights are in the inverse ratio of their noise levels
+    assert np.allclose(W[1, 0] / W[1, 2], nl[2] / nl[0])
+    assert np.all(np.isfinite(rt.weights(np.zeros((4, 3)), A, range(4))))   # a perfect sensor is no division by 0

@@ -2,6 +2,7 @@
 
     python docs/examples/comparators_table.py            # prints every table, per study
     python docs/examples/comparators_table.py --doc      # the three tables of docs/study.md, section 0
+    python docs/examples/comparators_table.py --weighting  # section 0's table of the normalised 1/ω weights
 
 It reads docs/data/studies/comparators_{mismatch,kappa,process,delay}/comparisons.csv (made by the
 commands in configs/studies/comparators.toml) and prints, per regime:
@@ -181,7 +182,38 @@ def paper_cost_table() -> str:
     return "\n".join(out)
 
 
+def weighting_table() -> str:
+    """docs/data/studies/weighting: every variant against filtered-all (a hard cut and the normalised 1/ω
+    weights, with the measured or the filtered q), and its ∫τ² dt against without-selection."""
+    folder = DATA / "weighting"
+    with open(folder / "comparisons.csv", newline="") as f:
+        rows = [dict(r, **{"grid:none": ""}) for r in csv.DictReader(f)]
+    with open(folder / "runs.csv", newline="") as f:
+        runs = [r for r in csv.DictReader(f) if r["status"] == "ok"]
+    by = {(r["variant"], r["seed"]): r for r in runs}
+
+    def lower(x: str, y: str, metric: str) -> tuple[int, int]:
+        pairs = [(_num(by[(x, s)][metric]), _num(by[(y, s)][metric])) for (v, s) in by if v == x and (y, s) in by]
+        return sum(a < b for a, b in pairs), len(pairs)
+
+    variants = ["with-selection", "inverse-variance", "filtered-inverse-variance", "without-selection"]
+    out = ["| error | filtered-all (rad) | " + " | ".join(f"{v} / filtered-all" for v in variants) + " |",
+           "| --- | ---: | " + " | ".join("---:" for _ in variants) + " |"]
+    for metric, label in ERRORS[:4] + [("torque_sq_int_network", "∫τ² dt, network (N² m² s)")]:
+        base = cell(rows, "none", "", "filtered-all", variants[0], metric)["mean_a"]
+        parts = [label, f"{_num(base):.4g}"]
+        for v in variants:
+            r = cell(rows, "none", "", "filtered-all", v, metric)
+            parts.append(fmt(_num(r["ratio_b_over_a"]), _num(r["ratio_ci95_low"]), _num(r["ratio_ci95_high"]),
+                             lower(v, "filtered-all", metric), _num(r["wilcoxon_p_holm"])))
+        out.append("| " + " | ".join(parts) + " |")
+    return "\n".join(out)
+
+
 def main() -> None:
+    if "--weighting" in sys.argv:
+        print(weighting_table())
+        return
     if "--doc" in sys.argv:
         print("#### Against the strongest simple alternative, in every regime\n")
         print(regimes_table())

@@ -43,7 +43,8 @@ from noisesel.components.protocols import SelectionPolicy
 from noisesel.errors import Problem
 
 __all__ = ["SelectionPolicy", "OPTIONAL_INPUTS", "policy_inputs", "NoiseThresholdConfig", "AllNeighborsConfig",
-           "ConnectivityPreservingConfig", "OracleSelectionConfig", "InverseVarianceConfig", "HuberConfig",
+           "ConnectivityPreservingConfig", "OracleSelectionConfig", "InverseVarianceConfig",
+           "NormalisedInverseVarianceConfig", "HuberConfig",
            "noise_threshold_weights", "connectivity_preserving_weights", "BUILTIN_SELECTION"]
 
 #: the keyword-only inputs a policy's ``weights`` may declare
@@ -316,6 +317,50 @@ class InverseVarianceConfig(_Threshold):
         return _InverseVariancePolicy(self.noise_threshold(ctx.m), self.period)
 
 
+class _NormalisedInversePolicy:
+    """Ω_ij,k = (1/ω_j,k) Σ_l a_il / Σ_l a_il (1/ω_l,k): weights proportional to 1/ω that keep each receiver's
+    degree Σ_j a_ij Ω_ij,k at its all-neighbours value."""
+
+    def __init__(self, period: float) -> None:
+        self.period = float(period)
+
+    def weights(self, noise_level, adjacency, receivers):
+        inv = 1.0 / np.maximum(np.asarray(noise_level, dtype=float), _TINY_LEVEL)      # (n, m)
+        a = np.asarray(adjacency, dtype=float)                                      # (r, n)
+        total = a @ inv                                                             # (r, m): Σ_l a_il / ω_l
+        degree = a.sum(axis=1)[:, None]                                             # (r, 1)
+        scale = np.where(total > 0, degree / np.where(total > 0, total, 1.0), 0.0)
+        return inv[None, :, :] * scale[:, None, :]                                  # (r, n, m)
+
+
+#: the smallest noise level a weight 1/ω is taken of (rad²): a perfect sensor counts as this one
+_TINY_LEVEL = 1e-12
+
+
+class NormalisedInverseVarianceConfig(Component):
+    """Baseline without a threshold: weights proportional to 1/ω, normalised per receiver and joint so
+    that Σ_j a_ij Ω_ij keeps its all-neighbours value.
+
+    The inverse-variance weighting of a fusion of the neighbours' positions.  Because the degree D of eq.
+    (18) does not change, neither does the law's switching amplitude (B^ae + κ)/D: whatever it gains over
+    every neighbour comes from the weighting, not from a larger effective gain.
+    """
+
+    kind: Literal["normalised-inverse-variance"] = "normalised-inverse-variance"
+    period: PositiveFloat = param(0.1, description="the time between weight updates; a multiple of the sensor "
+                                  "period", unit="s", fmu="scalar", allow_inf_nan=False)
+
+    def check(self, ctx: CheckContext) -> list[Problem]:
+        ratio = self.period / ctx.sensor_period
+        if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
+            return [Problem("period", f"{self.period} s must be a whole multiple of the sensor period "
+                            f"{ctx.sensor_period} s")]
+        return []
+
+    def build(self, ctx: BuildContext) -> _NormalisedInversePolicy:
+        return _NormalisedInversePolicy(self.period)
+
+
 class _HuberPolicy:
     period = None
 
@@ -363,4 +408,4 @@ class AllNeighborsConfig(Component):
 
 
 BUILTIN_SELECTION = (NoiseThresholdConfig, AllNeighborsConfig, ConnectivityPreservingConfig, OracleSelectionConfig,
-                     InverseVarianceConfig, HuberConfig)
+                     InverseVarianceConfig, NormalisedInverseVarianceConfig, HuberConfig)

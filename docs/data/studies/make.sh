@@ -11,6 +11,8 @@ $S $C/comparators.toml --grid 'robot.model_mass_scale=0.8,1.0,1.2,1.4' --out $D/
 $S $C/comparators.toml --grid 'controller.kappa=4,8,12,16' --out $D/comparators_kappa
 $S $C/comparators.toml --grid 'noise.process=0.0,1e-4' --out $D/comparators_process
 $S $C/comparators.toml --grid 'simulation.message_delay=0,5' --out $D/comparators_delay
+# study 0b: the normalised inverse-variance weights (the Python engine: about 15 min)
+$S $C/weighting.toml --out $D/weighting
 # the holdout of study 0's paper regime: seeds 33-96
 noisesel sweep --seeds 33-96 $C/comparators.toml --out $D/comparators_holdout
 $S $C/xi.toml --grid 'selection.kind=noise-threshold,connectivity-preserving' \
