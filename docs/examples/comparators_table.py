@@ -57,10 +57,11 @@ def cell(rows: list[dict], key: str, value: str, a: str, b: str, metric: str) ->
     raise KeyError((key, value, a, b, metric))
 
 
-def seeds(study: str, key: str, value: str, x: str, y: str, metric: str) -> tuple[int, int]:
-    """``(seeds where x < y, seeds where both finished)``, from runs.csv (ties count for neither)."""
-    with open(DATA / f"comparators_{study}" / "runs.csv", newline="") as f:
-        runs = [r for r in csv.DictReader(f) if r[f"grid:{key}"] == value and r["status"] == "ok"]
+def seeds(study: str, key, value: str, x: str, y: str, metric: str, folder: str = "") -> tuple[int, int]:
+    """``(seeds where x < y, seeds where both finished)``, from runs.csv (ties count for neither): of
+    ``comparators_<study>``, or of ``folder`` (a sweep without a grid when ``key`` is None)."""
+    with open(DATA / (folder or f"comparators_{study}") / "runs.csv", newline="") as f:
+        runs = [r for r in csv.DictReader(f) if (key is None or r[f"grid:{key}"] == value) and r["status"] == "ok"]
     by = {(r["variant"], r["seed"]): _num(r[metric]) for r in runs}
     pairs = [(by[(x, s)], by[(y, s)]) for (v, s) in by if v == x and (y, s) in by]
     return sum(a < b for a, b in pairs), len(pairs)
@@ -184,17 +185,13 @@ def paper_cost_table() -> str:
 
 def weighting_table() -> str:
     """docs/data/studies/weighting: every variant against filtered-all (a hard cut and the normalised 1/ω
-    weights, with the measured or the filtered q), and its ∫τ² dt against without-selection."""
+    weights, with the measured or the filtered q), on the errors and on ∫τ² dt."""
     folder = DATA / "weighting"
     with open(folder / "comparisons.csv", newline="") as f:
         rows = [dict(r, **{"grid:none": ""}) for r in csv.DictReader(f)]
-    with open(folder / "runs.csv", newline="") as f:
-        runs = [r for r in csv.DictReader(f) if r["status"] == "ok"]
-    by = {(r["variant"], r["seed"]): r for r in runs}
 
     def lower(x: str, y: str, metric: str) -> tuple[int, int]:
-        pairs = [(_num(by[(x, s)][metric]), _num(by[(y, s)][metric])) for (v, s) in by if v == x and (y, s) in by]
-        return sum(a < b for a, b in pairs), len(pairs)
+        return seeds("", None, "", x, y, metric, folder="weighting")
 
     variants = ["with-selection", "inverse-variance", "filtered-inverse-variance", "without-selection"]
     out = ["| error | filtered-all (rad) | " + " | ".join(f"{v} / filtered-all" for v in variants) + " |",

@@ -111,6 +111,14 @@ class _AllPolicy:
         return np.ones((len(receivers),) + noise_level.shape)
 
 
+def _period_problems(period: float, h: float, name: str = "") -> list[Problem]:
+    """An update period must be a whole multiple of the sensor period h (the selection runs every k-th step)."""
+    ratio = period / h
+    if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
+        return [Problem("period", f"{name}{period} s must be a whole multiple of the sensor period {h} s")]
+    return []
+
+
 class _Threshold(Component):
     """What every policy with a threshold ξ and an update period T_ns shares."""
 
@@ -129,13 +137,7 @@ class _Threshold(Component):
 
     def check(self, ctx: CheckContext) -> list[Problem]:
         """ξ has one value or one per joint; T_ns is a whole multiple of the sensor period."""
-        problems = ctx.per_joint("xi", self.xi, "ξ")
-        h = ctx.sensor_period
-        ratio = self.period / h
-        if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
-            problems.append(Problem("period", f"T_ns = {self.period} s must be a whole multiple of the sensor "
-                                    f"period {h} s"))
-        return problems
+        return ctx.per_joint("xi", self.xi, "ξ") + _period_problems(self.period, ctx.sensor_period, "T_ns = ")
 
     def noise_threshold(self, m: int) -> np.ndarray:
         return np.array(np.broadcast_to(np.asarray(self.xi, dtype=float), (m,)))
@@ -351,11 +353,7 @@ class NormalisedInverseVarianceConfig(Component):
                                   "period", unit="s", fmu="scalar", allow_inf_nan=False)
 
     def check(self, ctx: CheckContext) -> list[Problem]:
-        ratio = self.period / ctx.sensor_period
-        if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
-            return [Problem("period", f"{self.period} s must be a whole multiple of the sensor period "
-                            f"{ctx.sensor_period} s")]
-        return []
+        return _period_problems(self.period, ctx.sensor_period)
 
     def build(self, ctx: BuildContext) -> _NormalisedInversePolicy:
         return _NormalisedInversePolicy(self.period)
