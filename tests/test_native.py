@@ -75,6 +75,11 @@ def test_the_full_paper_scenario_runs_identically(variant):
     _assert_same(a, b, 1e-9)
 
 
+#: agent 3's joint 1 jumps to 1.0, falls to 0.15 (between the readmission levels and ξ = 0.2), then to 0.01:
+#: a rule with hysteresis keeps the joint out until about 0.26-0.3 s, where eq. (16) alone readmits it at 0.18 s
+HYSTERESIS_SCHEDULE = [{"t": t, "R": [[0.01, 0.01, 0.01], [0.01, 0.01, 0.01], [r, 0.08, 0.08], [0.03, 0.03, 0.03]]}
+                       for t, r in ((0.0, 0.01), (0.03, 1.0), (0.08, 0.15), (0.25, 0.01))]
+
 #: one scenario per option the core implements (also co-simulated in test_fmu_native.py)
 OPTIONS = [
     {"estimator.ukf.integrator": "rk4", "estimator.ukf.substeps": 2, "simulation.plant_integrator": "euler",
@@ -94,10 +99,17 @@ OPTIONS = [
      "simulation.transmit": "estimate"},
     {"simulation.exchange": "jacobi"},
     {"simulation.exchange": "jacobi", "simulation.message_delay": 2},
+    {"selection.readmit": 0.1, "selection.period": 0.02, "noise.schedule": HYSTERESIS_SCHEDULE},
+    {"selection": {"kind": "posterior-threshold", "alpha": 0.01, "period": 0.02}, "noise.schedule": HYSTERESIS_SCHEDULE},
+    {"noise.distribution": {"kind": "student-t", "dof": 3.0}},
+    {"noise.distribution": {"kind": "outliers", "fraction": 0.01, "scale": 10.0}},
+    {"noise.distribution": {"kind": "ar1", "rho": 0.9}, "noise.quantum": 1e-3},
+    {"controller.kappa_matching": True, "noise.schedule": HYSTERESIS_SCHEDULE},
 ]
 OPTION_IDS = ["rk4-substeps-euler-plant", "forgetting-bias", "position-only", "ntsm-options", "coast-self-measured",
               "process-noise", "transmit-measurement", "model-mismatch", "message-delay", "square-root",
-              "square-root-rk4-position", "jacobi", "jacobi-delay"]
+              "square-root-rk4-position", "jacobi", "jacobi-delay", "hysteresis", "posterior-threshold",
+              "student-t", "outliers", "ar1-quantum", "kappa-matching"]
 
 
 @pytest.mark.parametrize("overrides", OPTIONS, ids=OPTION_IDS)

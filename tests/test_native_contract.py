@@ -217,9 +217,27 @@ def test_selection_weights_are_eq_16_bit_for_bit(rng):
     assert np.all(_native.kernels.select_weights("all-neighbors", xi, nl, cols, np.zeros((n, m)))[cols] == 1.0)
 
 
+def test_hysteresis_weights_are_the_reference_bit_for_bit(rng):
+    """A dropped joint stays out while ω ≥ readmit; one in use, or one below readmit, follows eq. (16)."""
+    from noisesel.components.selection import _HysteresisPolicy
+
+    m, n = 3, 6
+    xi, readmit = np.array([0.2, 0.05, 0.3]), np.array([0.1, 0.05, 0.15])
+    nl = rng.uniform(0.0, 0.4, size=(n, m))
+    nl[2, 0] = readmit[0]                                   # on the readmission level: stays out
+    held = np.where(rng.random((n, m)) < 0.5, 0.0, 0.7)
+    cols = list(range(n))
+    out = _native.kernels.select_weights("noise-threshold", xi, nl, cols, held, readmit)
+    ref = _HysteresisPolicy(xi, 0.1, readmit).weights(nl, np.ones((1, n)), [0], previous=held[None])[0]
+    assert np.array_equal(out, ref)
+    kept_out = (held == 0) & (nl >= readmit) & (nl < xi)
+    assert kept_out.any() and np.all(out[kept_out] == 0.0)   # where eq. (16) alone would readmit
+
+
 @pytest.mark.parametrize("overrides", [{}, {"controller.bae": "variance", "controller.boundary_layer": 0.01},
                                        {"controller.no_reference": "coast", "controller.neighbor_acceleration": "none"},
-                                       {"controller.bae": "zero"}])
+                                       {"controller.bae": "zero"}, {"controller.kappa_matching": True},
+                                       {"controller.kappa_matching": True, "controller.bae": "variance"}])
 def test_the_ntsm_law_is_the_reference_bit_for_bit(paper, rng, overrides):
     from noisesel.model import kernels
 
@@ -245,7 +263,8 @@ def test_the_ntsm_law_is_the_reference_bit_for_bit(paper, rng, overrides):
                          d["controller.beta"][i:i + 1], d["controller.kappa"][i:i + 1],
                          {"zero": 0, "std": 1, "variance": 2}[d["controller.bae"]], d["controller.bae_scale"],
                          d["controller.boundary_layer"], d["controller.no_reference"] == "all-neighbors",
-                         1.0 if d["controller.neighbor_acceleration"] == "estimate" else 0.0, *ref)
+                         1.0 if d["controller.neighbor_acceleration"] == "estimate" else 0.0,
+                         d["controller.kappa_matching"], *ref)
         assert np.array_equal(acc, ref[0][0]) and np.array_equal(s, ref[3][0])
 
 

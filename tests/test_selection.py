@@ -249,8 +249,7 @@ def test_huber_weights():
 
 
 @pytest.mark.parametrize("sel", [{"kind": "inverse-variance", "xi": 0.2}, {"kind": "huber"},
-                                 {"kind": "oracle", "xi": 0.2}, {"kind": "connectivity-preserving"},
-                                 {"kind": "noise-threshold", "readmit": 0.1}])
+                                 {"kind": "oracle", "xi": 0.2}, {"kind": "connectivity-preserving"}])
 def test_every_new_policy_runs_in_the_python_engine_and_says_why(sel):
     cfg = _paper(**{"selection": sel, "simulation.duration": 0.5})
     res = noisesel.simulate(cfg)["base"]
@@ -273,3 +272,51 @@ def test_normalised_inverse_variance_weights_keep_the_degree_and_follow_one_over
     # between two neighbours of one receiver the weights are in the inverse ratio of their noise levels
     assert np.allclose(W[1, 0] / W[1, 2], nl[2] / nl[0])
     assert np.all(np.isfinite(rt.weights(np.zeros((4, 3)), A, range(4))))   # a perfect sensor is no division by 0
+
+
+def test_the_posterior_levels_are_where_the_inverse_gamma_posterior_crosses_1_minus_alpha():
+    """At ω = the drop level, P(R > ξ) = 1 − α under IG(ε/2, Φ/2) with Φ = ω (ε + 1 + p); at the readmission
+    level P(R < ξ) = 1 − α (scipy's inverse gamma, independently of the incomplete-gamma inversion)."""
+    from scipy.stats import invgamma
+
+    from noisesel.components.base import NoisePosterior
+    from noisesel.components.selection import posterior_levels
+
+    for shape, offset, alpha in ((101.0, 2.0, 0.01), (201.0, 2.0, 0.1), (26.0, 3.5, 0.05)):
+        post = NoisePosterior(shape, offset, 100)
+        xi = np.array([0.2, 0.05])
+        drop, readmit = posterior_levels(xi, alpha, post)
+        for level, tail in ((drop, "sf"), (readmit, "cdf")):
+            dist = invgamma(shape / 2, scale=level * (shape + offset) / 2)
+            assert np.allclose(getattr(dist, tail)(xi), 1 - alpha, rtol=0, atol=1e-9)
+        assert np.all(readmit < xi) and np.all(xi < drop)
+
+
+def test_the_posterior_rule_is_hysteresis_between_its_two_levels():
+    from noisesel.components.selection import PosteriorThresholdConfig
+    from noisesel.components.testing import check_component, reference_contexts
+
+    check_component(PosteriorThresholdConfig)
+    ctx, _ = reference_contexts()
+    pol = PosteriorThresholdConfig(xi=0.2, alpha=0.01).build(ctx)
+    drop, readmit = float(pol.xi[0]), float(pol.readmit[0])
+    assert 0.26 < drop < 0.27 and 0.13 < readmit < 0.14       # N = 100: 1.33 ξ and 0.69 ξ
+    held = np.ones((1, 2, 3))
+    for level, expect_out in ((0.25, False), (0.27, True), (0.15, True), (0.135, False)):
+        held = pol.weights(np.full((2, 3), level), np.ones((1, 2)), [0], previous=held)
+        assert np.all((held == 0) == expect_out), level
+
+
+def test_the_posterior_rule_needs_a_posterior_with_a_fixed_memory(tmp_path):
+    from noisesel.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="selection.kind: posterior-threshold needs an estimator"):
+        _paper(**{"selection": {"kind": "posterior-threshold"}, "estimator.kind": "inverse-wishart"})
+    with pytest.raises(ConfigError, match="selection.alpha"):
+        _paper(**{"selection": {"kind": "posterior-threshold", "alpha": 0.7}})
+    with pytest.raises(ConfigError, match="selection.alpha: .*drop level"):
+        _paper(**{"selection": {"kind": "posterior-threshold", "xi": 0.9, "alpha": 0.001},
+                  "estimator.window": 10})
+    cfg = _paper(**{"selection": {"kind": "posterior-threshold", "alpha": 0.1},
+                    "estimator.kind": "inverse-wishart-forgetting", "estimator.forgetting": 0.99})
+    assert cfg.selection.alpha == 0.1

@@ -137,6 +137,11 @@ SYSTEMS = {
     "square-root-position-only": {"estimator": {"kind": "inverse-wishart",
                                                 "ukf": {"measure": "position", "form": "square-root"}},
                                   "simulation.transmit": "estimate"},
+    # the plant FMUs tabulate the non-Gaussian law and round the positions themselves (plant.hpp measure);
+    # the followers select with hysteresis (the posterior rule) and switch with the matched amplitude
+    "student-t-quantum-posterior-matched": {"noise.distribution": {"kind": "student-t", "dof": 3.0},
+                                            "noise.quantum": 1e-3, "controller.kappa_matching": True,
+                                            "selection": {"kind": "posterior-threshold", "period": 0.02}},
 }
 
 
@@ -226,7 +231,7 @@ def test_export_ssp_writes_a_validated_archive(tmp_path):
 @pytest.mark.parametrize("args, field", [
     (["--set", "simulation.message_delay=1"], "simulation.message_delay"),
     (["--set", "estimator.kind=variational-bayes"], "estimator: "),
-    (["--set", "selection.readmit=0.005"], "selection: "),
+    (["--set", "selection.kind=huber"], "selection: "),
     (["--variant", "nope"], "simulation.variants"),
 ])
 def test_export_ssp_refuses_what_a_system_cannot_run(tmp_path, args, field):

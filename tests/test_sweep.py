@@ -173,7 +173,7 @@ def test_cell_statistics_and_paired_tests_match_numpy_and_scipy():
     d = a[:11] - b[:11]
     assert comp["n"] == 11 and comp["mean_diff"] == pytest.approx(d.mean(), rel=1e-12)
     assert comp["wilcoxon_p"] == pytest.approx(wilcoxon(d).pvalue, rel=1e-12)
-    assert comp["a_lower"] == int((d < 0).sum()) and comp["diff_ci95_high"] < 0
+    assert comp["a_lower"] == int((d < 0).sum()) and comp["b_lower"] == int((d > 0).sum()) and comp["diff_ci95_high"] < 0
     assert comp["ratio_b_over_a"] == pytest.approx(b[:11].mean() / a[:11].mean(), rel=1e-12)
     # the same records give the same table, bit for bit (the bootstrap has a fixed seed)
     assert cell_stats(manifest, rows, metrics)[0] == cell_stats(manifest, rows, metrics)[0]

@@ -24,6 +24,7 @@ struct Plant : Part {
   noisesel::Scratch scratch;
   int m = 0, p = 0;
   bool process = false;
+  double quantum = 0.0;                 // the position sensors' resolution (EngineConfig noise.quantum)
   std::vector<double> q0, q, v, z, w;  // z (K+1, p) the scaled measurement noise, w (K, 2m) or empty
 
   Plant(std::shared_ptr<const noisesel::dyn::Model> model, const PartSettings& s, const noisesel::EngineConfig& cfg,
@@ -31,6 +32,7 @@ struct Plant : Part {
       : data(model), settings(cfg.plant_tableau, cfg.simulation_plant_substeps, cfg.sensor_period) {
     m = model->nv();
     p = cfg.p(m);
+    quantum = cfg.noise_quantum;
     rows = s.whole("rows", 1, 1000000000L);
     scratch.resize(m, 2 * m, 4 * m + 1, 1, settings.tab.stages());
     q0 = s.at("q0");
@@ -52,7 +54,7 @@ struct Plant : Part {
     auto& qdo = arrays["qd"];
     std::copy(q.begin(), q.end(), qo.begin());
     std::copy(v.begin(), v.end(), qdo.begin());
-    noisesel::measure(q.data(), v.data(), &z[size_t(k) * size_t(p)], arrays["y"].data(), m, p);
+    noisesel::measure(q.data(), v.data(), &z[size_t(k) * size_t(p)], arrays["y"].data(), m, p, quantum);
   }
   void restart() override {
     q = q0;

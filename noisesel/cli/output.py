@@ -16,7 +16,7 @@ from noisesel.cli.app import console, err_console, interrupt_exit
 def headline(summary) -> Table:
     """Max / RMS tracking error per window: the focus agents (over the focus joints) and the worst
     agent-joint of the whole scenario, in 80 columns for any number of joints (summary.json has all)."""
-    from noisesel.study.report import worst_joint
+    from noisesel.study.report import is_placebo, worst_joint
 
     joints = [j - 1 for j in summary.focus_joints]
     agents = summary.focus_agents
@@ -27,14 +27,15 @@ def headline(summary) -> Table:
     table.add_column("focus " + ("agent " if len(agents) == 1 else "") + ", ".join(map(str, agents)),
                      justify="right", no_wrap=True)
     table.add_column("worst agent-joint", justify="right", no_wrap=True)
+    shown = [w for w in summary.windows if not is_placebo(w.name)]
     for name, v in summary.variants.items():
-        for k, w in enumerate(summary.windows):
+        for k, w in enumerate(shown):
             st = v.tracking_error[w.name]
             fa, fj = worst_joint(st, [a - 1 for a in agents], joints)
             wa, wj = worst_joint(st, range(len(st.max)), range(len(st.max[0])))
             focus = f"{st.max[fa][fj]:.3f} / {st.rms[fa][fj]:.3f} " + (f"a{fa + 1} " if len(agents) > 1 else "") + f"j{fj + 1}"
             worst = f"{st.max[wa][wj]:.3f} / {st.rms[wa][wj]:.3f} a{wa + 1} j{wj + 1}"
-            table.add_row(name if k == 0 else "", w.name, focus, worst, end_section=k == len(summary.windows) - 1)
+            table.add_row(name if k == 0 else "", w.name, focus, worst, end_section=k == len(shown) - 1)
     return table
 
 

@@ -179,6 +179,11 @@ class Component(BaseModel):
         """The threshold ``(m,)`` that noise levels are compared with, or ``None`` (selection policies)."""
         return None
 
+    def noise_posterior(self) -> Optional["NoisePosterior"]:
+        """What a receiver knows of the posterior behind a sender's noise level ω, or ``None`` (estimators
+        whose ω is no posterior's mode)."""
+        return None
+
     # ------------------------------------------------------------ FMU parameters
     def fmu_parameters(self) -> list[Tunable]:
         """The fields declared with ``param(..., fmu=...)``, nested sections included."""
@@ -272,6 +277,26 @@ def shape_problem(where: str, value, allowed: list[tuple], what: str) -> Optiona
     return Problem(where, f"{what} needs {desc}; got shape {shape}")
 
 
+@dataclass(frozen=True)
+class NoisePosterior:
+    """The per-channel posterior of R behind a transmitted noise level, as every receiver can rebuild it.
+
+    Each channel's posterior is inverse-gamma, shape ε/2 and scale Φ/2 (the one-dimensional inverse-Wishart
+    of eqs. 11-12), and the transmitted level is ``ω = Φ / (ε + offset)`` (eq. 15, ``offset = 1 + p``).  Since
+    every follower runs the same estimator, a receiver knows ε and so recovers ``Φ = ω (ε + offset)``.
+
+    Attributes
+    ----------
+    shape : ε once the memory is full (ε₀ + N for a window, 1/(1 − λ) under forgetting)
+    offset : 1 + p
+    settles : the samples after which ε has that value (N; under forgetting, where ε is within 1 % of it)
+    """
+
+    shape: float
+    offset: float
+    settles: int
+
+
 class BuildContext:
     """What a component's ``build(ctx)`` may need to know about the scenario.
 
@@ -291,10 +316,11 @@ class BuildContext:
     noise_schedule : ``(times (P,), variances (P, n, 2m))``, the true measurement-noise
         variances of ``[q, q̇]`` in every phase, or ``None``; only oracles (baselines)
         may look at it
+    noise_posterior : the estimator's :class:`NoisePosterior`, or ``None``
     """
 
     def __init__(self, robot, n: int, sensor_period: float, receivers=None, nominal_noise=None,
-                 graph=None, noise_schedule=None) -> None:
+                 graph=None, noise_schedule=None, noise_posterior: Optional[NoisePosterior] = None) -> None:
         self.robot = robot
         self.n = int(n)
         self.m = int(robot.nv)
@@ -303,6 +329,7 @@ class BuildContext:
         self.nominal_noise = None if nominal_noise is None else np.asarray(nominal_noise, dtype=float)
         self.graph = graph
         self.noise_schedule = noise_schedule
+        self.noise_posterior = noise_posterior
 
     @property
     def agents(self) -> tuple[int, ...]:
@@ -324,6 +351,7 @@ class CheckContext:
     noise_times : (P,) start times of the noise phases (s), or ``None`` when the schedule has problems
     noise_R : (P, n, m) true position-noise variances per phase (rad²), or ``None``
     simulation : the ``[simulation]`` section (signals transmitted, initial positions, ...)
+    noise_posterior : the estimator's :class:`NoisePosterior`, or ``None``
     """
 
     robot: Any
@@ -334,6 +362,7 @@ class CheckContext:
     noise_times: Optional[np.ndarray]
     noise_R: Optional[np.ndarray]
     simulation: Any
+    noise_posterior: Optional[NoisePosterior] = None
 
     def per_joint(self, where: str, value, what: Optional[str] = None) -> list[Problem]:
         """A problem list for a value that must be one number or one per joint."""

@@ -32,7 +32,7 @@ from noisesel.components.protocols import Controller
 from noisesel.errors import Problem
 from noisesel.model import kernels
 
-__all__ = ["spow", "ControlInputs", "Controller", "NTSMConfig", "NTSM",
+__all__ = ["spow", "ControlInputs", "Controller", "NTSMConfig", "NTSM", "NTSMAsPrintedConfig", "NTSMAsPrinted",
            "BUILTIN_CONTROLLERS", "parse_odd_ratio"]
 
 
@@ -147,6 +147,10 @@ class NTSMConfig(Component):
         "('estimate'), or drop that term ('none'); 'auto' keeps it unless the graph amplifies an alternating "
         f"torque more than {CHATTER_GAIN_LIMIT:g}× (noisesel.model.graph.chatter_gain: lines, even rings and stars "
         "drop it, the paper's complete graph keeps it; docs/theory.md)")
+    kappa_matching: bool = param(
+        False, description="keep the switching amplitude (B^ae + κ)/D at the value it has with every "
+        "neighbour selected, so that dropping a neighbour does not raise the effective gain (the κ/D-matched "
+        "control; docs/theory.md, section 3.3); false: eq. (21) as printed")
 
     @field_validator("alpha")
     @classmethod
@@ -216,7 +220,8 @@ class NTSMConfig(Component):
         return {"controller.alpha": rt.alpha, "controller.beta": rt.beta, "controller.kappa": rt.kappa,
                 "controller.bae": self.bae, "controller.bae_scale": self.bae_scale,
                 "controller.boundary_layer": self.boundary_layer, "controller.no_reference": self.no_reference,
-                "controller.neighbor_acceleration": self.neighbor_acceleration_for(ctx.graph)}
+                "controller.neighbor_acceleration": self.neighbor_acceleration_for(ctx.graph),
+                "controller.kappa_matching": self.kappa_matching}
 
     def parameter_array(self, path: str, n: int, m: int) -> np.ndarray:
         return self.alphas(n) if path == "alpha" else super().parameter_array(path, n, m)
@@ -234,7 +239,8 @@ class NTSMConfig(Component):
         return NTSM(ctx.robot, alpha=self.alphas(n)[rec], beta=per_agent(self.beta)[rec],
                     kappa=per_agent(self.kappa)[rec], bae=self.bae, bae_scale=self.bae_scale,
                     boundary_layer=self.boundary_layer, no_reference=self.no_reference,
-                    neighbor_acceleration=self.neighbor_acceleration_for(ctx.graph))
+                    neighbor_acceleration=self.neighbor_acceleration_for(ctx.graph),
+                    kappa_matching=self.kappa_matching)
 
 
 class NTSM:
@@ -252,12 +258,13 @@ class NTSM:
     boundary_layer : φ ≥ 0; 0 gives sgn(s)
     no_reference : behaviour of a joint with D = 0
     neighbor_acceleration : ``"estimate"`` feeds Σ a_ij Ω_j q̈̂_j forward as in (21); ``"none"`` drops it
+    kappa_matching : switch with the amplitude of every neighbour, (B^ae_all + κ)/D_all (kernels.ntsm_law)
     """
 
     _BAE = {"zero": 0, "std": 1, "variance": 2}
 
     def __init__(self, robot, *, alpha, beta, kappa, bae="std", bae_scale=1.0, boundary_layer=0.0,
-                 no_reference="all-neighbors", neighbor_acceleration="estimate") -> None:
+                 no_reference="all-neighbors", neighbor_acceleration="estimate", kappa_matching=False) -> None:
         self.robot = robot
         self.ff_gain = 1.0 if neighbor_acceleration == "estimate" else 0.0
         self.alpha = np.ascontiguousarray(alpha, dtype=float)
@@ -267,6 +274,7 @@ class NTSM:
         self.bae_scale = float(bae_scale)
         self.phi = float(boundary_layer)
         self.no_reference = no_reference
+        self.kappa_matching = bool(kappa_matching)
 
     def desired_acceleration(self, inp: ControlInputs) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """``D⁻¹ u``: the joint acceleration the law asks for, and the diagnostics e, ė, s, B^ae.
@@ -281,7 +289,7 @@ class NTSM:
         kernels.ntsm_law(c(inp.q), c(inp.qd), c(inp.qdd_var), c(inp.nbr_q), c(inp.nbr_qd), c(inp.nbr_qdd),
                          c(inp.weights), c(inp.adjacency), c(inp.b), c(inp.q0), c(inp.qd0), c(inp.qdd0),
                          self.alpha, self.beta, self.kappa, self._BAE[self.bae], self.bae_scale, self.phi,
-                         self.no_reference == "all-neighbors", self.ff_gain, acc, e, ed, s, bae)
+                         self.no_reference == "all-neighbors", self.ff_gain, self.kappa_matching, acc, e, ed, s, bae)
         return acc, {"e": e, "ed": ed, "s": s, "bae": bae}
 
     def switching(self, s: np.ndarray) -> np.ndarray:
@@ -297,4 +305,55 @@ class NTSM:
         return self.robot.inverse_dynamics(inp.q, inp.qd, acc), diag
 
 
-BUILTIN_CONTROLLERS = (NTSMConfig,)
+class NTSMAsPrintedConfig(NTSMConfig):
+    """Eq. (21) as the paper prints it, for the Phantom Omni: errata E1 and E4 left in (docs/errata.md).
+
+    ``τ = C_printed q̇ + g + D⁻¹ M {…}``: the Coriolis matrix with the printed cos(2q₂ + q₃) in place of
+    sin(2q₂ + q₃) (E1; the difference of the closed forms at Table 1's parameters is added to the model's
+    own C q̇), and D⁻¹ in front of M rather than after it (E4).  ``bae`` defaults to the printed variance.
+    The filter and the plants keep the corrected dynamics.  For the 3-joint Omni only; Python engine.
+    """
+
+    kind: Literal["ntsm-as-printed"] = "ntsm-as-printed"
+    bae: Literal["zero", "std", "variance"] = param(
+        "variance", description="B^ae from the own acceleration spread: σ² as printed (the default here), σ, "
+        "or zero")
+
+    def check(self, ctx: CheckContext) -> list[Problem]:
+        problems = super().check(ctx)
+        if ctx.m != 3:
+            problems.append(Problem("kind", f"ntsm-as-printed is the paper's eq. (21) for the 3-joint Phantom Omni; "
+                                    f"this robot has {ctx.m} joints"))
+        return problems
+
+    def native_spec(self, ctx: BuildContext) -> None:
+        return None
+
+    def build(self, ctx: BuildContext) -> "NTSMAsPrinted":
+        base = super().build(ctx)
+        out = NTSMAsPrinted.__new__(NTSMAsPrinted)
+        out.__dict__.update(base.__dict__)
+        return out
+
+
+class NTSMAsPrinted(NTSM):
+    """:class:`NTSM` with the printed Coriolis term (E1) and the printed order D⁻¹ M (E4)."""
+
+    def torque(self, inp: ControlInputs) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        from noisesel.model import omni
+
+        acc, diag = self.desired_acceleration(inp)                 # D⁻¹ u per joint
+        D = np.asarray(inp.weights, float).sum(axis=1) + np.asarray(inp.b, float)[:, None]
+        fallback = (D <= np.asarray(inp.b, float)[:, None]) & (np.asarray(inp.b, float)[:, None] <= 0)
+        if self.no_reference == "all-neighbors":                  # a joint with no selected neighbour (the law's)
+            D = np.where(fallback, np.asarray(inp.adjacency, float).sum(axis=1)[:, None], D)
+        safe = np.where(D > 0, D, 1.0)
+        u = acc * safe                                            # the braces of (21)
+        M = self.robot.mass_matrix(inp.q)                         # (r, m, m)
+        typo = (omni.coriolis_matrix(inp.q, inp.qd, as_printed=True) - omni.coriolis_matrix(inp.q, inp.qd))
+        bias = self.robot.nonlinear_effects(inp.q, inp.qd) + np.einsum("rij,rj->ri", typo, inp.qd)
+        tau = bias + np.einsum("rij,rj->ri", M, u) / safe
+        return np.where(np.isfinite(tau), tau, np.nan), diag
+
+
+BUILTIN_CONTROLLERS = (NTSMConfig, NTSMAsPrintedConfig)

@@ -28,6 +28,7 @@ from noisesel.components.base import (
     BuildContext,
     CheckContext,
     Component,
+    NoisePosterior,
     Section,
     finite_nonnegative,
     param,
@@ -296,6 +297,10 @@ class WindowedInverseWishartConfig(_InverseWishartBase):
     def _memory(self) -> dict:
         return {"memory": "window", "window": self.window}
 
+    def noise_posterior(self) -> NoisePosterior:
+        """ε = ε₀ + N once the window is full, after N samples."""
+        return NoisePosterior(self.prior_shape + self.window, 1.0 + self.p, self.window)
+
 
 class ForgettingInverseWishartConfig(_InverseWishartBase):
     """Eqs. (11)-(12) with exponential forgetting λ: memory ≈ 1/(1−λ) samples."""
@@ -306,6 +311,11 @@ class ForgettingInverseWishartConfig(_InverseWishartBase):
 
     def _memory(self) -> dict:
         return {"memory": "forgetting", "forgetting": self.forgetting}
+
+    def noise_posterior(self) -> NoisePosterior:
+        """ε → 1/(1 − λ) (ε ← λε + 1), within 1 % of it after log(0.01)/log(λ) samples."""
+        lam = self.forgetting
+        return NoisePosterior(1.0 / (1.0 - lam), 1.0 + self.p, int(np.ceil(np.log(0.01) / np.log(lam))))
 
 
 BUILTIN_ESTIMATORS = (InverseWishartConfig, WindowedInverseWishartConfig, ForgettingInverseWishartConfig)

@@ -38,13 +38,13 @@ from typing import Literal, Optional, Union
 import numpy as np
 from pydantic import PositiveFloat, field_validator
 
-from noisesel.components.base import BuildContext, CheckContext, Component, param
+from noisesel.components.base import BuildContext, CheckContext, Component, param, value_range
 from noisesel.components.protocols import SelectionPolicy
 from noisesel.errors import Problem
 
 __all__ = ["SelectionPolicy", "OPTIONAL_INPUTS", "policy_inputs", "NoiseThresholdConfig", "AllNeighborsConfig",
            "ConnectivityPreservingConfig", "OracleSelectionConfig", "InverseVarianceConfig",
-           "NormalisedInverseVarianceConfig", "HuberConfig",
+           "NormalisedInverseVarianceConfig", "HuberConfig", "PosteriorThresholdConfig", "posterior_levels",
            "noise_threshold_weights", "connectivity_preserving_weights", "BUILTIN_SELECTION"]
 
 #: the keyword-only inputs a policy's ``weights`` may declare
@@ -180,15 +180,106 @@ class NoiseThresholdConfig(_Threshold):
                        "kind = \"connectivity-preserving\" never drops such a link", risky=True)]
 
     def native_spec(self, ctx: BuildContext) -> Optional[dict]:
-        if self.readmit is not None:
-            return None  # hysteresis runs in the Python engine
-        return {"selection.kind": self.kind, "selection.period": self.period, "selection.xi": self.noise_threshold(ctx.m)}
+        readmit = np.zeros(0) if self.readmit is None else self.readmit_levels(ctx.m)
+        return {"selection.kind": self.kind, "selection.period": self.period, "selection.xi": self.noise_threshold(ctx.m),
+                "selection.readmit": readmit}
+
+    def readmit_levels(self, m: int) -> np.ndarray:
+        return np.array(np.broadcast_to(np.asarray(self.readmit, dtype=float), (m,)))
 
     def build(self, ctx: BuildContext) -> _ThresholdPolicy:
         xi = self.noise_threshold(ctx.m)
         if self.readmit is None:
             return _ThresholdPolicy(xi, self.period)
-        return _HysteresisPolicy(xi, self.period, np.broadcast_to(np.asarray(self.readmit, float), (ctx.m,)))
+        return _HysteresisPolicy(xi, self.period, self.readmit_levels(ctx.m))
+
+
+def posterior_levels(xi: np.ndarray, alpha: float, post) -> tuple[np.ndarray, np.ndarray]:
+    """The noise levels at which the posterior rule drops and readmits a sender's joint.
+
+    A channel's posterior is inverse-gamma with shape a = ε/2 and scale b = Φ/2 = ω (ε + offset)/2
+    (:class:`~noisesel.components.base.NoisePosterior`).  Since 1/R is then Gamma(a, rate b),
+    ``P(R > ξ) = P(a, b/ξ)``, the regularised lower incomplete gamma function, so
+
+        P(R > ξ) > 1 − α   ⇔   ω > ξ · 2 P⁻¹(a, 1 − α) / (ε + offset)   (the drop level)
+        P(R < ξ) > 1 − α   ⇔   ω < ξ · 2 P⁻¹(a, α) / (ε + offset)       (the readmission level)
+
+    Returns ``(drop (m,), readmit (m,))`` in rad².
+    """
+    from scipy.special import gammaincinv
+
+    a, denom = 0.5 * post.shape, post.shape + post.offset
+    return (np.asarray(xi, float) * 2.0 * gammaincinv(a, 1.0 - alpha) / denom,
+            np.asarray(xi, float) * 2.0 * gammaincinv(a, alpha) / denom)
+
+
+class PosteriorThresholdConfig(Component):
+    """Drop a sender's joint when the posterior says its noise exceeds ξ with probability above 1 − α.
+
+    The sender's noise level ω is the mode of an inverse-gamma posterior of R (eqs. 11-15), whose shape every
+    receiver knows, since all followers run the same estimator.  A joint is dropped once
+    ``P(R > ξ | window) > 1 − α`` and readmitted once ``P(R < ξ | window) > 1 − α``: in between it keeps its
+    last state.  Both tests are thresholds on ω (:func:`posterior_levels`), so this is eq. (16) with hysteresis
+    whose two levels come from α and the estimator's memory instead of being chosen by hand.  A joint in use
+    has the weight 1 − ω of eq. (17).
+
+    The levels assume a full memory (ε of :class:`~noisesel.components.base.NoisePosterior`): during the first
+    N samples of a run the posterior is wider than they assume.
+    """
+
+    kind: Literal["posterior-threshold"] = "posterior-threshold"
+    xi: Union[float, list[float]] = param(0.2, description="ξ, the noise level the posterior is tested against, "
+                                          "per joint, in [0, 1)", unit="rad2")
+    alpha: float = param(0.01, gt=0.0, lt=0.5, description="α: drop when P(R > ξ) > 1 − α, readmit when "
+                         "P(R < ξ) > 1 − α", unit="1")
+    period: PositiveFloat = param(0.1, description="T_ns, the time between selection updates; a multiple "
+                                  "of the sensor period", unit="s", fmu="scalar", allow_inf_nan=False)
+
+    _xi_range = field_validator("xi")(_Threshold._xi_range.__func__)
+
+    def check(self, ctx: CheckContext) -> list[Problem]:
+        """ξ per joint, T_ns a multiple of h, and an estimator whose ω is a posterior's mode."""
+        problems = ctx.per_joint("xi", self.xi, "ξ") + _period_problems(self.period, ctx.sensor_period, "T_ns = ")
+        if ctx.noise_posterior is None:
+            problems.append(Problem("kind", "posterior-threshold needs an estimator whose noise level is the mode "
+                                    "of a posterior with a fixed memory: estimator.kind = "
+                                    "\"inverse-wishart-window\" or \"inverse-wishart-forgetting\""))
+        elif not problems:
+            drop, readmit = posterior_levels(self.noise_threshold(ctx.m), self.alpha, ctx.noise_posterior)
+            if np.any(drop >= 1.0):
+                problems.append(Problem("alpha", f"α = {self.alpha} with this estimator's memory puts the drop "
+                                        f"level at {value_range(drop, 'rad²')}, at or above 1, where eq. (17)'s "
+                                        "weight 1 − ω is no longer positive: lower ξ or raise α or the memory"))
+        return problems
+
+    def advice(self, ctx: CheckContext) -> list:
+        """The two levels the rule works out to."""
+        from noisesel.components.base import Advice
+
+        if ctx.noise_posterior is None:
+            return []
+        drop, readmit = posterior_levels(self.noise_threshold(ctx.m), self.alpha, ctx.noise_posterior)
+        return [Advice("alpha", f"α = {self.alpha}: a joint is dropped when ω > {value_range(drop, 'rad²')} and "
+                       f"readmitted when ω < {value_range(readmit, 'rad²')} (ξ = {self.xi}, posterior shape "
+                       f"ε = {ctx.noise_posterior.shape:g})")]
+
+    def noise_threshold(self, m: int) -> np.ndarray:
+        return np.array(np.broadcast_to(np.asarray(self.xi, dtype=float), (m,)))
+
+    def levels(self, ctx) -> tuple[np.ndarray, np.ndarray]:
+        if ctx.noise_posterior is None:
+            raise ValueError("posterior-threshold selection needs the estimator's posterior "
+                             "(BuildContext.noise_posterior)")
+        return posterior_levels(self.noise_threshold(ctx.m), self.alpha, ctx.noise_posterior)
+
+    def native_spec(self, ctx: BuildContext) -> dict:
+        drop, readmit = self.levels(ctx)
+        return {"selection.kind": "noise-threshold", "selection.period": self.period, "selection.xi": drop,
+                "selection.readmit": readmit}
+
+    def build(self, ctx: BuildContext) -> _HysteresisPolicy:
+        drop, readmit = self.levels(ctx)
+        return _HysteresisPolicy(drop, self.period, readmit)
 
 
 def predicted_cuts(ctx: CheckContext, xi: np.ndarray) -> list[tuple[float, list[int], list[int], list[int]]]:
@@ -402,8 +493,9 @@ class AllNeighborsConfig(Component):
         return _AllPolicy()
 
     def native_spec(self, ctx: BuildContext) -> dict:
-        return {"selection.kind": self.kind, "selection.period": ctx.sensor_period, "selection.xi": np.zeros(ctx.m)}
+        return {"selection.kind": self.kind, "selection.period": ctx.sensor_period, "selection.xi": np.zeros(ctx.m),
+                "selection.readmit": np.zeros(0)}
 
 
 BUILTIN_SELECTION = (NoiseThresholdConfig, AllNeighborsConfig, ConnectivityPreservingConfig, OracleSelectionConfig,
-                     InverseVarianceConfig, NormalisedInverseVarianceConfig, HuberConfig)
+                     InverseVarianceConfig, NormalisedInverseVarianceConfig, HuberConfig, PosteriorThresholdConfig)

@@ -22,7 +22,8 @@ In the plugin's own tests::
    and writes back unchanged.
 
 The reference scenario is four Phantom Omnis on a complete graph, leader links to agents 1 and 4, h = 1 ms,
-a nominal noise of 1e-4 rad² that rises a hundredfold on agent 3 at t = 5 s.  Pass ``build_ctx`` and
+a nominal noise of 1e-4 rad² that rises a hundredfold on agent 3 at t = 5 s, and the posterior of the default
+estimator (``inverse-wishart-window``, N = 100).  Pass ``build_ctx`` and
 ``check_ctx`` to check against another one.
 """
 
@@ -39,6 +40,7 @@ import tomli_w
 from noisesel.components import registry
 from noisesel.components.base import Advice, BuildContext, CheckContext, Component
 from noisesel.components.control import ControlInputs
+from noisesel.components.estimator import WindowedInverseWishartConfig
 from noisesel.components.protocols import RUNTIME
 from noisesel.components.selection import OPTIONAL_INPUTS, policy_inputs
 from noisesel.errors import Problem
@@ -77,9 +79,11 @@ def reference_contexts(robot=None, n: int = 4) -> tuple[BuildContext, CheckConte
     R = np.full((2, n, m), 1e-4)
     R[1, min(2, n - 1)] *= 100.0
     var = np.concatenate([R, R], axis=2)                                   # [q, q̇], velocity factor 1
-    build = BuildContext(robot, n, h, nominal_noise=var[0], graph=graph, noise_schedule=(times, var))
+    posterior = WindowedInverseWishartConfig().noise_posterior()            # the default estimator's
+    build = BuildContext(robot, n, h, nominal_noise=var[0], graph=graph, noise_schedule=(times, var),
+                         noise_posterior=posterior)
     check = CheckContext(robot=robot, m=m, n=n, sensor_period=h, graph=graph, noise_times=times, noise_R=R,
-                         simulation=_Simulation())
+                         simulation=_Simulation(), noise_posterior=posterior)
     return build, check
 
 

@@ -92,7 +92,8 @@ def check_context(cfg: Config, robot, n: int, graph, noise_ok: bool = True) -> C
     m = robot.nv
     times, R = noise_variances(cfg, n, m) if noise_ok else (None, None)
     return CheckContext(robot=robot, m=m, n=n, sensor_period=cfg.noise.sensor_period, graph=graph,
-                        noise_times=times, noise_R=R, simulation=cfg.simulation)
+                        noise_times=times, noise_R=R, simulation=cfg.simulation,
+                        noise_posterior=cfg.estimator.noise_posterior())
 
 
 def build_context(cfg: Config, robot, receivers: Optional[Iterable[int]] = None) -> BuildContext:
@@ -102,7 +103,8 @@ def build_context(cfg: Config, robot, receivers: Optional[Iterable[int]] = None)
     times, R = noise_variances(cfg, n, robot.nv)
     var = np.concatenate([R, cfg.noise.velocity_factor * R], axis=2)   # every phase, [q, q̇]
     return BuildContext(robot, n, cfg.noise.sensor_period, receivers, nominal_noise=var[0],
-                        graph=build_graph(cfg), noise_schedule=(times, var))
+                        graph=build_graph(cfg), noise_schedule=(times, var),
+                        noise_posterior=cfg.estimator.noise_posterior())
 
 
 def follower_model(cfg: Config, robot):

@@ -37,16 +37,24 @@ def _loc_str(loc: tuple) -> str:
 
 
 def _clean_loc(loc: tuple, data: Any) -> tuple:
-    """Drop the discriminator tags pydantic inserts after pluggable sections."""
+    """Drop the discriminator tags pydantic inserts after a tagged section (the pluggable sections,
+    ``noise.distribution``): the tag is the next part of the path when it is that section's ``kind``."""
     loc = list(loc)
     out = []
+    node = data
     i = 0
     while i < len(loc):
-        out.append(loc[i])
-        if isinstance(loc[i], str) and loc[i] in GROUPS and len(out) == 1 and i + 1 < len(loc):
-            tag = data.get(loc[i], {}).get("kind") if isinstance(data, dict) else None
-            if isinstance(tag, str) and loc[i + 1] == tag:
-                i += 1
+        part = loc[i]
+        out.append(part)
+        child = None
+        if isinstance(node, dict) and isinstance(part, str):
+            child = node.get(part)
+        elif isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node):
+            child = node[part]
+        if isinstance(child, dict) and i + 1 < len(loc) and isinstance(child.get("kind"), str) \
+                and loc[i + 1] == child["kind"]:
+            i += 1
+        node = child
         i += 1
     return tuple(out)
 
@@ -116,7 +124,8 @@ def _problems_from_pydantic(exc: ValidationError, data: Any, prefix: str = "") -
         etype = err["type"]
         if etype == "union_tag_invalid":
             section = str(loc[0]) if loc else ""
-            known = sorted(kinds(section)) if section in GROUPS else []
+            known = (sorted(kinds(section)) if section in GROUPS
+                     else [k.strip(" '") for k in str(err.get("ctx", {}).get("expected_tags", "")).split(",") if k.strip()])
             tag = err.get("ctx", {}).get("tag", "?")
             close = difflib.get_close_matches(str(tag), known, n=1)
             hint = f"; did you mean {close[0]!r}?" if close else ""

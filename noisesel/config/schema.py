@@ -117,6 +117,49 @@ class NoisePhase(Section):
         return finite_nonnegative(v, "R")
 
 
+class GaussianNoise(Section):
+    """White Gaussian sensor noise (the paper's)."""
+
+    kind: Literal["gaussian"] = "gaussian"
+
+
+class StudentTNoise(Section):
+    """White Student-t sensor noise with ν degrees of freedom, scaled to the scheduled variance R."""
+
+    kind: Literal["student-t"] = "student-t"
+    dof: float = param(3.0, gt=2.0, le=1e6, description="ν, the degrees of freedom (> 2, so that the variance "
+                       "exists; the heavier tails the lower)", unit="1", allow_inf_nan=False)
+
+
+class OutlierNoise(Section):
+    """Gaussian sensor noise in which a fraction of the samples is replaced by large errors.
+
+    A sample is an outlier with probability ``fraction``, independently; an outlier is Gaussian with
+    ``scale`` times the scheduled standard deviation.  The variance is so (1 − f + f·scale²) R: 1.99 R for
+    1 % at 10σ.
+    """
+
+    kind: Literal["outliers"] = "outliers"
+    fraction: float = param(0.01, ge=0.0, le=1.0, description="the probability that a sample is an outlier",
+                            unit="1", allow_inf_nan=False)
+    scale: PositiveFloat = param(10.0, description="an outlier's standard deviation, in scheduled standard "
+                                 "deviations", unit="1", allow_inf_nan=False)
+
+
+class AR1Noise(Section):
+    """Coloured sensor noise: a stationary AR(1) process of unit variance times the scheduled standard deviation.
+
+    ``e_k = ρ e_(k−1) + √(1 − ρ²) z_k`` with white Gaussian z, started in its stationary law (e_0 = z_0).
+    """
+
+    kind: Literal["ar1"] = "ar1"
+    rho: float = param(0.9, ge=-0.999999, le=0.999999, description="ρ, the correlation of successive samples",
+                       unit="1", allow_inf_nan=False)
+
+
+NoiseDistribution = Annotated[Union[GaussianNoise, StudentTNoise, OutlierNoise, AR1Noise], Field(discriminator="kind")]
+
+
 class NoiseSection(Section):
     """Sensors: sampling and the true noise levels."""
 
@@ -128,6 +171,13 @@ class NoiseSection(Section):
     process: Union[NonNegativeFloat, list[NonNegativeFloat]] = param(
         0.0, description="true process-noise density on the plants, per state channel [q..., qd...]: 0 = none",
         unit="state2/s")
+    distribution: NoiseDistribution = param(
+        default_factory=GaussianNoise, description="the law of the sensor noise: kind = \"gaussian\" (the "
+        "paper's), \"student-t\" (dof), \"outliers\" (fraction, scale) or \"ar1\" (rho); the schedule's R "
+        "sets its scale (docs/theory.md, \"Sensor noise beyond the paper\")")
+    quantum: NonNegativeFloat = param(
+        0.0, description="the position sensors' resolution: each measured position is rounded to a whole "
+        "multiple of it (an encoder's quantisation); 0 = none", unit="rad", allow_inf_nan=False)
 
 
 class SimulationSection(Section):

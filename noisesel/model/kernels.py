@@ -478,7 +478,7 @@ def _spow(x, e):
 
 @njit(**_OPTS)
 def ntsm_law(q, qd, qdd_var, nbr_q, nbr_qd, nbr_qdd, W, adjacency, b, q0, qd0, qdd0, alpha, beta, kappa,
-             bae_mode, bae_scale, phi, fallback_all, ff_gain, acc, e_out, ed_out, s_out, bae_out):
+             bae_mode, bae_scale, phi, fallback_all, ff_gain, match_gain, acc, e_out, ed_out, s_out, bae_out):
     """Eqs. (18)-(20) and the braces of (21), divided by D (erratum E4), for r receivers.
 
     Parameters
@@ -490,6 +490,9 @@ def ntsm_law(q, qd, qdd_var, nbr_q, nbr_qd, nbr_qdd, W, adjacency, b, q0, qd0, q
     bae_mode : 0 zero, 1 std, 2 variance; bae_scale; phi : boundary layer (0 = sgn)
     fallback_all : on a joint with D = 0, use the unweighted neighbours (else coast)
     ff_gain : 1 to feed the neighbours' estimated accelerations forward (eq. 21), 0 to drop them
+    match_gain : keep the switching amplitude at its value with every neighbour, (B^ae_all + κ)/D_all, where
+        D_all = Σ_j a_ij + b_i and B^ae_all is B^ae with Ω = I (the κ/D-matched control); the rest of
+        D⁻¹ u is unchanged
 
     Outputs (written)
     -----------------
@@ -540,14 +543,32 @@ def ntsm_law(q, qd, qdd_var, nbr_q, nbr_qd, nbr_qdd, W, adjacency, b, q0, qd0, q
                 elif bae_mode == 2:
                     bae += nbk[k] * qdd_var[i, k]
         bae_out[i] = bae_scale * bae
+        amp = 0.0
+        if match_gain:
+            a_all = 0.0
+            for j in range(n):
+                a_all += adjacency[i, j]
+            d_all = a_all + b[i]
+            bae_all = 0.0
+            if d_all > 0.0:
+                for k in range(m):
+                    if bae_mode == 1:
+                        bae_all += a_all * np.sqrt(qdd_var[i, k])
+                    elif bae_mode == 2:
+                        bae_all += a_all * qdd_var[i, k]
+                amp = (bae_scale * bae_all + kappa[i]) / d_all
         for k in range(m):
             s = ek[k] + beta[i] * _spow(edk[k], alpha[i])                          # eq. (20)
             if phi > 0.0:
                 sw = min(1.0, max(-1.0, s / phi))
             else:
                 sw = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
-            u = -_spow(edk[k], 2.0 - alpha[i]) / (alpha[i] * beta[i]) + ffk[k] - (bae_out[i] + kappa[i]) * sw
-            acc[i, k] = 0.0 if dead[k] else u / Dk[k]
+            if match_gain:
+                u = -_spow(edk[k], 2.0 - alpha[i]) / (alpha[i] * beta[i]) + ffk[k]
+                acc[i, k] = 0.0 if dead[k] else u / Dk[k] - amp * sw
+            else:
+                u = -_spow(edk[k], 2.0 - alpha[i]) / (alpha[i] * beta[i]) + ffk[k] - (bae_out[i] + kappa[i]) * sw
+                acc[i, k] = 0.0 if dead[k] else u / Dk[k]
             e_out[i, k] = ek[k]
             ed_out[i, k] = edk[k]
             s_out[i, k] = s

@@ -156,3 +156,30 @@ class InverseWishart:
         out = np.empty(num.shape)  # C order: a broadcast ufunc may otherwise choose another layout
         np.divide(num, (state.shape + 1.0 + self.p)[:, None], out=out)
         return np.maximum(out, self.floor, out=out)
+
+
+# ---------------------------------------------------------------- the window's statistics (docs/theory.md)
+def window_exceed_probability(level: float, r: float, *, window: int, prior_shape: float, p: float,
+                              prior_scale: float) -> float:
+    """P(ω > level) for the window estimator once its N samples all have variance ``r``.
+
+    ``ω (ε₀ + N + 1 + p) − Φ₀`` is then ``r`` times a χ² variable with N degrees of freedom (samples taken
+    as independent), so the probability is ``chi2.sf((level (ε₀ + N + 1 + p) − Φ₀) / r, N)``.
+    """
+    from scipy.stats import chi2
+
+    return float(chi2.sf((level * (prior_shape + window + 1.0 + p) - prior_scale) / r, window))
+
+
+def window_crossing_steps(level: float, r_old: float, r_new: float, *, window: int, prior_shape: float,
+                          p: float, prior_scale: float) -> float:
+    """The samples after a change of variance from ``r_old`` to ``r_new`` at which the window's mean ω reaches
+    ``level``: ``(level (ε₀ + N + 1 + p) − Φ₀ − N r_old) / (r_new − r_old)``.
+
+    A predictor of the median detection delay (docs/theory.md).  0 when ω starts above the level, ``inf`` when
+    a full window of ``r_new`` stays below it.
+    """
+    k = (level * (prior_shape + window + 1.0 + p) - prior_scale - window * r_old) / (r_new - r_old)
+    if k < 0:
+        return 0.0
+    return float(k) if k <= window else float("inf")

@@ -118,6 +118,7 @@ std::vector<Problem> EngineConfig::problems(int m) const {
   const bool dims = in_range("n_net", n_net, 1, kMaxAgents) && in_range("n", n, 1, n_net);
   in_range("robot.threads", threads, 1, kMaxThreads);
   if (!(finite(sensor_period) && sensor_period > 0)) bad("noise.sensor_period", "must be positive and finite");
+  if (!(finite(noise_quantum) && noise_quantum >= 0)) bad("noise.quantum", "must be non-negative and finite");
   const int L = 2 * m, pp = p(m);
 
   // the filter
@@ -175,6 +176,16 @@ std::vector<Problem> EngineConfig::problems(int m) const {
     if (sized("selection.xi", selection_xi, size_t(m), "(m)") &&
         !all_of(selection_xi, [](double x) { return std::isfinite(x) && x >= 0 && x < 1; }))
       bad("selection.xi", "xi must lie in [0, 1): the weight 1 - omega must stay positive below the threshold");
+    if (!selection_readmit.empty() && sized("selection.readmit", selection_readmit, size_t(m), "(m), or empty") &&
+        selection_xi.size() == size_t(m)) {
+      bool ok = true;
+      for (size_t kk = 0; kk < size_t(m); ++kk)
+        ok = ok && std::isfinite(selection_readmit[kk]) && selection_readmit[kk] >= 0 &&
+             selection_readmit[kk] <= selection_xi[kk];
+      if (!ok) bad("selection.readmit", "must lie in [0, xi] per joint");
+    }
+  } else if (!selection_readmit.empty()) {
+    bad("selection.readmit", "hysteresis needs selection.kind = noise-threshold");
   } else if (!selection_xi.empty() && selection_xi.size() != size_t(m)) {
     sized("selection.xi", selection_xi, size_t(m), "(m)");
   }

@@ -120,6 +120,7 @@ struct EngineConfig {
   int n_net = 1;                // agents in the network (the inbox rows)
   double sensor_period = 1e-3;  // h (s): the control and sensor period
   int threads = 1;              // worker threads over the local agents (the extension's; an FMU uses 1)
+  double noise_quantum = 0.0;   // the position sensors' resolution (rad): y_q rounded to a multiple; 0 = none
 
   // ---- the filter (section 3.1)
   double ukf_kappa = 0.0, ukf_mu = 1e-3, ukf_varsigma = 2.0;  // eq. (5)
@@ -147,6 +148,7 @@ struct EngineConfig {
   SelectionKind selection_kind = SelectionKind::NoiseThreshold;
   double selection_period = 0.1;      // T_ns (s): a whole multiple of h
   std::vector<double> selection_xi;   // (m)
+  std::vector<double> selection_readmit;  // (m) hysteresis: a dropped joint stays out while omega >= this; empty: none
 
   // ---- the controller (eqs. 18-21)
   std::vector<double> controller_alpha, controller_beta, controller_kappa;  // (n)
@@ -155,6 +157,7 @@ struct EngineConfig {
   double controller_boundary_layer = 0.0;
   NoReference controller_no_reference = NoReference::AllNeighbors;
   NeighborAcceleration controller_neighbor_acceleration = NeighborAcceleration::Estimate;
+  bool controller_kappa_matching = false;
 
   // ---- signals, timing of the exchange, the plant
   Transmit simulation_transmit = Transmit::Estimate;
@@ -176,6 +179,7 @@ struct EngineConfig {
     f("n_net", c.n_net, "agents in the network");
     f("noise.sensor_period", c.sensor_period, "h (s), the sensor and control period");
     f("robot.threads", c.threads, "worker threads over the local agents");
+    f("noise.quantum", c.noise_quantum, "the position sensors' resolution (rad), 0 = none");
     f("estimator.ukf.kappa", c.ukf_kappa, "kappa of eq. (5)");
     f("estimator.ukf.mu", c.ukf_mu, "mu of eq. (5)");
     f("estimator.ukf.varsigma", c.ukf_varsigma, "varsigma of eq. (5)");
@@ -201,6 +205,7 @@ struct EngineConfig {
     f("selection.kind", c.selection_kind, "the policy");
     f("selection.period", c.selection_period, "T_ns (s), a whole multiple of h");
     f("selection.xi", c.selection_xi, "(m) the threshold");
+    f("selection.readmit", c.selection_readmit, "(m) the readmission level (<= xi) of a dropped joint, or empty");
     f("controller.alpha", c.controller_alpha, "(n) alpha = p/q, odd p and q, in (1, 2)");
     f("controller.beta", c.controller_beta, "(n) beta > 0");
     f("controller.kappa", c.controller_kappa, "(n) kappa > 0 (rad/s^2)");
@@ -210,6 +215,8 @@ struct EngineConfig {
     f("controller.no_reference", c.controller_no_reference, "a joint with D = 0");
     f("controller.neighbor_acceleration", c.controller_neighbor_acceleration,
       "feed the neighbours' estimated accelerations forward");
+    f("controller.kappa_matching", c.controller_kappa_matching,
+      "keep the switching amplitude (B^ae + kappa)/D at its value with every neighbour");
     f("simulation.transmit", c.simulation_transmit, "what the message carries as q and qd");
     f("simulation.self_signal", c.simulation_self_signal, "what an agent uses as its own q and qd");
     f("simulation.message_delay", c.simulation_message_delay, "the steps a message takes");

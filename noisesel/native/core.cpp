@@ -8,12 +8,14 @@
 
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
+#include <nanobind/stl/optional.h>
 #include <nanobind/stl/pair.h>
 #include <nanobind/stl/shared_ptr.h>
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/tuple.h>
 #include <nanobind/stl/vector.h>
 
+#include <optional>
 #include <set>
 #include <stdexcept>
 #include <tuple>
@@ -332,14 +334,18 @@ NB_MODULE(_native, mod) {
     sqrt_rate(S.data(), dP.data(), dS.data(), L, Y.data(), M.data());
     return Owned::make(std::move(dS), {size_t(L), size_t(L)});
   });
-  k.def("select_weights", [](const std::string& kind, Arr xi, Arr nl, std::vector<int> cols, Arr omega_row) {
+  k.def("select_weights", [](const std::string& kind, Arr xi, Arr nl, std::vector<int> cols, Arr omega_row,
+                             std::optional<Arr> readmit) {
     SelectionKind sk{};
     if (!parse_enum(kind, sk)) throw std::invalid_argument("unknown selection kind " + kind);
     const int m = int(xi.shape(0));
     std::vector<double> out = vec(omega_row);
-    select_weights(sk, xi.data(), m, nl.data(), m, cols.data(), int(cols.size()), out.data());
+    select_weights(sk, xi.data(), readmit ? readmit->data() : nullptr, m, nl.data(), m, cols.data(), int(cols.size()),
+                   out.data());
     return Owned::make(std::move(out), {size_t(omega_row.shape(0)), size_t(m)});
-  }, "eq. (16) for one receiver: nl (n_net, m), the senders it hears, its held weights (n_net, m)");
+  }, nb::arg("kind"), nb::arg("xi"), nb::arg("nl"), nb::arg("cols"), nb::arg("omega_row"), nb::arg("readmit") = nb::none(),
+     "eq. (16) for one receiver: nl (n_net, m), the senders it hears, its held weights (n_net, m); "
+     "readmit (m): hysteresis");
   k.def("ntsm_law", [](const EngineConfig& cfg, int i, Arr Arow, Arr omega_row, Arr msg_q, Arr msg_qd, Arr nb_qdd,
                        Arr q, Arr qd, Arr qdd_var, double b, Arr lead) {
     const int m = int(q.shape(0)), n_net = int(Arow.shape(0));

@@ -184,7 +184,8 @@ const double* Engine::own_qd(int a) const {
 // ------------------------------------------------------------------ step 3: selection, law, torque, prediction
 void Engine::select(int a, const double* nl, int stride) {
   const auto& hears = topo_.cols_any[size_t(a)];
-  if (select_weights(cfg_.selection_kind, cfg_.selection_xi.data(), m_, nl, stride, hears.data(), int(hears.size()),
+  const double* readmit = cfg_.selection_readmit.empty() ? nullptr : cfg_.selection_readmit.data();
+  if (select_weights(cfg_.selection_kind, cfg_.selection_xi.data(), readmit, m_, nl, stride, hears.data(), int(hears.size()),
                      &omega_[size_t(a) * n_net_ * m_]))
     omega_dirty_ = true;
 }
@@ -360,7 +361,8 @@ std::pair<int, long> Engine::run(long k1, bool last, int dec, const double* zs, 
     // y_{k+1} = [q, qd][:p] + noise (Scenario._run.measure)
     const double* zk = zs + size_t(k_ + 1) * n * p;
     for (int a = 0; a < n_; ++a)
-      measure(&q_[size_t(a) * m], &v_[size_t(a) * m], zk + size_t(a) * p, &y_[size_t(a) * p], m_, p_);
+      measure(&q_[size_t(a) * m], &v_[size_t(a) * m], zk + size_t(a) * p, &y_[size_t(a) * p], m_, p_,
+              cfg_.noise_quantum);
   }
   return {0, k_ - start_k};
 }

@@ -16,9 +16,11 @@ struct LawSettings {
   double phi = 0.0;          // the boundary layer
   double ff_gain = 1.0;      // the neighbours' acceleration feedforward
   bool fallback_all = true;  // a joint with D = 0 and no leader link uses every neighbour
+  bool match_gain = false;   // the switching amplitude of every neighbour, (B^ae_all + kappa)/D_all
   explicit LawSettings(const EngineConfig& c)
       : bae(c.controller_bae), bae_scale(c.controller_bae_scale), phi(c.controller_boundary_layer),
-        ff_gain(c.ff_gain()), fallback_all(c.controller_no_reference == NoReference::AllNeighbors) {}
+        ff_gain(c.ff_gain()), fallback_all(c.controller_no_reference == NoReference::AllNeighbors),
+        match_gain(c.controller_kappa_matching) {}
   LawSettings() = default;
 };
 
@@ -30,17 +32,20 @@ inline double selection_weight(SelectionKind kind, double x, double xi) {
 }
 
 // The weights one receiver gives the senders cols[0 .. ncols) (those it hears in some phase) from
-// their noise levels nl[j * stride + k], into omega_row (n_net, m).  Returns whether any changed;
+// their noise levels nl[j * stride + k], into omega_row (n_net, m), which holds the previous weights.  Returns whether any changed;
 // each is stored even when equal, so that its bits (the sign of a zero) are the reference's.
-inline bool select_weights(SelectionKind kind, const double* xi, int m, const double* nl, int stride, const int* cols,
-                           int ncols, double* omega_row) {
+// With readmit (m, or null: no hysteresis) a joint whose held weight is 0 stays at 0 while its noise level
+// is at least readmit[k] (selection._HysteresisPolicy).
+inline bool select_weights(SelectionKind kind, const double* xi, const double* readmit, int m, const double* nl,
+                           int stride, const int* cols, int ncols, double* omega_row) {
   bool changed = false;
   for (int ci = 0; ci < ncols; ++ci) {
     const int j = cols[ci];
     for (int kk = 0; kk < m; ++kk) {
-      const double om = selection_weight(kind, kind == SelectionKind::AllNeighbors ? 0.0 : nl[j * stride + kk],
-                                         kind == SelectionKind::AllNeighbors ? 0.0 : xi[kk]);
+      const double x = kind == SelectionKind::AllNeighbors ? 0.0 : nl[j * stride + kk];
       double& held = omega_row[size_t(j) * m + kk];
+      const bool stay_out = readmit != nullptr && held == 0.0 && x >= readmit[kk];
+      const double om = stay_out ? 0.0 : selection_weight(kind, x, kind == SelectionKind::AllNeighbors ? 0.0 : xi[kk]);
       if (!(held == om)) changed = true;
       held = om;
     }
@@ -107,12 +112,31 @@ inline void ntsm_law(const LawSettings& ls, int m, const LawInputs& in, double* 
     }
   }
   const double bae_i = ls.bae_scale * bae;
+  double amp = 0.0;  // kernels.ntsm_law's match_gain: (B^ae with Omega = I + kappa) / (sum_j a_ij + b_i)
+  if (ls.match_gain) {
+    double a_all = 0.0;
+    for (int ci = 0; ci < in.ncols; ++ci) a_all += in.Arow[in.cols[ci]];
+    const double d_all = a_all + in.b;
+    double bae_all = 0.0;
+    if (d_all > 0.0) {
+      for (int kk = 0; kk < m; ++kk) {
+        if (ls.bae == Bae::Std) bae_all += a_all * std::sqrt(in.qdd_var[kk]);
+        else if (ls.bae == Bae::Variance) bae_all += a_all * in.qdd_var[kk];
+      }
+      amp = (ls.bae_scale * bae_all + in.kappa) / d_all;
+    }
+  }
   for (int kk = 0; kk < m; ++kk) {
     const double s = ek[kk] + in.beta * spow(edk[kk], in.alpha);       // eq. (20)
     s_out[kk] = s;
     const double sw = ls.phi > 0.0 ? std::min(1.0, std::max(-1.0, s / ls.phi)) : sgn(s);
-    const double u = -spow(edk[kk], 2.0 - in.alpha) / (in.alpha * in.beta) + ffk[kk] - (bae_i + in.kappa) * sw;
-    acc[kk] = dead[kk] ? 0.0 : u / Dk[kk];
+    if (ls.match_gain) {
+      const double u = -spow(edk[kk], 2.0 - in.alpha) / (in.alpha * in.beta) + ffk[kk];
+      acc[kk] = dead[kk] ? 0.0 : u / Dk[kk] - amp * sw;
+    } else {
+      const double u = -spow(edk[kk], 2.0 - in.alpha) / (in.alpha * in.beta) + ffk[kk] - (bae_i + in.kappa) * sw;
+      acc[kk] = dead[kk] ? 0.0 : u / Dk[kk];
+    }
   }
 }
 

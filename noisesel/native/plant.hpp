@@ -3,6 +3,7 @@
 // The simulation's engine and the plant FMU both step a plant with these functions.
 #pragma once
 
+#include <cmath>
 #include <vector>
 
 #include "config.hpp"
@@ -38,11 +39,13 @@ inline bool state_finite(const double* q, const double* v, const double* tau, in
   return std::isfinite(chk);
 }
 
-// y = [q, qd][:p] + z (Scenario._run.measure): z (p) the scaled measurement noise
-inline void measure(const double* q, const double* v, const double* z, double* y, int m, int p) {
+// y = [q, qd][:p] + z (Scenario._run.measure): z (p) the scaled measurement noise; with quantum > 0 each
+// position is rounded to the nearest multiple of it (ties to even, as numpy's rint)
+inline void measure(const double* q, const double* v, const double* z, double* y, int m, int p, double quantum) {
   for (int i = 0; i < p; ++i) {
     const double x = i < m ? q[i] : v[i - m];
     y[i] = x + z[i];
+    if (quantum > 0.0 && i < m) y[i] = std::nearbyint(y[i] / quantum) * quantum;
   }
 }
 

@@ -89,7 +89,7 @@ def engine_config(cfg, ctx, graph, threads: int = 1) -> dict:
     rec = list(ctx.receivers)
     sim = cfg.simulation
     out = {"n": len(rec), "n_net": int(graph.n), "noise.sensor_period": float(ctx.sensor_period),
-           "robot.threads": int(threads)}
+           "robot.threads": int(threads), "noise.quantum": float(cfg.noise.quantum)}
     for section in ("estimator", "selection", "controller"):
         spec = getattr(cfg, section).native_spec(ctx)
         if spec is None:
@@ -178,14 +178,14 @@ def scenario_inputs(sc, extra: int = 0) -> ScenarioInputs:
     """The time-driven inputs of scenario ``sc``: the same streams as the Python engine, drawn in the
     same order, scaled the same way.  ``extra``: points beyond the duration (the streams are drawn
     step by step, so the first K + 1 points do not change)."""
-    from noisesel.sim.streams import STREAM_MEASUREMENT, STREAM_PROCESS, NormalStream
+    from noisesel.sim.streams import STREAM_PROCESS, MeasurementNoise, NormalStream
 
     cfg, n, m, h, p, K = sc.cfg, sc.n, sc.m, sc.h, sc.p, sc.steps + extra
     t_all = np.arange(K + 1) * h
     Q0, QD0, QDD0 = (np.ascontiguousarray(x) for x in sc.leader(t_all[:, None]))
     lead = np.ascontiguousarray(np.stack([Q0, QD0, QDD0], axis=1))
     noise_phase = np.searchsorted(sc.noise_times, t_all, side="right") - 1
-    meas = NormalStream(cfg.simulation.seed, STREAM_MEASUREMENT, n, 2 * m)
+    meas = MeasurementNoise(cfg.simulation.seed, n, 2 * m, cfg.noise.distribution)
     std_phase = np.stack([np.sqrt(vp)[:, :p] for vp in sc.var_phase])
     z = np.stack([meas.next()[:, :p] for _ in range(K + 1)])
     zs = np.ascontiguousarray(z * std_phase[noise_phase])
@@ -196,7 +196,11 @@ def scenario_inputs(sc, extra: int = 0) -> ScenarioInputs:
     else:
         w = np.zeros((0,))
     q0 = np.ascontiguousarray(sc.initial_positions())
-    y0 = np.ascontiguousarray(np.concatenate([q0, np.zeros((n, m))], axis=1)[:, :p] + zs[0])
+    y0 = np.concatenate([q0, np.zeros((n, m))], axis=1)[:, :p] + zs[0]
+    quantum = float(cfg.noise.quantum)
+    if quantum > 0:                               # as Scenario._run's measure (the core: plant.hpp measure)
+        y0[:, :m] = np.rint(y0[:, :m] / quantum) * quantum
+    y0 = np.ascontiguousarray(y0)
     return ScenarioInputs(t_all, lead, Q0, QD0, noise_phase, zs, w, q0, y0)
 
 

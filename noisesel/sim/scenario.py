@@ -30,7 +30,7 @@ from noisesel.model.graph import CutLog
 from noisesel.model.plant import Plant
 from noisesel.sim.follower import FollowerController, Message, build_follower
 from noisesel.sim.results import Results, SimulationResult, check_finite
-from noisesel.sim.streams import STREAM_INITIAL, STREAM_MEASUREMENT, STREAM_PROCESS, NormalStream
+from noisesel.sim.streams import STREAM_INITIAL, STREAM_PROCESS, MeasurementNoise, NormalStream
 
 __all__ = ["SimulationResult", "Results", "Scenario", "LocalGroup", "build_follower", "simulate", "noise_variances"]
 
@@ -193,7 +193,7 @@ class Scenario:
                                                  "R_true", "s")}
         t_rec = np.empty(T)
         ql, qdl = np.empty((T, m)), np.empty((T, m))
-        meas = NormalStream(cfg.simulation.seed, STREAM_MEASUREMENT, n, 2 * m)
+        meas = MeasurementNoise(cfg.simulation.seed, n, 2 * m, cfg.noise.distribution)
         proc = NormalStream(cfg.simulation.seed, STREAM_PROCESS, n, 2 * m) if np.any(self.process_density > 0) else None
         proc_std = np.sqrt(self.process_density * h)
         b = self.graph.b
@@ -211,9 +211,14 @@ class Scenario:
         graph_phase = np.searchsorted(self.graph.times, t_all, side="right") - 1
         p = self.p
 
+        quantum = float(cfg.noise.quantum)
+
         def measure(k):
             z = meas.next()[:, :p]
-            return np.concatenate([q, v], axis=1)[:, :p] + z * std_phase[noise_phase[k]]
+            y = np.concatenate([q, v], axis=1)[:, :p] + z * std_phase[noise_phase[k]]
+            if quantum > 0:                       # the positions' resolution (native: plant.hpp measure)
+                y[:, :m] = np.rint(y[:, :m] / quantum) * quantum
+            return y
 
         inbox = Message.zeros(n, m, self.follower.extra_signals)
         tau = np.zeros((n, m))

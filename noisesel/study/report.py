@@ -39,7 +39,7 @@ from pydantic import BaseModel, ConfigDict
 from noisesel.files import process_gone
 from noisesel.sim.scenario import Results, SimulationResult
 
-__all__ = ["Summary", "summarize", "harm_line", "write_results", "check_out_dir", "is_results_folder", "phase_windows",
+__all__ = ["Summary", "summarize", "harm_line", "write_results", "check_out_dir", "is_results_folder", "phase_windows", "is_placebo",
            "threshold_crossings"]
 
 
@@ -145,15 +145,30 @@ class Summary(_Model):
 
 
 # ---------------------------------------------------------------- numbers
+#: the placebo window's prefix, and the start-up a placebo window must not reach into (s)
+PLACEBO, START_UP = "placebo ", 2.0
+
+
 def phase_windows(res: SimulationResult) -> list[tuple[str, float, float]]:
-    """The whole run and each noise phase: ``(name, start, end)``."""
+    """The whole run, each noise phase and, when the first noise step comes after the start-up, the placebo
+    window: the second before that step (``"placebo 5-6 s"`` on the paper's schedule), ``(name, start, end)``.
+
+    No variant can differ there because of the step, so a difference in the placebo window is what the
+    comparison finds when there is nothing to find.
+    """
     end = float(res.t[-1])
     starts = [float(ph.t) for ph in res.config.noise.schedule if ph.t < end]
     out = [("all", 0.0, end)]
     if len(starts) > 1:
         bounds = starts + [end]
         out += [(f"{a:g}-{b:g} s", a, b) for a, b in zip(bounds[:-1], bounds[1:])]
+        if starts[1] - 1.0 >= START_UP:
+            out.append((f"{PLACEBO}{starts[1] - 1.0:g}-{starts[1]:g} s", starts[1] - 1.0, starts[1]))
     return out
+
+
+def is_placebo(window: str) -> bool:
+    return window.startswith(PLACEBO)
 
 
 def _stats(err: np.ndarray) -> ErrorStats:
@@ -336,7 +351,7 @@ def selection_harm(summary: Summary, rel: float = 0.1, floor: float = 1e-3):
     if len(refs) != 1 or len(summary.variants) < 2:
         return None
     ref = refs[0]
-    windows = [w.name for w in summary.windows if w.name != "all"] or ["all"]
+    windows = [w.name for w in summary.windows if w.name != "all" and not is_placebo(w.name)] or ["all"]
     agent_rms = lambda st, a: float(np.sqrt(np.mean(np.square(st.rms[a]))))  # noqa: E731 (equal samples per joint)
     rows = []
     for name, v in summary.variants.items():

@@ -11,7 +11,7 @@
   - the mean paired difference a - b with its bootstrap CI;
   - the ratio of means b/a with its paired BCa bootstrap CI (seeds resampled
     in pairs);
-  - how many seeds had a below b;
+  - how many seeds had a below b (``a_lower``) and b below a (``b_lower``); the rest are ties;
   - the two-sided Wilcoxon signed-rank p-value (scipy.stats.wilcoxon), and
     the same Holm-corrected within its family: for one pair of variants, the
     study's fixed endpoints over every cell (``endpoint``), or every other
@@ -285,7 +285,8 @@ def comparisons(manifest: dict, rows: list[dict], metrics: list[str]) -> tuple[l
                             "diff_ci95_low": st[i]["ci95_low"], "diff_ci95_high": st[i]["ci95_high"],
                             "ratio_b_over_a": mb / ma if ma else math.nan,
                             "ratio_ci95_low": float(ratio_lo[i]), "ratio_ci95_high": float(ratio_hi[i]),
-                            "a_lower": int((d[i, ok] < 0).sum()), "wilcoxon_p": _wilcoxon(d[i, ok]),
+                            "a_lower": int((d[i, ok] < 0).sum()), "b_lower": int((d[i, ok] > 0).sum()),
+                            "wilcoxon_p": _wilcoxon(d[i, ok]),
                             "equivalence_p": tost_ratio(xa[i, ok], xb[i, ok]) if ok.any() else math.nan,
                             "wilcoxon_p_worst_rank": _worst_rank_p(xa[i], xb[i], a_bad, b_bad),
                             "family": "endpoint" if is_endpoint(m) else "secondary"})
@@ -298,7 +299,7 @@ def comparisons(manifest: dict, rows: list[dict], metrics: list[str]) -> tuple[l
             out[k]["wilcoxon_p_holm"] = float(p)
     cols = [*[f"grid:{k}" for k in grid], "a", "b", "metric", "family", "n", "a_not_ok", "b_not_ok", "mean_a",
             "mean_b", "mean_diff", "diff_ci95_low", "diff_ci95_high", "ratio_b_over_a", "ratio_ci95_low",
-            "ratio_ci95_high", "a_lower", "wilcoxon_p", "wilcoxon_p_holm", "equivalence_p",
+            "ratio_ci95_high", "a_lower", "b_lower", "wilcoxon_p", "wilcoxon_p_holm", "equivalence_p",
             "wilcoxon_p_worst_rank"]
     return out, cols
 
