@@ -114,7 +114,10 @@ def test_every_kind_conforms(plugins, omni_model):
     from noisesel.components.testing import check_component
     from noisesel.config.build import build_context
 
-    paper = load_config(CONFIGS / "paper.toml")
+    # the filtered q with its variance in the messages: the scenario every built-in kind can run in
+    # (information-weighted needs both; the others do not care)
+    paper = with_overrides(load_config(CONFIGS / "paper.toml"), {"simulation.transmit": "estimate",
+                                                                   "estimator.publish_position_variance": True})
     ctx = build_context(paper, omni_model)  # with the graph and the noise schedule (the oracles need them)
     check_ctx = check_context(paper, omni_model, 4, build_graph(paper))
     seen = []

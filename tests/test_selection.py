@@ -320,3 +320,46 @@ def test_the_posterior_rule_needs_a_posterior_with_a_fixed_memory(tmp_path):
     cfg = _paper(**{"selection": {"kind": "posterior-threshold", "alpha": 0.1},
                     "estimator.kind": "inverse-wishart-forgetting", "estimator.forgetting": 0.99})
     assert cfg.selection.alpha == 0.1
+
+
+def test_information_weights_follow_the_published_position_variance():
+    """Ω_ij ∝ 1/P_qq,j with the degree kept; the filter's P_qq reaches the policy through the messages."""
+    from noisesel.components.selection import InformationWeightedConfig
+    from noisesel.components.testing import check_component, reference_contexts
+
+    check_component(InformationWeightedConfig)
+    ctx, _ = reference_contexts()
+    pol = InformationWeightedConfig().build(ctx)
+    q_var = np.array([[1e-4], [4e-4], [2e-4]])
+    A = np.array([[0.0, 1.0, 1.0]])
+    w = pol.weights(np.full((3, 1), 0.5), A, [0], signals={"q_var": q_var})
+    assert np.allclose((A[0, :, None] * w[0]).sum(axis=0), A.sum())           # the degree is unchanged
+    assert w[0, 1, 0] / w[0, 2, 0] == pytest.approx(0.5)                      # ∝ 1/P_qq
+    cfg = _paper(**{"selection": {"kind": "information-weighted"}, "estimator.publish_position_variance": True,
+                    "simulation.transmit": "estimate", "simulation.duration": 0.3})
+    res = noisesel.simulate(cfg)["base"]
+    assert res.engine == "python" and np.isfinite(res.q).all()
+    assert not np.allclose(res.selection[-1], 1.0)                              # the weights did move
+
+
+def test_information_weights_need_the_filtered_q_and_its_variance():
+    from noisesel.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="publish_position_variance") as exc:
+        _paper(**{"selection": {"kind": "information-weighted"}})
+    assert "simulation.transmit" in str(exc.value)
+
+
+@pytest.mark.parametrize("form", ["covariance", "square-root"])
+def test_the_published_position_variance_is_the_filters_p_qq(form, omni_model):
+    from noisesel.components.estimator import WindowedInverseWishartConfig
+    from noisesel.components.testing import reference_contexts
+
+    ctx, _ = reference_contexts(omni_model)
+    est = WindowedInverseWishartConfig(publish_position_variance=True, ukf={"form": form}).build(ctx)
+    s = est.init(np.full((4, 6), 0.1), 0.0)
+    s = est.update(est.predict(s, np.zeros((4, 3))), np.full((4, 6), 0.12), 1e-3)
+    P = est.ukf.covariance(s.cov)
+    assert np.array_equal(est.signal(s, "q_var"), P[:, np.arange(3), np.arange(3)])
+    assert [sig.name for sig in WindowedInverseWishartConfig(publish_position_variance=True).message_signals()] \
+        == ["q_var"]

@@ -352,6 +352,7 @@ class CheckContext:
     noise_R : (P, n, m) true position-noise variances per phase (rad²), or ``None``
     simulation : the ``[simulation]`` section (signals transmitted, initial positions, ...)
     noise_posterior : the estimator's :class:`NoisePosterior`, or ``None``
+    message_signals : the names of the estimator's extra message signals, or ``None`` when not known
     """
 
     robot: Any
@@ -363,6 +364,7 @@ class CheckContext:
     noise_R: Optional[np.ndarray]
     simulation: Any
     noise_posterior: Optional[NoisePosterior] = None
+    message_signals: Optional[tuple] = None
 
     def per_joint(self, where: str, value, what: Optional[str] = None) -> list[Problem]:
         """A problem list for a value that must be one number or one per joint."""

@@ -114,6 +114,16 @@ class _InverseWishartBase(Component):
                                  allow_inf_nan=False)
     ukf: UKFSettings = param(default_factory=UKFSettings, description="the CD-UKF (section 3.1)")
     process_noise: ProcessNoise = param(default_factory=ProcessNoise, description="V of eq. (3)")
+    publish_position_variance: bool = param(
+        False, description="add the filter's position variance diag(P_qq) after the update to every message "
+        "(the signal q_var), for the information-weighted selection; a message with it runs on the Python "
+        "engine")
+
+    def message_signals(self) -> tuple:
+        from noisesel.signals import Signal
+
+        return (Signal("q_var", "rad2", "the filter's position variance after the update"),) \
+            if self.publish_position_variance else ()
 
     @field_validator("prior_scale")
     @classmethod
@@ -428,3 +438,11 @@ class FollowerEstimator:
     def noise_level(self, state: EstimatorState) -> np.ndarray:
         """ω of eq. (15) for the joint positions, ``(n, m)``: what is transmitted."""
         return state.R[:, : self.m]
+
+    def signal(self, state: EstimatorState, name: str) -> np.ndarray:
+        """An extra message signal, ``(n, m)``: ``q_var``, the diagonal of P_qq (the filter's position variance)."""
+        if name != "q_var":
+            raise KeyError(f"the inverse-Wishart estimators publish no signal {name!r}")
+        P = self.ukf.covariance(state.cov)
+        m = self.m
+        return np.ascontiguousarray(P[:, np.arange(m), np.arange(m)])

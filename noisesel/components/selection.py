@@ -25,7 +25,9 @@ receives exactly those (:data:`OPTIONAL_INPUTS`):
 - ``own_noise_level``: the receivers' own current ω, ``(r, m)``.  Read it
   rather than the receivers' rows of ``noise_level``: with a communication
   delay (``simulation.message_delay``) the inbox holds every sender's message
-  as it arrives, the receiver's own included.
+  as it arrives, the receiver's own included;
+- ``signals``: the estimator's extra message signals, ``{name: (n, m)}`` for
+  every sender (e.g. ``q_var`` with ``estimator.publish_position_variance``).
 
 The weights each receiver computes must follow from what it receives, so that
 a follower exported alone as an FMU selects as it does in the simulator.
@@ -45,10 +47,11 @@ from noisesel.errors import Problem
 __all__ = ["SelectionPolicy", "OPTIONAL_INPUTS", "policy_inputs", "NoiseThresholdConfig", "AllNeighborsConfig",
            "ConnectivityPreservingConfig", "OracleSelectionConfig", "InverseVarianceConfig",
            "NormalisedInverseVarianceConfig", "HuberConfig", "PosteriorThresholdConfig", "posterior_levels",
+           "InformationWeightedConfig",
            "noise_threshold_weights", "connectivity_preserving_weights", "BUILTIN_SELECTION"]
 
 #: the keyword-only inputs a policy's ``weights`` may declare
-OPTIONAL_INPUTS = ("t", "previous", "positions", "own", "own_noise_level")
+OPTIONAL_INPUTS = ("t", "previous", "positions", "own", "own_noise_level", "signals")
 
 
 def policy_inputs(policy) -> frozenset[str]:
@@ -450,6 +453,42 @@ class NormalisedInverseVarianceConfig(Component):
         return _NormalisedInversePolicy(self.period)
 
 
+class _InformationPolicy(_NormalisedInversePolicy):
+    """:class:`_NormalisedInversePolicy` on the senders' transmitted P_qq instead of their ω."""
+
+    def weights(self, noise_level, adjacency, receivers, *, signals):
+        return super().weights(signals["q_var"], adjacency, receivers)
+
+
+class InformationWeightedConfig(Component):
+    """Baseline without a threshold for the filtered q: weights proportional to 1/P_qq, the inverse of each
+    sender's own filter variance of the q it transmits, normalised per receiver and joint so that
+    Σ_j a_ij Ω_ij keeps its all-neighbours value.
+
+    The information weighting of a fusion of the neighbours' filtered positions: where ω describes the
+    sensor, P_qq describes the estimate that is actually sent.  It needs ``simulation.transmit = "estimate"``
+    and ``estimator.publish_position_variance = true`` (Python engine).
+    """
+
+    kind: Literal["information-weighted"] = "information-weighted"
+    period: PositiveFloat = param(0.1, description="the time between weight updates; a multiple of the sensor "
+                                  "period", unit="s", fmu="scalar", allow_inf_nan=False)
+
+    def check(self, ctx: CheckContext) -> list[Problem]:
+        problems = _period_problems(self.period, ctx.sensor_period)
+        if ctx.simulation is not None and getattr(ctx.simulation, "transmit", "estimate") != "estimate":
+            problems.append(Problem("kind", "information-weighted weighs the filtered q by its variance P_qq, so "
+                                    "it needs simulation.transmit = \"estimate\"; got "
+                                    f"{ctx.simulation.transmit!r}"))
+        if ctx.message_signals is not None and "q_var" not in ctx.message_signals:
+            problems.append(Problem("kind", "information-weighted needs the senders' P_qq in their messages: set "
+                                    "estimator.publish_position_variance = true"))
+        return problems
+
+    def build(self, ctx: BuildContext) -> _InformationPolicy:
+        return _InformationPolicy(self.period)
+
+
 class _HuberPolicy:
     period = None
 
@@ -498,4 +537,5 @@ class AllNeighborsConfig(Component):
 
 
 BUILTIN_SELECTION = (NoiseThresholdConfig, AllNeighborsConfig, ConnectivityPreservingConfig, OracleSelectionConfig,
-                     InverseVarianceConfig, NormalisedInverseVarianceConfig, HuberConfig, PosteriorThresholdConfig)
+                     InverseVarianceConfig, NormalisedInverseVarianceConfig, HuberConfig, PosteriorThresholdConfig,
+                     InformationWeightedConfig)

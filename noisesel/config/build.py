@@ -93,7 +93,8 @@ def check_context(cfg: Config, robot, n: int, graph, noise_ok: bool = True) -> C
     times, R = noise_variances(cfg, n, m) if noise_ok else (None, None)
     return CheckContext(robot=robot, m=m, n=n, sensor_period=cfg.noise.sensor_period, graph=graph,
                         noise_times=times, noise_R=R, simulation=cfg.simulation,
-                        noise_posterior=cfg.estimator.noise_posterior())
+                        noise_posterior=cfg.estimator.noise_posterior(),
+                        message_signals=tuple(sig.name for sig in cfg.estimator.message_signals()))
 
 
 def build_context(cfg: Config, robot, receivers: Optional[Iterable[int]] = None) -> BuildContext:

@@ -182,7 +182,7 @@ class FollowerController:
         q, qd = self._own(state, self.self_signal)
         if state.k % self.selection_every == 0:
             offered = {"t": t, "previous": state.omega, "positions": inbox.q, "own": q,
-                       "own_noise_level": self.estimator.noise_level(state.est)}
+                       "own_noise_level": self.estimator.noise_level(state.est), "signals": inbox.extra}
             extra = {k: offered[k] for k in self._selection_inputs}
             omega = np.array(self.selection.weights(inbox.noise_level, adjacency, self.receivers, **extra),
                              dtype=float)
