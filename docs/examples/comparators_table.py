@@ -3,6 +3,7 @@
     python docs/examples/comparators_table.py            # prints every table, per study
     python docs/examples/comparators_table.py --doc      # the three tables of docs/study.md, section 0
     python docs/examples/comparators_table.py --weighting  # section 0's table of the normalised 1/ω weights
+    python docs/examples/comparators_table.py --matching   # section 0's table of the κ/D-matched law
 
 It reads docs/data/studies/comparators_{mismatch,kappa,process,delay}/comparisons.csv (made by the
 commands in configs/studies/comparators.toml) and prints, per regime:
@@ -207,9 +208,39 @@ def weighting_table() -> str:
     return "\n".join(out)
 
 
+def matching_table() -> str:
+    """docs/data/studies/kappa_matching: the κ/D-matched law with selection against the paper's law with
+    selection and against no selection, on the endpoints, the placebo window and the control cost."""
+    folder = DATA / "kappa_matching"
+    with open(folder / "comparisons.csv", newline="") as f:
+        rows = [dict(r, **{"grid:none": ""}) for r in csv.DictReader(f)]
+
+    def lower(x: str, y: str, metric: str) -> tuple[int, int]:
+        return seeds("", None, "", x, y, metric, folder="kappa_matching")
+
+    metrics = ERRORS + [("rms_placebo5-6s_network", "network, placebo 5–6 s")] + COST[:3]
+    out = ["| metric | matched (rad, or its unit) | matched / paper's law with selection, seeds matched lower, "
+           "TOST p (±5 %) | matched / no selection, seeds matched lower, Holm p |",
+           "| --- | ---: | --- | --- |"]
+    for metric, label in metrics:
+        a = cell(rows, "none", "", "with-selection", "with-selection-matched", metric)
+        b = cell(rows, "none", "", "without-selection", "with-selection-matched", metric)
+        out.append(f"| {label} | {_num(a['mean_b']):.4g} | "
+                   + fmt(_num(a["ratio_b_over_a"]), _num(a["ratio_ci95_low"]), _num(a["ratio_ci95_high"]),
+                         lower("with-selection-matched", "with-selection", metric), _num(a["equivalence_p"]),
+                         "").replace(", p = ", ", TOST p = ") + " | "
+                   + fmt(_num(b["ratio_b_over_a"]), _num(b["ratio_ci95_low"]), _num(b["ratio_ci95_high"]),
+                         lower("with-selection-matched", "without-selection", metric), _num(b["wilcoxon_p_holm"]))
+                   + " |")
+    return "\n".join(out)
+
+
 def main() -> None:
     if "--weighting" in sys.argv:
         print(weighting_table())
+        return
+    if "--matching" in sys.argv:
+        print(matching_table())
         return
     if "--doc" in sys.argv:
         print("#### Against the strongest simple alternative, in every regime\n")

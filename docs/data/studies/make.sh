@@ -1,7 +1,7 @@
 #!/bin/sh
 # Regenerates every study under docs/data/studies/ (docs/study.md); each command is the one in its
 # config's header.  Run from the repository's top folder:  sh docs/data/studies/make.sh
-# (about an hour on two cores; a sweep whose folder already holds its runs is resumed).
+# (about two hours on two cores; a sweep whose folder already holds its runs is resumed).
 set -e
 S="noisesel sweep --seeds 1-32"
 D=docs/data/studies
@@ -13,6 +13,8 @@ $S $C/comparators.toml --grid 'noise.process=0.0,1e-4' --out $D/comparators_proc
 $S $C/comparators.toml --grid 'simulation.message_delay=0,5' --out $D/comparators_delay
 # study 0b: the normalised inverse-variance weights (the Python engine: about 15 min)
 $S $C/weighting.toml --out $D/weighting
+# study 0c: the switching amplitude kept at its value with every neighbour (the kappa/D-matched control)
+$S $C/kappa_matching.toml --out $D/kappa_matching
 # the holdout of study 0's paper regime: seeds 33-96
 noisesel sweep --seeds 33-96 $C/comparators.toml --out $D/comparators_holdout
 $S $C/xi.toml --grid 'selection.kind=noise-threshold,connectivity-preserving' \
@@ -20,6 +22,13 @@ $S $C/xi.toml --grid 'selection.kind=noise-threshold,connectivity-preserving' \
 $S $C/noise_ratio.toml --grid 'noise.schedule[1].R[2][0]=0.1,0.2,0.3,0.4,0.6,1.0' --out $D/noise_ratio
 $S $C/detection.toml --variant with-selection --grid 'estimator.window=25,50,100,200,400' \
    --grid 'noise.schedule[1].R[2][0]=0.25,0.3,0.4,1.0' --out $D/detection
+# study 3b: hysteresis, the posterior rule, T_ns and a fine R grid; the detection curves (about 10 min)
+$S $C/hysteresis.toml --out $D/hysteresis
+$S $C/hysteresis.toml --variant with-selection --variant without-selection --variant readmit-75 \
+   --grid 'selection.period=0.001,0.01,0.1,0.5' --out $D/period
+$S $C/fine_ratio.toml --variant with-selection --variant without-selection --variant readmit-75 \
+   --variant posterior-1pc --grid 'noise.schedule[1].R[2][0]=0.16,0.18,0.2,0.22,0.25' --out $D/fine_ratio
+python docs/examples/detection_curves.py
 $S $C/robustness.toml --grid 'controller.boundary_layer=0.0,0.001,0.01,0.05,0.1' --out $D/boundary_layer
 $S $C/estimators.toml --set simulation.duration=10 \
    --grid 'estimator.kind=inverse-wishart-window,fixed,oracle,sage-husa,variational-bayes' --out $D/estimators
@@ -38,3 +47,8 @@ $S $C/robustness.toml --grid 'robot.model_mass_scale=0.8,1.0,1.1,1.2,1.4' --out 
 $S $C/robustness.toml --grid 'simulation.message_delay=0,1,2,5' --out $D/message_delay
 $S $C/robustness.toml --grid 'estimator.ukf.form=covariance,square-root' --out $D/filter_form
 $S $C/robustness.toml --grid 'simulation.exchange=ordered,jacobi' --out $D/exchange
+# study 5b: heavy-tailed, coloured and quantised sensor noise (the Huber variant on the Python engine: ~30 min)
+$S $C/heavy_tails.toml --grid 'noise.distribution.kind=gaussian,student-t,outliers,ar1' --out $D/heavy_tails
+$S $C/heavy_tails.toml --set 'noise.distribution.kind=student-t' --set 'noise.distribution.dof=5' \
+   --out $D/heavy_tails_t5
+$S $C/heavy_tails.toml --set 'noise.quantum=0.001' --out $D/heavy_tails_quantum
