@@ -47,3 +47,21 @@ def test_the_chi2_law_of_a_full_window_matches_the_recursion():
         assert abs(frac - pred) < 3.3 * np.sqrt(pred * (1 - pred) / n) + 1e-3, (level, frac, pred)
     assert window_crossing_steps(0.01, 0.02, 0.3, window=window, prior_shape=shape0, p=p, prior_scale=phi0) == 0.0
     assert window_crossing_steps(0.5, 0.01, 0.3, window=window, prior_shape=shape0, p=p, prior_scale=phi0) == np.inf
+
+
+def test_the_detection_curves_table_is_what_its_data_give():
+    """docs/data/studies/detection_curves/cells.csv is recomputed from the runs it stores (runs.npz), with the
+    prediction of each cell; the study's statement (70 of the 72 cells inside the 95 % interval) holds."""
+    import importlib.util
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("detection_curves", root / "docs" / "examples" / "detection_curves.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    rows = mod.cells()
+    stored = list(csv.DictReader(open(root / "docs" / "data" / "studies" / "detection_curves" / "cells.csv")))
+    assert len(rows) == len(stored) == 72
+    for new, old in zip(rows, stored):
+        for key in ("rate", "rate_predicted", "rate_ci95_low", "rate_ci95_high"):
+            assert float(new[key]) == pytest.approx(float(old[key]), rel=1e-9, abs=1e-12), (old["window"], key)
+    assert sum(r["inside_ci"] for r in rows) == 70

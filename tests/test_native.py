@@ -105,11 +105,13 @@ OPTIONS = [
     {"noise.distribution": {"kind": "outliers", "fraction": 0.01, "scale": 10.0}},
     {"noise.distribution": {"kind": "ar1", "rho": 0.9}, "noise.quantum": 1e-3},
     {"controller.kappa_matching": True, "noise.schedule": HYSTERESIS_SCHEDULE},
+    {"noise.schedule": [{"t": 0.0, "R": 0.01}, {"t": 0.05, "R": 0.5, "ramp": 0.3}], "selection.period": 0.02},
 ]
 OPTION_IDS = ["rk4-substeps-euler-plant", "forgetting-bias", "position-only", "ntsm-options", "coast-self-measured",
               "process-noise", "transmit-measurement", "model-mismatch", "message-delay", "square-root",
               "square-root-rk4-position", "jacobi", "jacobi-delay", "hysteresis", "posterior-threshold",
-              "student-t", "outliers", "ar1-quantum", "kappa-matching"]
+              "student-t", "outliers", "ar1-quantum", "kappa-matching",
+              "noise-ramp"]
 
 
 @pytest.mark.parametrize("overrides", OPTIONS, ids=OPTION_IDS)

@@ -81,3 +81,42 @@ def test_the_quantum_rounds_every_measured_position(engine):
     r = noisesel.simulate(cfg)["base"]
     k = r.q_hat[0] / 0.05
     assert np.allclose(k, np.rint(k), atol=1e-6) and not np.allclose(r.q[0] / 0.05, np.rint(r.q[0] / 0.05), atol=1e-3)
+
+
+# ---------------------------------------------------------------- ramps of the schedule
+RAMP = [{"t": 0.0, "R": 0.01}, {"t": 0.1, "R": [[0.01, 0.01, 0.01], [0.01, 0.01, 0.01], [0.6, 0.01, 0.01],
+                                                 [0.01, 0.01, 0.01]], "ramp": 0.2}]
+
+
+def test_a_ramp_is_linear_pieces_of_one_sensor_period():
+    from noisesel.config.build import noise_variances
+
+    cfg = noisesel.with_overrides(noisesel.load_config(CONFIGS / "paper.toml"), {"noise.schedule": RAMP})
+    times, R = noise_variances(cfg, 4, 3)
+    assert len(times) == 1 + 200 + 1 and times[1] == 0.1 and times[-1] == pytest.approx(0.3)
+    mid = R[1:-1, 2, 0]
+    assert np.allclose(np.diff(mid), (0.6 - 0.01) / 200) and mid[0] == pytest.approx(0.01 + 0.59 / 400)
+    assert np.allclose(R[1:, 0], 0.01) and R[-1, 2, 0] == 0.6
+
+
+def test_a_ramp_is_detected_from_where_it_crosses_xi():
+    cfg = noisesel.load_config(CONFIGS / "paper.toml").variant("with-selection")
+    cfg = noisesel.with_overrides(cfg, {"noise.schedule": RAMP, "simulation.duration": 0.5})
+    r = noisesel.simulate(cfg)["base"]
+    from noisesel.study.report import detection_delays
+
+    (d,) = [d for d in detection_delays(r, [0.2, 0.2, 0.2]) if (d.agent, d.joint) == (3, 1)]
+    crossing = 0.1 + 0.2 * (0.2 - 0.01) / 0.59                         # where the true variance passes ξ
+    assert d.direction == "up" and d.t_step == pytest.approx(crossing, abs=1.5e-3) and d.delay is not None
+    k = np.searchsorted(r.t, 0.2)
+    assert 0.01 < r.R_true[k, 2, 0] < 0.6                               # recorded mid-ramp
+
+
+def test_bad_ramps_name_the_phase():
+    cfg = noisesel.load_config(CONFIGS / "paper.toml")
+    with pytest.raises(ConfigError, match=r"noise\.schedule\[0\]\.ramp"):
+        noisesel.with_overrides(cfg, {"noise.schedule": [{"t": 0.0, "R": 0.01, "ramp": 1.0}]})
+    with pytest.raises(ConfigError, match=r"noise\.schedule\[1\]\.ramp: = 3 s ends after the next phase"):
+        noisesel.with_overrides(cfg, {"noise.schedule[1].ramp": 3.0})
+    with pytest.raises(ConfigError, match=r"noise\.schedule\[1\]\.ramp"):
+        noisesel.with_overrides(cfg, {"noise.schedule[1].ramp": -1.0})

@@ -77,14 +77,37 @@ def build_graph(cfg: Config):
     return graph
 
 
+#: the most constant pieces a ramp of the noise schedule is sampled into
+RAMP_PIECES = 2000
+
+
 def noise_variances(cfg: Config, n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
-    """The measurement-noise schedule: phase start times ``(P,)`` and position variances ``(P, n, m)``."""
-    times = np.array([ph.t for ph in cfg.noise.schedule], dtype=float)
-    R = np.empty((len(times), n, m))
-    for i, ph in enumerate(cfg.noise.schedule):
+    """The measurement-noise schedule: phase start times ``(P,)`` and position variances ``(P, n, m)``.
+
+    A phase with ``ramp > 0`` becomes constant pieces: from ``t`` on, the variances move linearly from the
+    previous phase's to its own over ``ramp`` seconds, one piece per sensor period (at most
+    :data:`RAMP_PIECES` per ramp, each a whole number of periods), each at the variance of its midpoint.
+    Both engines, the FMUs and the oracle baselines read the schedule here, so they all see the same pieces.
+    """
+    h = float(cfg.noise.sensor_period)
+    times: list[float] = []
+    values: list[np.ndarray] = []
+    for ph in cfg.noise.schedule:
         a = np.asarray(ph.R, dtype=float)
-        R[i] = a if a.ndim == 2 else (a[:, None] if a.ndim == 1 else a) * np.ones((n, m))
-    return times, R
+        R = a if a.ndim == 2 else (a[:, None] if a.ndim == 1 else a) * np.ones((n, m))
+        if ph.ramp > 0 and values:
+            base = values[-1]
+            steps = max(1, int(round(ph.ramp / h)))
+            per = int(np.ceil(steps / RAMP_PIECES))
+            for k0 in range(0, steps, per):
+                frac = 0.5 * (k0 + min(k0 + per, steps)) / steps       # the piece's midpoint
+                times.append(float(ph.t) + k0 * h)
+                values.append((1.0 - frac) * base + frac * R)
+            times.append(float(ph.t) + steps * h)
+        else:
+            times.append(float(ph.t))
+        values.append(R)
+    return np.array(times, dtype=float), np.array(values)
 
 
 def check_context(cfg: Config, robot, n: int, graph, noise_ok: bool = True) -> CheckContext:

@@ -81,6 +81,13 @@ def _check(cfg: Config) -> list[Problem]:
         if times[i] <= times[i - 1]:
             problems.append(Problem(f"noise.schedule[{i}].t", f"times must increase strictly; {times[i]} follows "
                                     f"{times[i - 1]}"))
+    for i, ph in enumerate(cfg.noise.schedule):
+        if ph.ramp and i == 0:
+            problems.append(Problem("noise.schedule[0].ramp", "the first phase has no previous variances to ramp "
+                                    "from; set ramp = 0"))
+        elif ph.ramp and i + 1 < len(times) and times[i] + ph.ramp > times[i + 1] + 1e-12:
+            problems.append(Problem(f"noise.schedule[{i}].ramp", f"= {ph.ramp:g} s ends after the next phase starts "
+                                    f"(t = {times[i + 1]:g} s)"))
     noise_ok = True
     if n is not None and m is not None:
         for i, ph in enumerate(cfg.noise.schedule):

@@ -110,6 +110,9 @@ class NoisePhase(Section):
     t: Number = param(..., ge=0, description="start of the phase", unit="s")
     R: MatrixLike = param(..., description="position-noise variance: one value, one per agent, or an n×m "
                           "matrix (rows = agents; the paper prints its transpose)", unit="rad2")
+    ramp: NonNegativeFloat = param(0.0, description="the time over which the variances move linearly from the "
+                                   "previous phase's to R, starting at t (0: a step, the paper's); the ramp must "
+                                   "end by the next phase", unit="s", allow_inf_nan=False)
 
     @field_validator("R")
     @classmethod

@@ -197,17 +197,22 @@ def threshold_crossings(t: np.ndarray, x: np.ndarray, level: np.ndarray | float,
 
 
 def detection_delays(r: SimulationResult, xi) -> list[Detection]:
-    """For every noise step that moves a true variance across ξ, the delay until ω follows."""
+    """For every noise step that moves a true variance across ξ, the delay until ω follows.
+
+    A ramp of the schedule counts from the piece at which its variance crosses ξ
+    (:func:`noisesel.config.build.noise_variances`)."""
+    from noisesel.config.build import noise_variances
+
     out = []
     if xi is None:
         return out
     xi = np.asarray(xi, dtype=float)
-    sched = r.config.noise.schedule
+    starts, _ = noise_variances(r.config, r.q.shape[1], r.q.shape[2])
     R = r.R_true
-    for ph in sched[1:]:
-        if ph.t >= r.t[-1]:
+    for t_start in starts[1:]:
+        if t_start >= r.t[-1]:
             continue
-        i = int(np.searchsorted(r.t, ph.t))
+        i = int(np.searchsorted(r.t, t_start))
         if i == 0 or i >= len(r.t):
             continue
         before, after = R[i - 1], R[i]
@@ -215,8 +220,8 @@ def detection_delays(r: SimulationResult, xi) -> list[Detection]:
             up = bool(after[a, j] >= xi[j])
             w = r.noise_level[i:, a, j]
             hit = np.flatnonzero(w > xi[j]) if up else np.flatnonzero(w < xi[j])
-            delay = float(r.t[i + hit[0]] - ph.t) if hit.size else None
-            out.append(Detection(agent=int(a) + 1, joint=int(j) + 1, t_step=float(ph.t),
+            delay = float(r.t[i + hit[0]] - t_start) if hit.size else None
+            out.append(Detection(agent=int(a) + 1, joint=int(j) + 1, t_step=float(t_start),
                                  direction="up" if up else "down",
                                  delay=None if delay is None else round(delay, 9)))
     return out
