@@ -4,6 +4,7 @@
     python docs/examples/comparators_table.py --doc      # the three tables of docs/study.md, section 0
     python docs/examples/comparators_table.py --weighting  # section 0's table of the normalised 1/ω weights
     python docs/examples/comparators_table.py --matching   # section 0's table of the κ/D-matched law
+    python docs/examples/comparators_table.py --information  # section 0's table of the 1/P_qq weights
 
 It reads docs/data/studies/comparators_{mismatch,kappa,process,delay}/comparisons.csv (made by the
 commands in configs/studies/comparators.toml) and prints, per regime:
@@ -235,7 +236,33 @@ def matching_table() -> str:
     return "\n".join(out)
 
 
+def information_table() -> str:
+    """docs/data/studies/information: 1/P_qq weights (degree kept) against every neighbour and against the cut,
+    all with the filtered q, on the errors and on ∫τ² dt."""
+    with open(DATA / "information" / "comparisons.csv", newline="") as f:
+        rows = [dict(r, **{"grid:none": ""}) for r in csv.DictReader(f)]
+
+    def lower(x: str, y: str, metric: str) -> tuple[int, int]:
+        return seeds("", None, "", x, y, metric, folder="information")
+
+    out = ["| error | information-weighted (rad) | information-weighted / filtered-all | "
+           "information-weighted / filtered-selection |", "| --- | ---: | ---: | ---: |"]
+    for metric, label in ERRORS + [("torque_sq_int_network", "∫τ² dt, network (N² m² s)")]:
+        parts = [label]
+        for k, ref in enumerate(("filtered-all", "filtered-selection")):
+            r = cell(rows, "none", "", ref, "filtered-information", metric)
+            if k == 0:
+                parts.append(f"{_num(r['mean_b']):.4g}")
+            parts.append(fmt(_num(r["ratio_b_over_a"]), _num(r["ratio_ci95_low"]), _num(r["ratio_ci95_high"]),
+                             lower("filtered-information", ref, metric), _num(r["wilcoxon_p_holm"])))
+        out.append("| " + " | ".join(parts) + " |")
+    return "\n".join(out)
+
+
 def main() -> None:
+    if "--information" in sys.argv:
+        print(information_table())
+        return
     if "--weighting" in sys.argv:
         print(weighting_table())
         return

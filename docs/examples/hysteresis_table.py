@@ -50,6 +50,7 @@ def pair(rows: list[dict], a: str, b: str, metric: str, cell: dict | None = None
             return r
         return {**r, "a": a, "b": b, "mean_a": r["mean_b"], "mean_b": r["mean_a"],
                 "ratio_b_over_a": _inv(r["ratio_b_over_a"]), "a_lower": r["b_lower"], "b_lower": r["a_lower"],
+                "a_not_ok": r["b_not_ok"], "b_not_ok": r["a_not_ok"],
                 "ratio_ci95_low": _inv(r["ratio_ci95_high"]), "ratio_ci95_high": _inv(r["ratio_ci95_low"])}
     raise KeyError((a, b, metric, cell))
 

@@ -15,6 +15,9 @@ $S $C/comparators.toml --grid 'simulation.message_delay=0,5' --out $D/comparator
 $S $C/weighting.toml --out $D/weighting
 # study 0c: the switching amplitude kept at its value with every neighbour (the kappa/D-matched control)
 $S $C/kappa_matching.toml --out $D/kappa_matching
+# study 0d: information weights (1/P_qq) for the filtered q (the Python engine: about 5 min)
+$S $C/information.toml --variant filtered-all --variant filtered-selection --variant filtered-information \
+   --out $D/information
 # the holdout of study 0's paper regime: seeds 33-96
 noisesel sweep --seeds 33-96 $C/comparators.toml --out $D/comparators_holdout
 $S $C/xi.toml --grid 'selection.kind=noise-threshold,connectivity-preserving' \
@@ -52,3 +55,5 @@ $S $C/heavy_tails.toml --grid 'noise.distribution.kind=gaussian,student-t,outlie
 $S $C/heavy_tails.toml --set 'noise.distribution.kind=student-t' --set 'noise.distribution.dof=5' \
    --out $D/heavy_tails_t5
 $S $C/heavy_tails.toml --set 'noise.quantum=0.001' --out $D/heavy_tails_quantum
+# study 5c: the equations as printed (errata E1, E4, B^ae as a variance, the cumulative memory)
+$S $C/as_printed.toml --out $D/as_printed
