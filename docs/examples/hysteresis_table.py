@@ -1,6 +1,7 @@
 """The tables of docs/study.md, section 3b: hysteresis, the posterior rule, T_ns and a fine R grid.
 
-    python docs/examples/hysteresis_table.py
+    python docs/examples/hysteresis_table.py            # every table
+    python docs/examples/hysteresis_table.py --ramps    # the ramps only
 
 It reads the comparisons.csv of docs/data/studies/{hysteresis,period,fine_ratio} (made by the commands in the
 headers of configs/studies/hysteresis.toml and fine_ratio.toml) and prints three tables of paired ratios
@@ -119,9 +120,38 @@ def period_table() -> str:
     return "\n".join(out)
 
 
+def ramps_table() -> str:
+    """docs/data/studies/ramps: agent 3's joint 1 ramps from 0.5 ξ to 3 ξ from 6 s on."""
+    rows = load("ramps")
+    runs = list(csv.DictReader(open(DATA / "ramps" / "runs.csv", newline="")))
+    key = "noise.schedule[1].ramp"
+    out = ["| ramp (s) | changes per run: (16) / readmit 0.75 ξ / posterior | first drop after R passes ξ (s, "
+           "median): (16) / readmit 0.75 ξ / posterior | (16) against no selection, agent 2, j1, 6–18 s | "
+           "readmit 0.75 ξ against (16) | posterior against (16) |", "| ---: | --- | --- | --- | --- | --- |"]
+    for T in (2.0, 5.0, 10.0):
+        cell = {key: T}
+        crossing = 6.0 + T * (0.2 - 0.1) / (0.6 - 0.1)                 # where the true variance passes ξ
+        flips, drops = [], []
+        for v in ("with-selection", "readmit-75", "posterior-1pc"):
+            mine = [r for r in runs if _num(r[f"grid:{key}"]) == T and r["variant"] == v and r["status"] == "ok"]
+            flips.append(sum(_num(r["selection_flips"]) for r in mine) / len(mine))
+            d = sorted(_num(r["first_drop_a3_j1"]) - crossing for r in mine if not math.isnan(_num(r["first_drop_a3_j1"])))
+            drops.append(d[len(d) // 2] if d else math.nan)
+        base = pair(rows, "without-selection", "with-selection", "rms_6-18s_a2_j1", cell)
+        hyst = pair(rows, "with-selection", "readmit-75", "rms_6-18s_a2_j1", cell)
+        post = pair(rows, "with-selection", "posterior-1pc", "rms_6-18s_a2_j1", cell)
+        out.append(f"| {T:g} | {' / '.join(f'{x:.1f}' for x in flips)} | {' / '.join(f'{x:.2f}' for x in drops)} | "
+                   f"{ratio(base)} | {ratio(hyst, 'both')} | {ratio(post, 'both')} |")
+    return "\n".join(out)
+
+
 if __name__ == "__main__":
+    if "--ramps" in sys.argv:
+        print(ramps_table())
+        sys.exit()
     for title, make in (("paper scenario (docs/data/studies/hysteresis)", paper_table),
                         ("fine R grid (docs/data/studies/fine_ratio)", fine_table),
-                        ("update period (docs/data/studies/period)", period_table)):
+                        ("update period (docs/data/studies/period)", period_table),
+                        ("noise ramps (docs/data/studies/ramps)", ramps_table)):
         print(f"\n{title}\n")
         print(make())

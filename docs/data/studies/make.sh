@@ -32,6 +32,9 @@ $S $C/hysteresis.toml --variant with-selection --variant without-selection --var
 $S $C/fine_ratio.toml --variant with-selection --variant without-selection --variant readmit-75 \
    --variant posterior-1pc --grid 'noise.schedule[1].R[2][0]=0.16,0.18,0.2,0.22,0.25' --out $D/fine_ratio
 python docs/examples/detection_curves.py
+# study 3d: noise ramps from 0.5 xi to 3 xi over 2, 5 and 10 s
+$S $C/ramps.toml --variant with-selection --variant without-selection --variant readmit-75 \
+   --variant posterior-1pc --grid 'noise.schedule[1].ramp=2,5,10' --out $D/ramps
 $S $C/robustness.toml --grid 'controller.boundary_layer=0.0,0.001,0.01,0.05,0.1' --out $D/boundary_layer
 $S $C/estimators.toml --set simulation.duration=10 \
    --grid 'estimator.kind=inverse-wishart-window,fixed,oracle,sage-husa,variational-bayes' --out $D/estimators
