@@ -115,9 +115,10 @@ def test_every_kind_conforms(plugins, omni_model):
     from noisesel.config.build import build_context
 
     # the filtered q with its variance in the messages: the scenario every built-in kind can run in
-    # (information-weighted needs both; the others do not care)
+    # (information-weighted needs both, cusum the alarm; the others do not care)
     paper = with_overrides(load_config(CONFIGS / "paper.toml"), {"simulation.transmit": "estimate",
-                                                                   "estimator.publish_position_variance": True})
+                                                                   "estimator.publish_position_variance": True,
+                                                                   "estimator.cusum": {"level": 0.2}})
     ctx = build_context(paper, omni_model)  # with the graph and the noise schedule (the oracles need them)
     check_ctx = check_context(paper, omni_model, 4, build_graph(paper))
     seen = []

@@ -139,7 +139,8 @@ class VBFollowerEstimator(FollowerEstimator):
             beta = beta_pred + 0.5 * resid**2 + 0.5 * hph
             R = np.maximum(beta / alpha, vb.floor)
         nV, V = self._process_noise(state, upd)
-        return EstimatorState(t, upd.mean, upd.cov, state.qdd_hat, state.qdd_var, R, V, VBState(alpha, beta), nV)
+        return EstimatorState(t, upd.mean, upd.cov, state.qdd_hat, state.qdd_var, R, V, VBState(alpha, beta), nV,
+                              self._detect(state, upd))
 
 
 class OracleFollowerEstimator(FollowerEstimator):
@@ -156,7 +157,8 @@ class OracleFollowerEstimator(FollowerEstimator):
         R = self._true_R(t)
         upd = self.ukf.update(state.mean, state.cov, y, R, t=t, agents=self.agents)
         nV, V = self._process_noise(state, upd)
-        return EstimatorState(t, upd.mean, upd.cov, state.qdd_hat, state.qdd_var, R, V, R, nV)
+        return EstimatorState(t, upd.mean, upd.cov, state.qdd_hat, state.qdd_var, R, V, R, nV,
+                              self._detect(state, upd))
 
 
 # ---------------------------------------------------------------- components

@@ -35,12 +35,14 @@ from noisesel.components.base import (
     shape_problem,
 )
 from noisesel.errors import Problem
+from noisesel.model.cusum import CusumState, cusum_init, cusum_step
 from noisesel.model.noise import InverseWishart, IWState
 from noisesel.model.ukf import CDUKF
 
 __all__ = [
     "UKFSettings",
     "ProcessNoise",
+    "CusumSettings",
     "InverseWishartConfig",
     "WindowedInverseWishartConfig",
     "ForgettingInverseWishartConfig",
@@ -96,6 +98,26 @@ class ProcessNoise(Section):
         return finite_nonnegative(v, "process_noise.density")
 
 
+class CusumSettings(Section):
+    """A two-sided CUSUM on each position channel's innovation squares (:mod:`noisesel.model.cusum`), whose alarm
+    every message carries (the signal noise_alarm) for ``selection.kind = "cusum"``."""
+
+    level: ScalarOrList = param(0.2, description="r, the noise level tested: H₀ R = r/γ against H₁ R = r γ; a "
+                                "scalar or one value per joint (ξ of the paper's rule)", unit="rad2")
+    ratio: float = param(1.5, gt=1.0, le=100.0, description="γ: the hypotheses lie a factor γ below and above r",
+                         unit="1", allow_inf_nan=False)
+    threshold: PositiveFloat = param(8.0, le=1e6, description="h, the evidence (log-likelihood ratio) that "
+                                     "raises or clears the alarm", unit="1", allow_inf_nan=False)
+
+    @field_validator("level")
+    @classmethod
+    def _check_level(cls, v):
+        finite_nonnegative(v, "cusum.level")
+        if np.any(np.atleast_1d(v) <= 0):
+            raise ValueError("cusum.level must be positive")
+        return v
+
+
 class _InverseWishartBase(Component):
     """Shared fields of the inverse-Wishart estimator kinds (section 3.2)."""
 
@@ -118,12 +140,19 @@ class _InverseWishartBase(Component):
         False, description="add the filter's position variance diag(P_qq) after the update to every message "
         "(the signal q_var), for the information-weighted selection; a message with it runs on the Python "
         "engine")
+    cusum: Optional[CusumSettings] = param(
+        None, description="a CUSUM test of each position channel's noise against a level, whose alarm every "
+        "message carries (the signal noise_alarm), for selection.kind = \"cusum\"; a message with it runs on the "
+        "Python engine")
 
     def message_signals(self) -> tuple:
         from noisesel.signals import Signal
 
-        return (Signal("q_var", "rad2", "the filter's position variance after the update"),) \
+        out = (Signal("q_var", "rad2", "the filter's position variance after the update"),) \
             if self.publish_position_variance else ()
+        if self.cusum is not None:
+            out += (Signal("noise_alarm", "1", "1 while the sender's CUSUM judges its noise above the level"),)
+        return out
 
     @field_validator("prior_scale")
     @classmethod
@@ -143,6 +172,8 @@ class _InverseWishartBase(Component):
         problems = [p for p in (shape_problem("prior_scale", scale, [(), (pdim,)], "the prior scale"),
                                 shape_problem("process_noise.density", self.process_noise.density, [(), (2 * m,)],
                                               "the process-noise density")) if p]
+        if self.cusum is not None:
+            problems += ctx.per_joint("cusum.level", self.cusum.level, "the CUSUM's level")
         L = 2 * m  # the filter's state [q, qd]
         spread = self.ukf.mu**2 * (L + self.ukf.kappa)  # L + λ of eq. (5)
         if L + self.ukf.kappa <= 0:
@@ -266,8 +297,12 @@ class _InverseWishartBase(Component):
             # prior mode = V0 h, so that V̂ starts at V0
             scale_V = np.maximum(V0 * sensor_period, self.floor) * (self.prior_shape + 1.0 + self.p)
             noise_V = InverseWishart(prior_scale=scale_V, **common)
+        detector = None
+        if self.cusum is not None:
+            detector = (_channels(self.cusum.level, m, "cusum.level"), self.cusum.ratio, self.cusum.threshold)
         return self._runtime()(ukf, noise_R, noise_V, V0, sensor_period,
-                               initial_velocity_variance=self.ukf.initial_velocity_variance, agents=agents)
+                               initial_velocity_variance=self.ukf.initial_velocity_variance, agents=agents,
+                               cusum=detector)
 
     def initial_R(self, p: int, nominal_noise: np.ndarray | None = None) -> np.ndarray:
         """R̂₀, the mode (15) of the prior: ``(p,)`` or ``(r, p)``."""
@@ -354,6 +389,7 @@ class EstimatorState:
     V: np.ndarray
     noise_R: IWState
     noise_V: IWState | None
+    cusum: CusumState | None = None
 
 
 class FollowerEstimator:
@@ -368,12 +404,15 @@ class FollowerEstimator:
     sensor_period : h (s)
     initial_velocity_variance : P0 of unmeasured velocities
     agents : 1-based agent numbers, for messages
+    cusum : ``(level (m,), ratio, threshold)`` of a CUSUM on the position channels' innovations, or None
     """
 
     def __init__(self, ukf: CDUKF, noise_R: InverseWishart, noise_V: InverseWishart | None,
                  V0: np.ndarray, sensor_period: float, *, initial_velocity_variance: float = 1.0,
-                 agents: Sequence[int] | None = None) -> None:
+                 agents: Sequence[int] | None = None,
+                 cusum: tuple[np.ndarray, float, float] | None = None) -> None:
         self.ukf = ukf
+        self.cusum = cusum
         self.noise_R = noise_R
         self.noise_V = noise_V
         self.V0 = np.asarray(V0, dtype=float)
@@ -408,7 +447,8 @@ class FollowerEstimator:
         cov = self.ukf.initial(var)
         nV = self.noise_V.init(n, L) if self.noise_V is not None else None
         V = self.noise_V.estimate(nV) / self.h if nV is not None else np.broadcast_to(self.V0, (n, L)).copy()
-        return EstimatorState(t0, mean, cov, np.zeros((n, m)), np.zeros((n, m)), R, V, nR, nV)
+        detector = cusum_init(n, m) if self.cusum is not None else None
+        return EstimatorState(t0, mean, cov, np.zeros((n, m)), np.zeros((n, m)), R, V, nR, nV, detector)
 
     def update(self, state: EstimatorState, y: np.ndarray, t: float) -> EstimatorState:
         """Measurement update at ``t`` with ``y (n, p)``, then the noise estimates (a new state)."""
@@ -416,7 +456,16 @@ class FollowerEstimator:
         nR = self.noise_R.step(state.noise_R, upd.innovation, upd.hph)      # eq. (14)
         R = self.noise_R.estimate(nR)
         nV, V = self._process_noise(state, upd)
-        return EstimatorState(t, upd.mean, upd.cov, state.qdd_hat, state.qdd_var, R, V, nR, nV)
+        return EstimatorState(t, upd.mean, upd.cov, state.qdd_hat, state.qdd_var, R, V, nR, nV,
+                              self._detect(state, upd))
+
+    def _detect(self, state: EstimatorState, upd) -> CusumState | None:
+        """The CUSUM after the innovations of ``upd`` (positions only), or None without one."""
+        if self.cusum is None:
+            return None
+        level, ratio, threshold = self.cusum
+        m = self.m
+        return cusum_step(state.cusum, upd.innovation[:, :m], upd.hph[:, :m], level, ratio, threshold)
 
     def _process_noise(self, state: EstimatorState, upd) -> tuple:
         """V̂ after an update: eq. (13)'s correction sample absorbed, over h (a density); unchanged when fixed."""
@@ -433,14 +482,17 @@ class FollowerEstimator:
         h = self.h if h is None else h
         pred = self.ukf.predict(state.mean, state.cov, tau, state.V, h, t=state.t, agents=self.agents)
         return EstimatorState(state.t + h, pred.mean, pred.cov, pred.qdd_hat, pred.qdd_var,
-                              state.R, state.V, state.noise_R, state.noise_V)
+                              state.R, state.V, state.noise_R, state.noise_V, state.cusum)
 
     def noise_level(self, state: EstimatorState) -> np.ndarray:
         """ω of eq. (15) for the joint positions, ``(n, m)``: what is transmitted."""
         return state.R[:, : self.m]
 
     def signal(self, state: EstimatorState, name: str) -> np.ndarray:
-        """An extra message signal, ``(n, m)``: ``q_var``, the diagonal of P_qq (the filter's position variance)."""
+        """An extra message signal, ``(n, m)``: ``q_var``, the diagonal of P_qq (the filter's position variance), or
+        ``noise_alarm``, the CUSUM's alarm (1.0 or 0.0)."""
+        if name == "noise_alarm" and state.cusum is not None:
+            return state.cusum.alarm.copy()
         if name != "q_var":
             raise KeyError(f"the inverse-Wishart estimators publish no signal {name!r}")
         P = self.ukf.covariance(state.cov)

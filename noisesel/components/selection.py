@@ -47,7 +47,7 @@ from noisesel.errors import Problem
 __all__ = ["SelectionPolicy", "OPTIONAL_INPUTS", "policy_inputs", "NoiseThresholdConfig", "AllNeighborsConfig",
            "ConnectivityPreservingConfig", "OracleSelectionConfig", "InverseVarianceConfig",
            "NormalisedInverseVarianceConfig", "HuberConfig", "PosteriorThresholdConfig", "posterior_levels",
-           "InformationWeightedConfig",
+           "InformationWeightedConfig", "CusumConfig",
            "noise_threshold_weights", "connectivity_preserving_weights", "BUILTIN_SELECTION"]
 
 #: the keyword-only inputs a policy's ``weights`` may declare
@@ -461,9 +461,10 @@ class _InformationPolicy(_NormalisedInversePolicy):
 
 
 class InformationWeightedConfig(Component):
-    """Baseline without a threshold for the filtered q: weights proportional to 1/P_qq, the inverse of each
-    sender's own filter variance of the q it transmits, normalised per receiver and joint so that
-    Σ_j a_ij Ω_ij keeps its all-neighbours value.
+    """Baseline without a threshold for the filtered q: weights proportional to 1/P_qq, each sender's variance.
+
+    P_qq is the sender's own filter variance of the q it transmits; the weights are normalised per receiver and
+    joint so that Σ_j a_ij Ω_ij keeps its all-neighbours value.
 
     The information weighting of a fusion of the neighbours' filtered positions: where ω describes the
     sensor, P_qq describes the estimate that is actually sent.  It needs ``simulation.transmit = "estimate"``
@@ -487,6 +488,44 @@ class InformationWeightedConfig(Component):
 
     def build(self, ctx: BuildContext) -> _InformationPolicy:
         return _InformationPolicy(self.period)
+
+
+class _AlarmPolicy:
+    """Eq. (17)'s weight 1 − ω for a sender's joint whose CUSUM alarm is down, 0 while it is up."""
+
+    def __init__(self, period: float) -> None:
+        self.period = float(period)
+
+    def weights(self, noise_level, adjacency, receivers, *, signals):
+        om = np.where(np.asarray(signals["noise_alarm"]) > 0.5, 0.0, np.maximum(0.0, 1.0 - noise_level))
+        return np.broadcast_to(om, (len(receivers),) + om.shape)
+
+
+class CusumConfig(Component):
+    """Drop a sender's joint while the CUSUM the sender runs on its innovation squares raises an alarm.
+
+    The alarm says the noise exceeds the level (``estimator.cusum``, :mod:`noisesel.model.cusum`); a joint in
+    use has the weight 1 − ω of eq. (17).
+
+    Where the paper's rule thresholds a window's mean, this accumulates evidence sample by sample: large
+    steps are caught in a few samples, and a state is left only on ``h`` nats of evidence against it, which
+    is hysteresis with a meaning.  Each sender runs the test, as each sender estimates its own ω, and sends the
+    alarm beside ω.  It needs ``estimator.cusum`` (Python engine).
+    """
+
+    kind: Literal["cusum"] = "cusum"
+    period: PositiveFloat = param(0.1, description="T_ns, the time between selection updates; a multiple "
+                                  "of the sensor period", unit="s", fmu="scalar", allow_inf_nan=False)
+
+    def check(self, ctx: CheckContext) -> list[Problem]:
+        problems = _period_problems(self.period, ctx.sensor_period, "T_ns = ")
+        if ctx.message_signals is not None and "noise_alarm" not in ctx.message_signals:
+            problems.append(Problem("kind", "cusum selection reads each sender's CUSUM alarm: set estimator.cusum "
+                                    "(e.g. estimator.cusum = { level = 0.2 }, the level playing ξ's part)"))
+        return problems
+
+    def build(self, ctx: BuildContext) -> _AlarmPolicy:
+        return _AlarmPolicy(self.period)
 
 
 class _HuberPolicy:
@@ -538,4 +577,4 @@ class AllNeighborsConfig(Component):
 
 BUILTIN_SELECTION = (NoiseThresholdConfig, AllNeighborsConfig, ConnectivityPreservingConfig, OracleSelectionConfig,
                      InverseVarianceConfig, NormalisedInverseVarianceConfig, HuberConfig, PosteriorThresholdConfig,
-                     InformationWeightedConfig)
+                     InformationWeightedConfig, CusumConfig)

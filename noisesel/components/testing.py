@@ -176,7 +176,8 @@ def _step(section: str, comp: Component, rt, ctx: BuildContext) -> list[str]:
             nl = rng.uniform(0.0, 0.5, (n, m))
             offered = {"t": 0.3, "previous": np.ones((r, n, m)), "positions": q, "own": q[list(ctx.receivers)],
                        "own_noise_level": nl[list(ctx.receivers)],
-                       "signals": {"q_var": nl * 0.1}}   # the shipped estimators' one extra signal, P_qq
+                       # the shipped estimators' extra signals: P_qq and the CUSUM's alarm
+                       "signals": {"q_var": nl * 0.1, "noise_alarm": (nl > 0.25).astype(float)}}
             W = np.asarray(rt.weights(nl, ctx.graph.at(0.3), ctx.receivers,
                                       **{k: offered[k] for k in policy_inputs(rt)}))
             if W.shape != (r, n, m) or not _finite(W) or np.any(W < 0):
