@@ -165,7 +165,7 @@ def test_expressions_in_numbers():
 
 def test_config_model_has_every_section():
     assert set(config_model().model_fields) == {"robot", "graph", "leader", "noise", "estimator", "selection",
-                                                "controller", "simulation", "output"}
+                                                "controller", "simulation", "output", "faults"}
 
 
 def test_docs_config_lists_every_field_with_its_unit():

@@ -106,12 +106,19 @@ OPTIONS = [
     {"noise.distribution": {"kind": "ar1", "rho": 0.9}, "noise.quantum": 1e-3},
     {"controller.kappa_matching": True, "noise.schedule": HYSTERESIS_SCHEDULE},
     {"noise.schedule": [{"t": 0.0, "R": 0.01}, {"t": 0.05, "R": 0.5, "ramp": 0.3}], "selection.period": 0.02},
+    {"faults": [{"kind": "bias", "agent": 3, "joints": [1], "t": 0.1, "offset": 0.3},
+                {"kind": "drift", "agent": 1, "t": 0.05, "rate": 0.5},
+                {"kind": "outliers", "agent": 2, "joints": [2], "t": 0.0, "fraction": 0.05, "scale": 10.0}]},
+    {"faults": [{"kind": "stuck", "agent": 2, "joints": [1, 3], "t": 0.1},
+                {"kind": "byzantine", "agent": 1, "joints": [1], "t": 0.1, "position": "0.5*sin(10*t)"},
+                {"kind": "byzantine", "agent": 3, "t": 0.2, "value": 0.3, "noise_level": 0.001}],
+     "simulation.message_delay": 1},
 ]
 OPTION_IDS = ["rk4-substeps-euler-plant", "forgetting-bias", "position-only", "ntsm-options", "coast-self-measured",
               "process-noise", "transmit-measurement", "model-mismatch", "message-delay", "square-root",
               "square-root-rk4-position", "jacobi", "jacobi-delay", "hysteresis", "posterior-threshold",
               "student-t", "outliers", "ar1-quantum", "kappa-matching",
-              "noise-ramp"]
+              "noise-ramp", "sensor-faults", "stuck-and-byzantine-faults"]
 
 
 @pytest.mark.parametrize("overrides", OPTIONS, ids=OPTION_IDS)

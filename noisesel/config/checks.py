@@ -10,6 +10,7 @@ with the component's section.  Nothing here knows a kind's field names.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Optional
 
 from noisesel.components.base import shape_problem
 from noisesel.components.registry import GROUPS
@@ -99,6 +100,7 @@ def _check(cfg: Config) -> list[Problem]:
         p = shape_problem("noise.process", cfg.noise.process, [(), (2 * m,)], "process noise")
         if p:
             problems.append(p)
+    problems += _fault_problems(cfg, n, m)
     # timing and initial states
     h = cfg.noise.sensor_period
     if cfg.simulation.duration < h:
@@ -141,4 +143,48 @@ def _check(cfg: Config) -> list[Problem]:
         if d.is_absolute() or ".." in d.parts:
             problems.append(Problem("output.dir", f"{cfg.output.dir!r} leaves the config's folder; a config may "
                                     "only name a folder inside its own (use --out to write elsewhere)"))
+    return problems
+
+
+def _fault_problems(cfg: Config, n: Optional[int], m: Optional[int]) -> list[Problem]:
+    """Each fault names a follower and joints that exist, starts within the run, and a byzantine lie is finite
+    over it and has one fixed value or one per faulty joint."""
+    import numpy as np
+
+    problems = []
+    duration, h = float(cfg.simulation.duration), float(cfg.noise.sensor_period)
+    taken: dict = {}
+    for i, f in enumerate(cfg.faults):
+        where = f"faults[{i}]"
+        if f.kind in ("stuck", "byzantine"):
+            for j in (f.joints if f.joints is not None else range(1, (m or 0) + 1)):
+                other = taken.setdefault((f.kind, f.agent, j), i)
+                if other != i:
+                    problems.append(Problem(f"{where}.joints", f"agent {f.agent}'s joint {j} already has a {f.kind} "
+                                            f"fault (faults[{other}]); one of each kind per joint"))
+                    break
+        if n is not None and f.agent > n:
+            problems.append(Problem(f"{where}.agent", f"follower {f.agent} does not exist: the graph has {n}"))
+        if m is not None and f.joints is not None:
+            bad = [j for j in f.joints if j > m]
+            if bad:
+                problems.append(Problem(f"{where}.joints", f"joint(s) {bad} do not exist: the robot has {m}"))
+        if f.joints is not None and (not f.joints or len(set(f.joints)) != len(f.joints)):
+            problems.append(Problem(f"{where}.joints", "must name each joint once (leave it unset for every joint)"))
+        if f.t >= duration:
+            problems.append(Problem(f"{where}.t", f"= {f.t:g} s is not before the end of the run ({duration:g} s)"))
+        if f.kind == "byzantine":
+            count = len(f.joints) if f.joints is not None else m
+            if f.value is not None and count is not None:
+                v = np.atleast_1d(np.asarray(f.value, dtype=float))
+                if v.size not in (1, count):
+                    problems.append(Problem(f"{where}.value", f"needs 1 or {count} values (one per faulty joint); "
+                                            f"got {v.size}"))
+                elif not np.all(np.isfinite(v)):
+                    problems.append(Problem(f"{where}.value", "must be finite"))
+            elif f.value is None and duration / h <= 5e7:
+                t = np.arange(int(np.floor(duration / h)) + 2) * h
+                if not np.all(np.isfinite(f.lie()(t))):
+                    problems.append(Problem(f"{where}.position", f"{f.position!r} is not finite at every sensor "
+                                            f"sample of the run (0 to {duration:g} s)"))
     return problems

@@ -33,11 +33,11 @@ from noisesel.components import registry
 from noisesel.components.base import Section, finite_nonnegative, param
 from noisesel.components.registry import kinds
 from noisesel.errors import ConfigError, Problem
-from noisesel.expr import Number
+from noisesel.expr import Number, NumberOrList, parse_time_function
 
 __all__ = [
     "RobotSection", "GraphSection", "GraphEvent", "NoisePhase", "NoiseSection", "SimulationSection",
-    "OutputSection", "Focus", "config_model", "DEFAULT_KINDS", "Config", "toml_safe",
+    "OutputSection", "Focus", "config_model", "DEFAULT_KINDS", "Config", "toml_safe", "FAULTS", "Fault",
 ]
 
 #: kind used when a pluggable section omits ``kind``
@@ -181,6 +181,77 @@ class NoiseSection(Section):
     quantum: NonNegativeFloat = param(
         0.0, description="the position sensors' resolution: each measured position is rounded to a whole "
         "multiple of it (an encoder's quantisation); 0 = none", unit="rad", allow_inf_nan=False)
+
+
+class _Fault(Section):
+    """What every fault shares: whose sensor or messages, which joints, and from when."""
+
+    agent: PositiveInt = param(..., description="the faulty follower (1-based)")
+    joints: Optional[list[PositiveInt]] = param(None, description="its faulty joints (1-based; default: every "
+                                                "joint)")
+    t: Number = param(..., ge=0, description="when the fault starts: at the first sensor sample at or after t",
+                      unit="s")
+
+
+class BiasFault(_Fault):
+    """The position reading is off by a constant from t on; the noise is unchanged."""
+
+    kind: Literal["bias"] = "bias"
+    offset: Number = param(0.3, description="the offset added to the position reading", unit="rad")
+
+
+class DriftFault(_Fault):
+    """The position reading drifts away from t on: an offset that grows linearly."""
+
+    kind: Literal["drift"] = "drift"
+    rate: Number = param(0.05, description="the offset's growth", unit="rad/s")
+
+
+class StuckFault(_Fault):
+    """The position reading freezes at its value of the start sample."""
+
+    kind: Literal["stuck"] = "stuck"
+
+
+class OutlierFault(_Fault):
+    """From t on, a fraction of the position readings carry a large error instead of the sensor's noise."""
+
+    kind: Literal["outliers"] = "outliers"
+    fraction: float = param(0.01, gt=0.0, le=1.0, description="the probability that a sample is an outlier",
+                            unit="1")
+    scale: PositiveFloat = param(10.0, le=1e6, description="an outlier's standard deviation, in the joint's "
+                                 "scheduled noise standard deviations", unit="1", allow_inf_nan=False)
+
+
+class ByzantineFault(_Fault):
+    """From t on, the agent sends a lie in place of its estimate, with a fixed noise level.
+
+    The lie is the true q plus a function of t, or a fixed position.  Its own control and sensing are untouched.
+    """
+
+    kind: Literal["byzantine"] = "byzantine"
+    noise_level: float = param(0.01, ge=0.0, lt=1.0, description="the ω it reports for its faulty joints",
+                               unit="rad2")
+    position: str = param("0", description="a function of t (s) added to the true q it reports, e.g. "
+                          "\"0.5*sin(10*t)\"; its reported q̇ is the true q̇ plus the function's central "
+                          "difference over one sensor period", unit="rad")
+    value: Optional[NumberOrList] = param(None, description="instead: a fixed position it reports (one value or "
+                                          "one per faulty joint), with q̇ = 0", unit="rad")
+
+    @field_validator("position")
+    @classmethod
+    def _position(cls, v):
+        parse_time_function(v)
+        return v
+
+    def lie(self):
+        """The function of time of ``position``."""
+        return parse_time_function(self.position)
+
+
+#: the fault kinds of the ``faults`` list
+FAULTS = (BiasFault, DriftFault, StuckFault, OutlierFault, ByzantineFault)
+Fault = Annotated[Union[FAULTS], Field(discriminator="kind")]
 
 
 class SimulationSection(Section):
@@ -336,6 +407,8 @@ def config_model() -> type[_ConfigBase]:
         controller=(ctl, ...),
         simulation=(SimulationSection, ...),
         output=(OutputSection, Field(default_factory=OutputSection)),
+        faults=(list[Fault], Field(default_factory=list, description="sensor and agent faults: what a follower "
+                                   "senses or sends goes wrong (never the truth the errors are measured on)")),
     )
 
 
@@ -414,6 +487,11 @@ def field_reference(include_plugins: bool = True) -> str:
                 "simulation": SimulationSection, "output": OutputSection}
     for sec, model in sections.items():
         walk(model, f"{sec}.")
+    for i, cls in enumerate(FAULTS):                               # the ``faults`` list, one row per kind
+        doc = (cls.__doc__ or "").strip().splitlines()[0]
+        more = "; plus the fields of the kinds above that it shares" if i else ""
+        rows.append(f"| **`faults[].kind = \"{cls.model_fields['kind'].default}\"`** | | | | {doc.rstrip('.')}{more} |")
+        walk(cls, "faults[].")
     for sec in ("leader", "estimator", "selection", "controller"):
         found = kinds(sec) if include_plugins else registry.builtin_kinds(sec)
         for i, (kind, cls) in enumerate(found.items()):

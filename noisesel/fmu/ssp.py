@@ -79,6 +79,14 @@ def system_config(cfg, variant: Optional[str] = None):
     if abs(h * 1e9 - round(h * 1e9)) > 1e-6:
         raise ConfigError(Problem("noise.sensor_period", f"= {h!r} s is not a whole number of nanoseconds, the "
                                   "time resolution of libcosim's fixed-step master"))
+    from noisesel.sim.native import STATE_FAULTS
+
+    for i, f in enumerate(vcfg.faults):
+        if f.kind in STATE_FAULTS:
+            raise ConfigError(Problem(f"faults[{i}].kind", f"= {f.kind!r}: this fault acts on the state inside the "
+                                      "loop, which the system's plant and follower FMUs do not model (sensor "
+                                      "faults bias, drift and outliers are in the plants' tables); run it with "
+                                      "noisesel run or noisesel cosim"))
     vcfg = with_jacobi(vcfg)
     why = unsupported(vcfg, follower_model(vcfg, load_robot(vcfg)))
     if why is not None:

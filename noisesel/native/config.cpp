@@ -234,6 +234,28 @@ std::vector<Problem> EngineConfig::problems(int m) const {
         bad("graph.adjacency", "must be finite and non-negative");
     }
   }
+  // faults: each empty or (n, m); the lie's three together
+  if (dims) {
+    const size_t nm = size_t(n) * size_t(m);
+    auto starts = [&](const char* key, const std::vector<double>& v) {
+      if (!v.empty() && sized(key, v, nm, "(n, m), or empty") &&
+          !all_of(v, [](double x) { return x == -1.0 || (x >= 0 && x <= 9e15 && x == std::floor(x)); }))
+        bad(key, "must be -1 (none) or a step, a whole number >= 0");
+    };
+    starts("faults.stuck_start", faults_stuck_start);
+    starts("faults.lie_start", faults_lie_start);
+    const bool lie = !faults_lie_start.empty();
+    if (lie != !faults_lie_noise_level.empty() || lie != !faults_lie_fixed.empty())
+      bad("faults.lie_start", "faults.lie_start, lie_noise_level and lie_fixed are all (n, m) or all empty");
+    else if (lie) {
+      if (sized("faults.lie_noise_level", faults_lie_noise_level, nm, "(n, m)") &&
+          !all_of(faults_lie_noise_level, [](double x) { return std::isfinite(x) && x >= 0; }))
+        bad("faults.lie_noise_level", "must be finite and non-negative");
+      if (sized("faults.lie_fixed", faults_lie_fixed, nm, "(n, m)") &&
+          !all_of(faults_lie_fixed, [](double x) { return x == 0.0 || x == 1.0; }))
+        bad("faults.lie_fixed", "must be 0 or 1");
+    }
+  }
   return out;
 }
 

@@ -167,6 +167,13 @@ struct EngineConfig {
   Tableau plant_tableau;
   int simulation_plant_substeps = 1;
 
+  // ---- faults (noisesel/sim/faults.py; the bias, drift and outlier faults are in the run's zs): the
+  // simulation's alone, empty in an FMU, whose master applies them.  Each is empty or (n, m).
+  std::vector<double> faults_stuck_start;      // the sample from which a joint's position reading is held, or -1
+  std::vector<double> faults_lie_start;        // the step from which a joint's message is a lie, or -1
+  std::vector<double> faults_lie_noise_level;  // the omega a liar reports for that joint
+  std::vector<double> faults_lie_fixed;        // 1: it reports the lie's position (q' its second half), 0: q + lie
+
   // ---- the graph
   std::vector<double> graph_leader;     // (n) b_i
   std::vector<double> graph_times;      // (S) the phases' start times, the first 0, increasing
@@ -224,6 +231,10 @@ struct EngineConfig {
     f("plant.a", c.plant_tableau.a, "(s, s) the plants' Runge-Kutta coefficients");
     f("plant.b", c.plant_tableau.b, "(s) their weights");
     f("simulation.plant_substeps", c.simulation_plant_substeps, "plant steps per sensor period");
+    f("faults.stuck_start", c.faults_stuck_start, "(n, m) the sample from which a reading is held, -1: none; or empty");
+    f("faults.lie_start", c.faults_lie_start, "(n, m) the step from which a message is a lie, -1: none; or empty");
+    f("faults.lie_noise_level", c.faults_lie_noise_level, "(n, m) the omega a liar reports; or empty");
+    f("faults.lie_fixed", c.faults_lie_fixed, "(n, m) 1: a fixed lie, 0: the true q plus the lie; or empty");
     f("graph.leader", c.graph_leader, "(n) the leader links b_i");
     f("graph.times", c.graph_times, "(S) the topology phases' start times (s)");
     f("graph.adjacency", c.graph_adjacency, "(S, n, n_net) the local agents' rows of A");

@@ -44,6 +44,8 @@ Engine::Engine(std::shared_ptr<const dyn::Model> model, const EngineConfig& cfg,
   const size_t net = size_t(n_net_) * m;
   msg_q_.assign(net, 0.0); msg_qd_.assign(net, 0.0); msg_qdd_.assign(net, 0.0);
   self_q_.assign(n * m, 0.0); self_qd_.assign(n * m, 0.0); acc_.assign(n * m, 0.0); posterior_.assign(n * L, 0.0);
+  if (!cfg_.faults_stuck_start.empty()) stuck_y_.assign(n * m, 0.0);
+  if (!cfg_.faults_lie_start.empty()) msg_R_.assign(n * p, 0.0);
   // the noise estimators: R's prior given or derived from the first noise phase, V's derived from its
   // density (eq. 13's samples estimate V h): _InverseWishartBase.build_for
   const bool derived = cfg_.estimator_prior_scale.empty();
@@ -107,6 +109,7 @@ bool Engine::update(int a, int slot) {
 // ------------------------------------------------------------------ the start (FollowerEstimator.init)
 void Engine::start_filters(const double* y0) {
   std::copy(y0, y0 + size_t(n_) * p_, y_.begin());
+  hold_stuck(0);
   iwR_.reset();
   iwR_.estimate(R_.data());
   for (int a = 0; a < n_; ++a) {
@@ -179,6 +182,37 @@ const double* Engine::own_q(int a) const {
 const double* Engine::own_qd(int a) const {
   return cfg_.simulation_self_signal == SelfSignal::Measurement ? &y_[size_t(a) * p_ + m_]
                                                                  : &mean_[size_t(a) * L_ + m_];
+}
+
+// ------------------------------------------------------------------ the faults that act on the state
+void Engine::hold_stuck(long k) {
+  if (cfg_.faults_stuck_start.empty()) return;
+  for (int a = 0; a < n_; ++a)
+    for (int kk = 0; kk < m_; ++kk) {
+      const size_t i = size_t(a) * m_ + kk;
+      const double s = cfg_.faults_stuck_start[i];
+      if (s < 0) continue;
+      if (double(k) == s) stuck_y_[i] = y_[size_t(a) * p_ + kk];
+      else if (double(k) > s) y_[size_t(a) * p_ + kk] = stuck_y_[i];
+    }
+}
+
+void Engine::lie(long k, const double* lies) {
+  std::copy(R_.begin(), R_.end(), msg_R_.begin());
+  if (lies == nullptr) return;
+  const size_t m = size_t(m_);
+  for (int a = 0; a < n_; ++a) {
+    const double* lk = lies + (size_t(k) * size_t(n_) + size_t(a)) * 2 * m;
+    for (size_t kk = 0; kk < m; ++kk) {
+      const size_t i = size_t(a) * m + kk;
+      const double s = cfg_.faults_lie_start[i];
+      if (s < 0 || double(k) < s) continue;
+      const bool fixed = cfg_.faults_lie_fixed[i] == 1.0;
+      msg_q_[i] = fixed ? lk[kk] : q_[i] + lk[kk];
+      msg_qd_[i] = fixed ? lk[m + kk] : v_[i] + lk[m + kk];
+      msg_R_[size_t(a) * size_t(p_) + kk] = cfg_.faults_lie_noise_level[i];
+    }
+  }
 }
 
 // ------------------------------------------------------------------ step 3: selection, law, torque, prediction
@@ -270,7 +304,7 @@ void Engine::check_cuts(long k_now, int ph) {
 
 // ------------------------------------------------------------------ a chunk of steps (Scenario._run)
 std::pair<int, long> Engine::run(long k1, bool last, int dec, const double* zs, const double* w, const double* lead,
-                                 const Record& rec) {
+                                 const Record& rec, const double* lies) {
   const size_t n = size_t(n_), m = size_t(m_), L = size_t(L_), p = size_t(p_);
   const long start_k = k_;
   const double h = cfg_.sensor_period;
@@ -288,8 +322,13 @@ std::pair<int, long> Engine::run(long k1, bool last, int dec, const double* zs, 
     for (int a = 0; a < n_; ++a) message(a, &msg_q_[size_t(a) * m], &msg_qd_[size_t(a) * m]);
     std::copy(qdd_hat_.begin(), qdd_hat_.end(), msg_qdd_.begin());
     // the messages the neighbours act on: these, or those of step max(k - d, 0) (Scenario._run's `sent`)
+    const double* sent_noise = R_.data();
+    if (!msg_R_.empty()) {  // what the byzantine agents send instead
+      lie(k_, lies);
+      sent_noise = msg_R_.data();
+    }
     const double *heard_q = msg_q_.data(), *heard_qd = msg_qd_.data(), *heard_qdd = msg_qdd_.data(),
-                 *heard_R = R_.data();
+                 *heard_R = sent_noise;
     if (delay > 0) {
       const size_t slots = size_t(delay) + 1;
       if (sent_q_.size() != slots * n * m) {
@@ -300,7 +339,7 @@ std::pair<int, long> Engine::run(long k1, bool last, int dec, const double* zs, 
       std::copy(msg_q_.begin(), msg_q_.end(), sent_q_.begin() + long(put * n * m));
       std::copy(msg_qd_.begin(), msg_qd_.end(), sent_qd_.begin() + long(put * n * m));
       std::copy(qdd_hat_.begin(), qdd_hat_.end(), sent_qdd_.begin() + long(put * n * m));
-      std::copy(R_.begin(), R_.end(), sent_R_.begin() + long(put * n * p));
+      std::copy(sent_noise, sent_noise + n * p, sent_R_.begin() + long(put * n * p));
       heard_q = &sent_q_[get * n * m]; heard_qd = &sent_qd_[get * n * m]; heard_qdd = &sent_qdd_[get * n * m];
       heard_R = &sent_R_[get * n * p];
     }
@@ -363,6 +402,7 @@ std::pair<int, long> Engine::run(long k1, bool last, int dec, const double* zs, 
     for (int a = 0; a < n_; ++a)
       measure(&q_[size_t(a) * m], &v_[size_t(a) * m], zk + size_t(a) * p, &y_[size_t(a) * p], m_, p_,
               cfg_.noise_quantum);
+    hold_stuck(k_ + 1);
   }
   return {0, k_ - start_k};
 }

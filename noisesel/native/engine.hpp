@@ -83,12 +83,13 @@ class Engine {
   void plant(int a, int slot);
 
   // ---- a simulation: steps k .. k1 (inclusive; the last step records but does not advance when `last`)
-  // zs (K+1, n, p) the scaled measurement noise, w (K, n, 2m) the process-noise increments or null,
-  // lead (K+1, 3, m) the leader's q0, qd0, qdd0.  Every dec steps row k / dec of the records is written.
+  // zs (K+1, n, p) the scaled measurement noise (with the sensor faults), w (K, n, 2m) the process-noise
+  // increments or null, lead (K+1, 3, m) the leader's q0, qd0, qdd0, lies (K+1, n, 2m) the byzantine agents'
+  // q and qd lies (faults.lie_*) or null.  Every dec steps row k / dec of the records is written.
   struct Record { double *q, *qd, *q_hat, *qd_hat, *tau, *noise_level, *selection, *s; };  // (T, n, m)
   // returns (status, steps done): status 0, or the EventKind of the failure (its event last in events())
   std::pair<int, long> run(long k1, bool last, int dec, const double* zs, const double* w, const double* lead,
-                           const Record& rec);
+                           const Record& rec, const double* lies = nullptr);
   // the filters alone over ys (steps, n, p), torque held (noisesel bench); status as run's
   int filter_steps(const double* ys, long steps);
 
@@ -153,6 +154,11 @@ class Engine {
   IW iwR_, iwV_;
   std::vector<double> tau_applied_;                     // (n, m) the Jacobi exchange's torque of the last step
   std::vector<double> sent_q_, sent_qd_, sent_qdd_, sent_R_;  // the last d + 1 messages (a delay of d)
+  // the faults (faults.*; the simulation's alone, so not in state_fields): the stuck readings held (n, m), and
+  // the noise levels sent when some agent lies (n, p)
+  std::vector<double> stuck_y_, msg_R_;
+  void hold_stuck(long k);  // the stuck readings of sample k in y_ (noisesel/sim/faults.py Faults.hold)
+  void lie(long k, const double* lies);  // the byzantine messages of step k (Faults.lie)
   // work arrays of a step (sized once)
   std::vector<double> innovation_, correction_, hph_, zeros_L_, msg_q_, msg_qd_, msg_qdd_, self_q_, self_qd_, acc_,
       posterior_;

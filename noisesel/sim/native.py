@@ -72,6 +72,10 @@ def unsupported_config(cfg, ctx) -> Optional[str]:
     return None
 
 
+#: the fault kinds that act on the state inside the loop: the engines model them, the system's FMUs do not
+STATE_FAULTS = ("stuck", "byzantine")
+
+
 def unsupported(sc) -> Optional[str]:
     """Why the scenario ``sc`` cannot run natively, or ``None`` when it can."""
     return unsupported_config(sc.cfg, sc.follower.ctx)
@@ -99,6 +103,9 @@ def engine_config(cfg, ctx, graph, threads: int = 1) -> dict:
     out.update({"simulation.transmit": sim.transmit, "simulation.self_signal": sim.self_signal,
                 "simulation.message_delay": int(sim.message_delay), "simulation.exchange": sim.exchange,
                 "plant.a": a, "plant.b": b, "simulation.plant_substeps": int(sim.plant_substeps),
+                # the faults are the simulation's (build_engine sets them); an FMU's master applies them
+                "faults.stuck_start": np.zeros(0), "faults.lie_start": np.zeros(0),
+                "faults.lie_noise_level": np.zeros(0), "faults.lie_fixed": np.zeros(0),
                 "graph.leader": np.asarray(graph.b, dtype=float)[rec],
                 "graph.times": np.asarray(graph.times, dtype=float),
                 "graph.adjacency": np.ascontiguousarray(np.asarray(graph.adjacency, dtype=float)[:, rec, :])})
@@ -117,11 +124,14 @@ def model(robot):
     return cached
 
 
-def build_engine(sc, threads: int = 1, shared_q: bool = False):
+def build_engine(sc, threads: int = 1, shared_q: bool = False, faults=None):
     """A ``_native.Engine`` for scenario ``sc``: the followers' model, the plants' when it differs
-    (``robot.model_mass_scale``), and the configuration of :func:`engine_config`."""
+    (``robot.model_mass_scale``), and the configuration of :func:`engine_config` with the stuck and byzantine
+    ``faults`` (a :class:`~noisesel.sim.faults.Faults`) of the run."""
     ctx = sc.follower.ctx
     settings = engine_config(sc.cfg, ctx, sc.graph, threads)
+    if faults is not None:
+        settings.update(faults.native_settings())
     if shared_q:
         settings["estimator.ukf.shared_q"] = True
     plant = model(sc.robot) if ctx.robot is not sc.robot else None
@@ -189,6 +199,10 @@ def scenario_inputs(sc, extra: int = 0) -> ScenarioInputs:
     std_phase = np.stack([np.sqrt(vp)[:, :p] for vp in sc.var_phase])
     z = np.stack([meas.next()[:, :p] for _ in range(K + 1)])
     zs = np.ascontiguousarray(z * std_phase[noise_phase])
+    faults = sc.faults(extra)
+    if faults.sensor:                             # bias, drift, outliers: as Scenario._run's measure, step by step
+        for k in range(K + 1):
+            faults.sensor_error(k, zs[k], std_phase[noise_phase[k]])
     if np.any(sc.process_density > 0):
         proc = NormalStream(cfg.simulation.seed, STREAM_PROCESS, n, 2 * m)
         proc_std = np.sqrt(sc.process_density * h)
@@ -224,14 +238,16 @@ def run_native(sc, variant: str, progress: Optional[Callable[[float, float], Non
     t_all, Q0, QD0, zs, w, noise_phase = inp.t_all, inp.q0_leader, inp.qd0_leader, inp.zs, inp.w, inp.noise_phase
     lead = inp.lead
     rec = {k: np.zeros((T, n, m)) for k in ("q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection", "s")}
-    eng = build_engine(sc, threads, shared_q=shared_q)
+    faults = sc.faults()
+    lies = faults.native_lies()
+    eng = build_engine(sc, threads, shared_q=shared_q, faults=faults)
     eng.start(np.ascontiguousarray(inp.q0), inp.y0)
     wall0 = time.perf_counter()
     k = 0
     while k <= K:
         k1 = min(k + CHUNK - 1, K)
         status, _ = eng.run(k1, k1 == K, dec, zs, w, lead, rec["q"], rec["qd"], rec["q_hat"],
-                            rec["qd_hat"], rec["tau"], rec["noise_level"], rec["selection"], rec["s"])
+                            rec["qd_hat"], rec["tau"], rec["noise_level"], rec["selection"], rec["s"], lies)
         _warn(eng, status)
         for step, joint, agents in eng.cuts():
             if cuts is not None:

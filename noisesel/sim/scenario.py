@@ -96,6 +96,12 @@ class Scenario:
         self.p = self.follower.estimator.p
         self.steps = int(round(cfg.simulation.duration / self.h))
 
+    def faults(self, extra: int = 0):
+        """The run's :class:`~noisesel.sim.faults.Faults` over its steps (and ``extra`` more)."""
+        from noisesel.sim.faults import Faults
+
+        return Faults(self.cfg.faults, self.n, self.m, self.h, self.cfg.simulation.seed, self.steps + extra)
+
     def engine(self) -> tuple[str, str]:
         """``(engine, why)``: the engine this scenario runs on (``simulation.engine``), and why, if not native."""
         from noisesel.errors import ConfigError, Problem
@@ -212,12 +218,19 @@ class Scenario:
         p = self.p
 
         quantum = float(cfg.noise.quantum)
+        faults = self.faults()
 
         def measure(k):
             z = meas.next()[:, :p]
-            y = np.concatenate([q, v], axis=1)[:, :p] + z * std_phase[noise_phase[k]]
+            std = std_phase[noise_phase[k]]
+            e = z * std
+            if faults:                            # bias, drift, outliers (native: in scenario_inputs' zs)
+                e = faults.sensor_error(k, e, std)
+            y = np.concatenate([q, v], axis=1)[:, :p] + e
             if quantum > 0:                       # the positions' resolution (native: plant.hpp measure)
                 y[:, :m] = np.rint(y[:, :m] / quantum) * quantum
+            if faults:
+                faults.hold(k, y)
             return y
 
         inbox = Message.zeros(n, m, self.follower.extra_signals)
@@ -259,8 +272,11 @@ class Scenario:
                         posterior[rw] = g.estimate()
                 # 3: every agent acts on its neighbours' messages of the same instant (or of `delay` steps ago)
                 heard = inbox
+                if faults.byzantine:                # what the byzantine agents send instead
+                    heard = inbox.copy()
+                    faults.lie(k, q, v, heard.q, heard.qd, heard.noise_level)
                 if delay:
-                    sent.append(inbox.copy())
+                    sent.append(heard.copy() if heard is inbox else heard)
                     heard = sent[0]
                 A = self.graph.adjacency[graph_phase[k]]
                 lead = (Q0[k], QD0[k], QDD0[k])

@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["STREAM_INITIAL", "STREAM_MEASUREMENT", "STREAM_PROCESS", "STREAM_SHAPE", "NormalStream",
-           "MeasurementNoise"]
+__all__ = ["STREAM_INITIAL", "STREAM_MEASUREMENT", "STREAM_PROCESS", "STREAM_SHAPE", "STREAM_FAULTS",
+           "NormalStream", "MeasurementNoise"]
 
 #: purposes of the random streams (the first spawn key); STREAM_SHAPE: the extra draws of a non-Gaussian
-#: sensor noise, so that its Gaussian part is the same stream as the Gaussian noise's (paired by seed)
-STREAM_INITIAL, STREAM_MEASUREMENT, STREAM_PROCESS, STREAM_SHAPE = 0, 1, 2, 3
+#: sensor noise, so that its Gaussian part is the same stream as the Gaussian noise's (paired by seed);
+#: STREAM_FAULTS: a fault's own draws (the second spawn key is the fault's index, noisesel.sim.faults)
+STREAM_INITIAL, STREAM_MEASUREMENT, STREAM_PROCESS, STREAM_SHAPE, STREAM_FAULTS = 0, 1, 2, 3, 4
 CHUNK = 1024
 
 
