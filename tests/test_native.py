@@ -113,12 +113,17 @@ OPTIONS = [
                 {"kind": "byzantine", "agent": 1, "joints": [1], "t": 0.1, "position": "0.5*sin(10*t)"},
                 {"kind": "byzantine", "agent": 3, "t": 0.2, "value": 0.3, "noise_level": 0.001}],
      "simulation.message_delay": 1},
+    {"selection": {"kind": "w-msr", "F": 1}},
+    {"selection": {"kind": "w-msr", "F": 1, "period": 0.01}, "graph": {"topology": "complete", "n": 5,
+                                                                          "leader": [1, 0, 0, 1, 0]},
+     "noise.schedule": [{"t": 0.0, "R": 0.01}],
+     "faults": [{"kind": "byzantine", "agent": 2, "t": 0.1, "position": "0.5*sin(10*t)"}]},
 ]
 OPTION_IDS = ["rk4-substeps-euler-plant", "forgetting-bias", "position-only", "ntsm-options", "coast-self-measured",
               "process-noise", "transmit-measurement", "model-mismatch", "message-delay", "square-root",
               "square-root-rk4-position", "jacobi", "jacobi-delay", "hysteresis", "posterior-threshold",
               "student-t", "outliers", "ar1-quantum", "kappa-matching",
-              "noise-ramp", "sensor-faults", "stuck-and-byzantine-faults"]
+              "noise-ramp", "sensor-faults", "stuck-and-byzantine-faults", "w-msr", "w-msr-k5-liar"]
 
 
 @pytest.mark.parametrize("overrides", OPTIONS, ids=OPTION_IDS)

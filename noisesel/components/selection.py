@@ -47,7 +47,7 @@ from noisesel.errors import Problem
 __all__ = ["SelectionPolicy", "OPTIONAL_INPUTS", "policy_inputs", "NoiseThresholdConfig", "AllNeighborsConfig",
            "ConnectivityPreservingConfig", "OracleSelectionConfig", "InverseVarianceConfig",
            "NormalisedInverseVarianceConfig", "HuberConfig", "PosteriorThresholdConfig", "posterior_levels",
-           "InformationWeightedConfig", "CusumConfig",
+           "InformationWeightedConfig", "CusumConfig", "WMSRConfig", "wmsr_weights",
            "noise_threshold_weights", "connectivity_preserving_weights", "BUILTIN_SELECTION"]
 
 #: the keyword-only inputs a policy's ``weights`` may declare
@@ -185,7 +185,7 @@ class NoiseThresholdConfig(_Threshold):
     def native_spec(self, ctx: BuildContext) -> Optional[dict]:
         readmit = np.zeros(0) if self.readmit is None else self.readmit_levels(ctx.m)
         return {"selection.kind": self.kind, "selection.period": self.period, "selection.xi": self.noise_threshold(ctx.m),
-                "selection.readmit": readmit}
+                "selection.readmit": readmit, "selection.f": 0}
 
     def readmit_levels(self, m: int) -> np.ndarray:
         return np.array(np.broadcast_to(np.asarray(self.readmit, dtype=float), (m,)))
@@ -278,7 +278,7 @@ class PosteriorThresholdConfig(Component):
     def native_spec(self, ctx: BuildContext) -> dict:
         drop, readmit = self.levels(ctx)
         return {"selection.kind": "noise-threshold", "selection.period": self.period, "selection.xi": drop,
-                "selection.readmit": readmit}
+                "selection.readmit": readmit, "selection.f": 0}
 
     def build(self, ctx: BuildContext) -> _HysteresisPolicy:
         drop, readmit = self.levels(ctx)
@@ -528,6 +528,88 @@ class CusumConfig(Component):
         return _AlarmPolicy(self.period)
 
 
+def wmsr_weights(own: np.ndarray, positions: np.ndarray, adjacency: np.ndarray, F: int) -> np.ndarray:
+    """W-MSR's weights (LeBlanc et al. 2013), per joint: of the senders each receiver hears, the F whose q lies
+    furthest above the receiver's own and the F furthest below get 0 (ties: the lower index first); every other
+    sender keeps 1.  The leader's link is the controller's, outside Ω, so it is never trimmed.
+
+    own (r, m) the receivers' q, positions (n, m) the senders' transmitted q, adjacency (r, n) the receivers'
+    rows of A; returns (r, n, m).
+    """
+    r, n = adjacency.shape
+    m = own.shape[1]
+    W = np.ones((r, n, m))
+    for i in range(r):
+        heard = np.flatnonzero(adjacency[i] > 0)
+        for k in range(m):
+            x, mine = positions[heard, k], own[i, k]
+            above, below = heard[x > mine], heard[x < mine]
+            above = above[np.argsort(-positions[above, k], kind="stable")][:F]
+            below = below[np.argsort(positions[below, k], kind="stable")][:F]
+            W[i, above, k] = 0.0
+            W[i, below, k] = 0.0
+    return W
+
+
+class _WMSRPolicy:
+    def __init__(self, F: int, period: Optional[float]) -> None:
+        self.F, self.period = int(F), period
+
+    def weights(self, noise_level, adjacency, receivers, *, positions, own):
+        return wmsr_weights(np.asarray(own, float), np.asarray(positions, float), np.asarray(adjacency, float),
+                            self.F)
+
+
+class WMSRConfig(Component):
+    """W-MSR: per joint, ignore the F neighbours furthest above and the F furthest below the receiver's own q.
+
+    The weighted mean-subsequence-reduced rule of resilient consensus (LeBlanc, Zhang, Koutsoukos & Sundaram
+    2013), in the leader-follower form: the leader's link is never trimmed.  It uses no noise level at all, so a
+    sender cannot talk its way in with a small ω; it tolerates F faulty neighbours of every follower when the
+    graph is (2F + 1)-robust (``noisesel validate`` names the robustness the graph has).  Kept neighbours have the
+    weight 1.
+    """
+
+    kind: Literal["w-msr"] = "w-msr"
+    F: int = param(1, ge=0, le=1000, description="the values trimmed above and below the receiver's own, per "
+                   "joint: the faulty neighbours tolerated", unit="1")
+    period: Optional[PositiveFloat] = param(None, description="the time between selection updates; a multiple "
+                                            "of the sensor period (unset: every sensor period)", unit="s",
+                                            allow_inf_nan=False)
+
+    def check(self, ctx: CheckContext) -> list[Problem]:
+        return [] if self.period is None else _period_problems(self.period, ctx.sensor_period)
+
+    def advice(self, ctx: CheckContext) -> list:
+        """The graph's robustness against the 2F + 1 that W-MSR needs to tolerate F faulty neighbours."""
+        from noisesel.components.base import Advice
+        from noisesel.model.graph import MAX_ROBUSTNESS_AGENTS, robustness
+
+        if ctx.graph is None:
+            return []
+        if ctx.n > MAX_ROBUSTNESS_AGENTS:
+            return [Advice("F", f"{ctx.n} followers: the graph's r-robustness is computed exhaustively only up to "
+                           f"{MAX_ROBUSTNESS_AGENTS}; W-MSR needs it to be {2 * self.F + 1}-robust to tolerate "
+                           f"F = {self.F} faulty neighbours")]
+        out = []
+        for s, t in enumerate(ctx.graph.times):
+            r = robustness(ctx.graph.adjacency[s])
+            if r < 2 * self.F + 1:
+                when = f" from t = {t:g} s" if len(ctx.graph.times) > 1 else ""
+                out.append(Advice("F", f"the followers' graph{when} is {r}-robust, not {2 * self.F + 1}-robust: "
+                                  f"W-MSR with F = {self.F} is not guaranteed to tolerate {self.F} faulty "
+                                  f"neighbour(s), and trimming 2F of each follower's neighbours may leave it "
+                                  "few to follow", risky=True))
+        return out
+
+    def native_spec(self, ctx: BuildContext) -> dict:
+        return {"selection.kind": self.kind, "selection.period": self.period or ctx.sensor_period,
+                "selection.xi": np.zeros(ctx.m), "selection.readmit": np.zeros(0), "selection.f": self.F}
+
+    def build(self, ctx: BuildContext) -> _WMSRPolicy:
+        return _WMSRPolicy(self.F, self.period)
+
+
 class _HuberPolicy:
     period = None
 
@@ -572,9 +654,9 @@ class AllNeighborsConfig(Component):
 
     def native_spec(self, ctx: BuildContext) -> dict:
         return {"selection.kind": self.kind, "selection.period": ctx.sensor_period, "selection.xi": np.zeros(ctx.m),
-                "selection.readmit": np.zeros(0)}
+                "selection.readmit": np.zeros(0), "selection.f": 0}
 
 
 BUILTIN_SELECTION = (NoiseThresholdConfig, AllNeighborsConfig, ConnectivityPreservingConfig, OracleSelectionConfig,
                      InverseVarianceConfig, NormalisedInverseVarianceConfig, HuberConfig, PosteriorThresholdConfig,
-                     InformationWeightedConfig, CusumConfig)
+                     InformationWeightedConfig, CusumConfig, WMSRConfig)

@@ -18,6 +18,40 @@ from scipy.sparse.csgraph import breadth_first_order, connected_components
 __all__ = ["named_topology", "assumption2_problems", "unreached", "chatter_gain", "Graph", "SelectionCut", "CutLog"]
 
 
+#: the most agents whose r-robustness :func:`robustness` computes (it visits every subset: 2^n of them)
+MAX_ROBUSTNESS_AGENTS = 16
+
+
+def robustness(A: np.ndarray) -> int:
+    """The largest r for which the graph ``A`` (i hears j where A[i, j] > 0) is r-robust, exactly.
+
+    A graph is r-robust when of every two disjoint non-empty sets of agents S₁, S₂ at least one holds an agent
+    that hears at least r agents outside its set (LeBlanc et al. 2013).  With δ(S) = max over i ∈ S of the
+    agents outside S that i hears, the robustness is the minimum, over such pairs, of max(δ(S₁), δ(S₂)).  Every
+    subset is visited (2ⁿ), and the best S₂ inside each complement comes from a sum over subsets (n 2ⁿ), so this
+    is exact and fast up to :data:`MAX_ROBUSTNESS_AGENTS` agents.
+    """
+    A = np.asarray(A, dtype=float)
+    n = A.shape[0]
+    if n > MAX_ROBUSTNESS_AGENTS:
+        raise ValueError(f"robustness is computed for at most {MAX_ROBUSTNESS_AGENTS} agents, not {n}")
+    if n < 2:
+        return 0
+    hears = (A > 0) & ~np.eye(n, dtype=bool)
+    full = (1 << n) - 1
+    masks = np.arange(1 << n)
+    member = ((masks[:, None] >> np.arange(n)[None, :]) & 1).astype(bool)          # (2^n, n)
+    outside = (~member).astype(np.int64) @ hears.T.astype(np.int64)                  # (2^n, n): heard outside S
+    delta = np.where(member, outside, -1).max(axis=1)                                # δ(S); -1 for the empty set
+    big = n + 1
+    best = np.where(masks == 0, big, delta)                                          # min over non-empty subsets
+    for b in range(n):                                                               # sum over subsets, by bit
+        has = (masks >> b) & 1 == 1
+        best[has] = np.minimum(best[has], best[masks[has] ^ (1 << b)])
+    s1 = masks[(masks != 0) & (masks != full)]
+    return int(np.min(np.maximum(delta[s1], best[full ^ s1])))
+
+
 def named_topology(name: str, n: int) -> np.ndarray:
     """Adjacency of a named undirected topology on ``n`` followers.
 

@@ -166,13 +166,20 @@ std::vector<Problem> EngineConfig::problems(int m) const {
   }
 
   // selection
-  if (selection_kind == SelectionKind::NoiseThreshold) {
+  if (selection_kind != SelectionKind::AllNeighbors) {
     const double h = sensor_period, ratio = selection_period / h;
     if (!(finite(selection_period) && selection_period > 0) || !finite(ratio) ||
         std::fabs(ratio - std::round(ratio)) > 1e-9 * std::max(1.0, ratio) || std::round(ratio) < 1 ||
         ratio > double(kMaxEvery))
       bad("selection.period", "T_ns = " + number(selection_period) + " s must be a whole multiple of the sensor "
                               "period " + number(h) + " s (at most 1e9 of them)");
+  }
+  if (selection_kind == SelectionKind::WMSR) {
+    if (selection_f < 0 || selection_f > kMaxAgents) bad("selection.f", "F must lie in [0, the number of agents]");
+  } else if (selection_f != 0) {
+    bad("selection.f", "only selection.kind = w-msr trims values; F must be 0");
+  }
+  if (selection_kind == SelectionKind::NoiseThreshold) {
     if (sized("selection.xi", selection_xi, size_t(m), "(m)") &&
         !all_of(selection_xi, [](double x) { return std::isfinite(x) && x >= 0 && x < 1; }))
       bad("selection.xi", "xi must lie in [0, 1): the weight 1 - omega must stay positive below the threshold");

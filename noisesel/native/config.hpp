@@ -32,7 +32,7 @@ namespace noisesel {
 enum class EstimatorKind : int { Cumulative, Window, Forgetting };
 enum class UkfForm : int { Covariance, SquareRoot };
 enum class Measure : int { Full, Position };
-enum class SelectionKind : int { AllNeighbors, NoiseThreshold };
+enum class SelectionKind : int { AllNeighbors, NoiseThreshold, WMSR };
 enum class Bae : int { Zero, Std, Variance };
 enum class NoReference : int { AllNeighbors, Coast };
 enum class NeighborAcceleration : int { Estimate, None };
@@ -50,7 +50,7 @@ template <> struct EnumNames<EstimatorKind> {
 template <> struct EnumNames<UkfForm> { static constexpr std::array<const char*, 2> names{"covariance", "square-root"}; };
 template <> struct EnumNames<Measure> { static constexpr std::array<const char*, 2> names{"full", "position"}; };
 template <> struct EnumNames<SelectionKind> {
-  static constexpr std::array<const char*, 2> names{"all-neighbors", "noise-threshold"};
+  static constexpr std::array<const char*, 3> names{"all-neighbors", "noise-threshold", "w-msr"};
 };
 template <> struct EnumNames<Bae> { static constexpr std::array<const char*, 3> names{"zero", "std", "variance"}; };
 template <> struct EnumNames<NoReference> { static constexpr std::array<const char*, 2> names{"all-neighbors", "coast"}; };
@@ -149,6 +149,7 @@ struct EngineConfig {
   double selection_period = 0.1;      // T_ns (s): a whole multiple of h
   std::vector<double> selection_xi;   // (m)
   std::vector<double> selection_readmit;  // (m) hysteresis: a dropped joint stays out while omega >= this; empty: none
+  int selection_f = 0;                // w-msr: the neighbours' values trimmed on each side of the own, per joint
 
   // ---- the controller (eqs. 18-21)
   std::vector<double> controller_alpha, controller_beta, controller_kappa;  // (n)
@@ -213,6 +214,7 @@ struct EngineConfig {
     f("selection.period", c.selection_period, "T_ns (s), a whole multiple of h");
     f("selection.xi", c.selection_xi, "(m) the threshold");
     f("selection.readmit", c.selection_readmit, "(m) the readmission level (<= xi) of a dropped joint, or empty");
+    f("selection.f", c.selection_f, "F of w-msr: the values trimmed above and below the own, per joint; else 0");
     f("controller.alpha", c.controller_alpha, "(n) alpha = p/q, odd p and q, in (1, 2)");
     f("controller.beta", c.controller_beta, "(n) beta > 0");
     f("controller.kappa", c.controller_kappa, "(n) kappa > 0 (rad/s^2)");

@@ -216,8 +216,15 @@ void Engine::lie(long k, const double* lies) {
 }
 
 // ------------------------------------------------------------------ step 3: selection, law, torque, prediction
-void Engine::select(int a, const double* nl, int stride) {
+void Engine::select(int a, const double* nl, int stride, const double* heard_q, int phase) {
   const auto& hears = topo_.cols_any[size_t(a)];
+  if (cfg_.selection_kind == SelectionKind::WMSR) {
+    const auto& now = topo_.cols[size_t(phase)][size_t(a)];
+    if (wmsr_weights(cfg_.selection_f, m_, heard_q, own_q(a), now.data(), int(now.size()), hears.data(),
+                     int(hears.size()), &omega_[size_t(a) * n_net_ * m_]))
+      omega_dirty_ = true;
+    return;
+  }
   const double* readmit = cfg_.selection_readmit.empty() ? nullptr : cfg_.selection_readmit.data();
   if (select_weights(cfg_.selection_kind, cfg_.selection_xi.data(), readmit, m_, nl, stride, hears.data(), int(hears.size()),
                      &omega_[size_t(a) * n_net_ * m_]))
@@ -349,7 +356,7 @@ std::pair<int, long> Engine::run(long k1, bool last, int dec, const double* zs, 
     // plants move.
     const int ph = topo_.phase_at(t);
     if (selection_due(k_))
-      for (int i = 0; i < n_; ++i) select(i, heard_R, p_);
+      for (int i = 0; i < n_; ++i) select(i, heard_R, p_, heard_q, ph);
     if (selection_due(k_) || k_ == 0 || ph != topo_.phase_at(double(k_ - 1) * h)) check_cuts(k_, ph);
     const double* ld = lead + size_t(k_) * 3 * m;
     const bool record = k_ % dec == 0;

@@ -73,7 +73,7 @@ class Engine {
   // step 3a: whether step k reselects (every T_ns), and local agent a's selection from the noise
   // levels nl[j * stride + k] of the agents it hears
   bool selection_due(long k) const { return k % every_ == 0; }
-  void select(int a, const double* nl, int stride);
+  void select(int a, const double* nl, int stride, const double* heard_q, int phase);
   // step 3b-c and the prediction: agent a's law on the messages it hears (n_net, m) and the leader's
   // q0, qd0, qdd0 (3m), its torque tau = RNEA(q, qd, D^-1 u), and its filter's prediction to t + h;
   // false when the filter's covariance is not finite

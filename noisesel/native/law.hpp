@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <vector>
 
 #include "config.hpp"
 #include "linalg.hpp"
@@ -49,6 +50,40 @@ inline bool select_weights(SelectionKind kind, const double* xi, const double* r
       if (!(held == om)) changed = true;
       held = om;
     }
+  }
+  return changed;
+}
+
+// W-MSR (selection.wmsr_weights): per joint, of the neighbours cols[0 .. ncols) (those it hears now), the F
+// whose q is largest above the receiver's own and the F smallest below it get the weight 0, ties broken by
+// the lower index; every other sender it hears in some phase (hears[0 .. nhears)) keeps the weight 1.
+// q (n_net, m) the heard positions, own (m) the receiver's own.  Returns whether any weight changed.
+inline bool wmsr_weights(int F, int m, const double* q, const double* own, const int* cols, int ncols,
+                         const int* hears, int nhears, double* omega_row) {
+  bool changed = false;
+  auto store = [&](int j, int kk, double w) {
+    double& held = omega_row[size_t(j) * m + kk];
+    if (!(held == w)) changed = true;
+    held = w;
+  };
+  thread_local std::vector<int> above, below;
+  above.resize(size_t(ncols));
+  below.resize(size_t(ncols));
+  for (int kk = 0; kk < m; ++kk) {
+    for (int ci = 0; ci < nhears; ++ci) store(hears[ci], kk, 1.0);
+    int na = 0, nb = 0;
+    const double x = own[kk];
+    for (int ci = 0; ci < ncols; ++ci) {
+      const int j = cols[ci];
+      const double v = q[size_t(j) * m + kk];
+      if (v > x) above[size_t(na++)] = j;
+      else if (v < x) below[size_t(nb++)] = j;
+    }
+    auto value = [&](int j) { return q[size_t(j) * m + kk]; };
+    std::stable_sort(above.begin(), above.begin() + na, [&](int a, int b) { return value(a) > value(b); });
+    std::stable_sort(below.begin(), below.begin() + nb, [&](int a, int b) { return value(a) < value(b); });
+    for (int i = 0; i < std::min(F, na); ++i) store(above[size_t(i)], kk, 0.0);
+    for (int i = 0; i < std::min(F, nb); ++i) store(below[size_t(i)], kk, 0.0);
   }
   return changed;
 }
