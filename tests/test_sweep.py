@@ -527,3 +527,22 @@ def test_a_failed_record_is_run_again_but_a_divergence_is_kept(tmp_path):
     for key, status in (("a", "ok"), ("b", "diverged"), ("c", "failed")):
         store.save(key, {"status": status, "error": "", "metrics": {}})
     assert [store.done(k) for k in "abcd"] == [True, True, False, False]
+
+
+def test_every_variant_of_a_cell_is_measured_on_the_same_honest_agents():
+    """The network endpoint averages over the scenario's honest agents (no fault, true R never above the reference
+    level), whatever the variant's policy: without selection there is no ξ, yet the same agents count."""
+    import noisesel
+    from noisesel.study.report import scenario_honest_agents
+    from noisesel.study.sweep.tables import network_over
+
+    paper = Path(__file__).resolve().parents[1] / "configs" / "paper.toml"
+    plan = make_plan(paper, [1], variants=["with-selection", "without-selection"])
+    assert {r.honest for r in plan.runs} == {(2, 4)}                       # agents 1 and 3 get noisy
+    assert all(r["honest"] == [2, 4] for r in plan.manifest()["runs"])
+    liar = noisesel.with_overrides(noisesel.load_config(paper), {"faults": [{"kind": "bias", "agent": 4, "t": 1.0}]})
+    assert scenario_honest_agents(liar) == [2]
+    row = {"status": "ok", "rms_all_network": 9.0, **{f"rms_all_a{a}_j{j}": float(a) for a in range(1, 5)
+                                                       for j in range(1, 4)}}
+    network_over(row, [2, 4])
+    assert row["rms_all_network"] == pytest.approx(math.sqrt(10.0))

@@ -138,8 +138,8 @@ class Summary(_Model):
     focus_agent: int
     focus_agents: list[int]
     focus_joints: list[int]
-    #: the 1-based agents whose true noise variance stays at or below ξ on every joint for the whole run (every
-    #: agent when the selection has no threshold): the network endpoint is over these
+    #: the 1-based agents without a fault whose true noise variance stays at or below the scenario's reference
+    #: level on every joint for the whole run (:func:`honest_agents`): the network endpoint is over these
     honest_agents: list[int] = []
     variants: dict[str, VariantSummary]
 
@@ -319,7 +319,9 @@ def summarize(results: Results, *, config_path: Optional[str] = None) -> Summary
         noisesel_version=__version__, agents=list(range(1, n + 1)), joints=list(first.joint_names),
         duration=float(first.t[-1]), sensor_period=first.sensor_period, seed=cfg.simulation.seed, xi=xi_vec,
         windows=[Window(name=w, start=a, end=b) for w, a, b in windows], focus_agent=agents[0],
-        focus_agents=agents, focus_joints=joints, honest_agents=_honest(first, xi_vec), variants=variants)
+        focus_agents=agents, focus_joints=joints, variants=variants,
+        honest_agents=honest_agents(first.R_true, reference_level([r.config for r in results.values()], m),
+                                    {f.agent for r in results.values() for f in getattr(r.config, "faults", ())}))
 
 
 def _trapezoid(y: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -330,13 +332,45 @@ def _trapezoid(y: np.ndarray, t: np.ndarray) -> np.ndarray:
     return 0.5 * ((y[1:] + y[:-1]) * dt).sum(axis=0)
 
 
-def _honest(r, xi) -> list[int]:
-    """The agents whose true variance never exceeds ξ on any joint (all of them without a threshold)."""
-    n = r.q.shape[1]
-    if xi is None:
-        return list(range(1, n + 1))
-    over = (np.asarray(r.R_true) > np.asarray(xi)[None, None, :]).any(axis=(0, 2))
-    return [a + 1 for a in range(n) if not over[a]]
+def reference_level(configs, m: int) -> Optional[np.ndarray]:
+    """The level ``(m,)`` that says which agents are noisy: the first selection threshold ξ among ``configs``
+    (a scenario and its variants, in order), else the first CUSUM level, else ``None``."""
+    for c in configs:
+        xi = c.selection.noise_threshold(m)
+        if xi is not None:
+            return np.asarray(xi, dtype=float)
+    for c in configs:
+        cusum = getattr(c.estimator, "cusum", None)
+        if cusum is not None:
+            return np.broadcast_to(np.asarray(cusum.level, dtype=float), (m,)).copy()
+    return None
+
+
+def honest_agents(R_true: np.ndarray, level: Optional[np.ndarray], faulty=()) -> list[int]:
+    """The 1-based followers the network endpoint averages over: those with no fault (``faulty``, 1-based) whose
+    true position variance ``R_true (P, n, m)`` (every phase or sample) never exceeds ``level`` on any joint.
+
+    The set is the scenario's, not the variant's: a variant without a threshold (no selection, the soft
+    weights) is measured on the same agents as the one with it, so that their network errors compare.
+    """
+    R = np.asarray(R_true, dtype=float)
+    n = R.shape[1]
+    over = np.zeros(n, dtype=bool) if level is None else (R > np.asarray(level)[None, None, :]).any(axis=(0, 2))
+    bad = set(int(a) for a in faulty)
+    return [a + 1 for a in range(n) if not over[a] and a + 1 not in bad]
+
+
+def scenario_honest_agents(cfg) -> list[int]:
+    """:func:`honest_agents` of a scenario config, its variants included (the sweep's planner calls it per grid
+    cell, so that every variant of a cell is measured on the same agents)."""
+    from noisesel.config.build import load_robot, noise_variances
+
+    m = load_robot(cfg).nv
+    n = len(cfg.graph.leader)
+    configs = [cfg] + [cfg.variant(v) for v in cfg.variant_names()]
+    _, R = noise_variances(cfg, n, m)
+    faulty = {f.agent for c in configs for f in getattr(c, "faults", ())}
+    return honest_agents(R, reference_level(configs, m), faulty)
 
 
 def worst_joint(stats: ErrorStats, agents, joints) -> tuple[int, int]:

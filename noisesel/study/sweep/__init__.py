@@ -27,13 +27,31 @@ from typing import Callable, Optional
 from noisesel.errors import ConfigError, Problem
 from noisesel.files import write_atomic
 from noisesel.study.sweep.cluster import TLS, open_client
-from noisesel.study.sweep.plan import MAX_RUNS, MAX_SEEDS, Plan, Run, cell_label, make_plan, parse_grid, parse_seeds
+from noisesel.study.sweep.plan import (
+    MAX_RUNS,
+    MAX_SEEDS,
+    Plan,
+    Run,
+    cell_honest,
+    cell_label,
+    make_plan,
+    parse_grid,
+    parse_seeds,
+)
 from noisesel.study.sweep.runs import RunStore, execute, metrics_of
-from noisesel.study.sweep.tables import cell_stats, comparisons, focus_metrics, run_rows, write_csv
+from noisesel.study.sweep.tables import (
+    RUN_COLUMNS,
+    cell_stats,
+    comparisons,
+    focus_metrics,
+    network_over,
+    run_rows,
+    write_csv,
+)
 
 __all__ = ["MAX_RUNS", "MAX_SEEDS", "Plan", "Run", "TLS", "Outcome", "Tables", "cell_label", "check_sweep_dir",
            "execute", "make_plan", "metrics_of", "open_client", "parse_grid", "parse_seeds", "run_plan",
-           "write_tables"]
+           "write_tables", "refresh_tables"]
 
 MANIFEST = "sweep.json"
 
@@ -173,3 +191,41 @@ def write_tables(out_dir: str | Path, *, plots: str = "focus") -> Tables:
     chosen = {"focus": focus, "all": metrics, "none": []}[plots]
     written = plot_cells(manifest, stats, chosen, out_dir) if chosen else []
     return Tables(runs=rows, cells=stats, comparisons=comps, metrics=metrics, focus=focus, plots=written)
+
+
+def refresh_tables(out_dir: str | Path) -> Tables:
+    """Rebuild a sweep's tables from its ``runs.csv`` alone, where the run records are not at hand (the committed
+    studies keep only the tables): the cells' honest agents are found again from the config (as the planner finds
+    them), every run's network endpoints are recomputed over them from its per agent-joint errors, and
+    ``runs.csv``, ``cells.csv`` and ``comparisons.csv`` are written again.  The plots are left as they are.
+    """
+    import csv
+
+    out_dir = Path(out_dir)
+    manifest = json.loads((out_dir / MANIFEST).read_text())
+    with open(out_dir / "runs.csv", newline="") as f:
+        reader = csv.DictReader(f)
+        columns, raw = list(reader.fieldnames or []), list(reader)
+    if len(raw) != len(manifest["runs"]):
+        raise ValueError(f"{out_dir / 'runs.csv'} has {len(raw)} rows for the {len(manifest['runs'])} runs of "
+                         f"{MANIFEST}")
+    honest = cell_honest(manifest["config"], manifest.get("sets", {}), [r["cell"] for r in manifest["runs"]])
+    text = {"key", "variant", "status", "error", "engine"}
+    rows, metrics = [], [c for c in columns if c not in RUN_COLUMNS and not c.startswith("grid:")]
+    for run, r in zip(manifest["runs"], raw):
+        row = {"key": r["key"], **{f"grid:{k}": run["cell"][k] for k in manifest["grid"]}, "seed": run["seed"]}
+        for c in columns:
+            if c in row:
+                continue
+            v = r[c]
+            row[c] = v if c in text else (None if v == "" else float(v))
+        run["honest"] = list(honest[json.dumps(run["cell"], sort_keys=True)])
+        network_over(row, run["honest"])
+        rows.append(row)
+    write_atomic(out_dir / "runs.csv", write_csv(rows, columns))
+    stats, scols = cell_stats(manifest, rows, metrics)
+    write_atomic(out_dir / "cells.csv", write_csv(stats, scols))
+    comps, ccols = comparisons(manifest, rows, metrics)
+    write_atomic(out_dir / "comparisons.csv", write_csv(comps, ccols))
+    write_atomic(out_dir / MANIFEST, json.dumps(manifest, indent=1))
+    return Tables(runs=rows, cells=stats, comparisons=comps, metrics=metrics, focus=[], plots=[])

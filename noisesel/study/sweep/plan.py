@@ -167,6 +167,8 @@ class Run:
     variant: str
     toml: str                 #: the resolved config (no variants), for the worker
     source: Optional[str]     #: the config file relative paths resolve from
+    #: the cell's honest agents (``report.scenario_honest_agents``): every variant's network endpoint is over these
+    honest: tuple[int, ...] = ()
 
 
 @dataclass
@@ -188,7 +190,8 @@ class Plan:
     def manifest(self) -> dict:
         return {"config": self.config, "seeds": self.seeds, "grid": self.grid, "sets": self.sets,
                 "variants": self.variants,
-                "runs": [{"key": r.key, "cell": r.cell, "seed": r.seed, "variant": r.variant} for r in self.runs]}
+                "runs": [{"key": r.key, "cell": r.cell, "seed": r.seed, "variant": r.variant,
+                          "honest": list(r.honest)} for r in self.runs]}
 
 
 def _content_key(cfg, version: str) -> str:
@@ -216,6 +219,7 @@ def make_plan(config_path: str | Path, seeds: list[int], grid: Optional[dict[str
     from noisesel._version import __version__
     from noisesel.config.loading import load_config, with_overrides
     from noisesel.sim.scenario import _variant_config
+    from noisesel.study.report import scenario_honest_agents
 
     grid = dict(grid or {})
     sets = dict(sets or {})
@@ -246,6 +250,7 @@ def make_plan(config_path: str | Path, seeds: list[int], grid: Optional[dict[str
         try:
             cfg = with_overrides(base, {**cell, "robot.threads": 1})
             vcfgs = {v: _variant_config(cfg, v) for v in names}
+            honest = tuple(scenario_honest_agents(cfg))
         except ConfigError as exc:
             raise exc.with_source(f"{config_path}, grid cell {cell_label(cell)}") from None
         for v, vcfg in vcfgs.items():
@@ -256,9 +261,26 @@ def make_plan(config_path: str | Path, seeds: list[int], grid: Optional[dict[str
             for seed in seeds:
                 data["simulation"]["seed"] = seed
                 plan.runs.append(Run(key=_content_key(_seeded(vcfg, seed), __version__), cell=cell, seed=seed,
-                                     variant=v, toml=tomli_w.dumps(data), source=source))
+                                     variant=v, toml=tomli_w.dumps(data), source=source, honest=honest))
     return plan
 
 
 def _seeded(cfg, seed: int):
     return cfg.model_copy(update={"simulation": cfg.simulation.model_copy(update={"seed": seed})})
+
+
+def cell_honest(config_path: str | Path, sets: dict, cells: list[dict]) -> dict[str, tuple[int, ...]]:
+    """The honest agents of each grid cell (``report.scenario_honest_agents``), keyed by the cell's JSON (sorted
+    keys), as :func:`make_plan` finds them."""
+    from noisesel.config.loading import load_config, with_overrides
+    from noisesel.study.report import scenario_honest_agents
+
+    base = load_config(config_path)
+    if sets:
+        base = with_overrides(base, sets)
+    out: dict[str, tuple[int, ...]] = {}
+    for cell in cells:
+        key = json.dumps(cell, sort_keys=True)
+        if key not in out:
+            out[key] = tuple(scenario_honest_agents(with_overrides(base, {**cell, "robot.threads": 1})))
+    return out

@@ -42,7 +42,7 @@ import numpy as np
 from noisesel.study.sweep.runs import WALL_COLUMNS
 
 __all__ = ["RUN_COLUMNS", "run_rows", "cell_stats", "comparisons", "write_csv", "N_RESAMPLES", "EQUIVALENCE_MARGIN",
-           "holm", "tost_ratio", "is_endpoint"]
+           "holm", "tost_ratio", "is_endpoint", "network_over"]
 
 RUN_COLUMNS = ("key", "seed", "variant", "status", "error", "engine") + WALL_COLUMNS
 #: bootstrap resamples per confidence interval
@@ -85,9 +85,29 @@ def run_rows(manifest: dict, records: dict[str, dict]) -> tuple[list[dict], list
                "variant": run["variant"]}
         row.update({c: rec.get(c) for c in RUN_COLUMNS[3:]})
         row.update(rec.get("metrics", {}))
+        if run.get("honest"):
+            network_over(row, run["honest"])
         rows.append(row)
     cols = ["key", *[f"grid:{k}" for k in grid], *RUN_COLUMNS[1:], *metrics]
     return rows, cols, list(metrics)
+
+
+def network_over(row: dict, honest: list[int]) -> None:
+    """Set the row's ``rms_<window>_network`` to the RMS over the agents ``honest`` (1-based) and every joint, from
+    its per agent-joint RMS errors, as ``metrics_of`` computes it: the cell's honest agents, the same for every
+    variant, in place of the run's own."""
+    for name in [k for k in row if k.startswith("rms_") and k.endswith("_network")]:
+        w = name[len("rms_"):-len("_network")]
+        table = []
+        for a in honest:
+            per, j = [], 1
+            while f"rms_{w}_a{a}_j{j}" in row:
+                per.append(row[f"rms_{w}_a{a}_j{j}"])
+                j += 1
+            table.append(per)
+        values = np.asarray(table, dtype=float)
+        if values.size and row.get("status") == "ok":
+            row[name] = float(np.sqrt(np.mean(values ** 2)))
 
 
 def _groups(rows: list[dict], grid: list[str]):
