@@ -2,6 +2,7 @@
 
     python docs/examples/hysteresis_table.py            # every table
     python docs/examples/hysteresis_table.py --ramps    # the ramps only
+    python docs/examples/hysteresis_table.py --holdout  # the paper's scenario on seeds 33-96
 
 It reads the comparisons.csv of docs/data/studies/{hysteresis,period,fine_ratio} (made by the commands in the
 headers of configs/studies/hysteresis.toml and fine_ratio.toml) and prints three tables of paired ratios
@@ -25,6 +26,9 @@ DATA = ROOT / "docs" / "data" / "studies"
 RULES = [("with-selection", "eq. (16), the paper's rule"), ("readmit-50", "readmit below 0.5 ξ"),
          ("readmit-75", "readmit below 0.75 ξ"), ("readmit-90", "readmit below 0.9 ξ"),
          ("posterior-1pc", "posterior rule, α = 0.01"), ("posterior-10pc", "posterior rule, α = 0.1")]
+#: the rules of the holdout (seeds 33-96) and of the CUSUM's study (3e)
+HOLDOUT_RULES = [RULES[0], RULES[2], RULES[4]]
+CUSUM_RULES = HOLDOUT_RULES + [("cusum", "CUSUM, h = 8"), ("cusum-16", "CUSUM, h = 16")]
 
 
 def load(study: str) -> list[dict]:
@@ -65,11 +69,12 @@ def ratio(r: dict, test: str = "holm") -> str:
             f"{lower}/{r['n']}, {p}")
 
 
-def paper_table() -> str:
-    rows = load("hysteresis")
+def paper_table(study: str = "hysteresis", rules=RULES) -> str:
+    """The rules of ``rules`` against eq. (16) in the paper's scenario (``study``'s comparisons)."""
+    rows = load(study)
     out = ["| rule | selection changes per run | agent 2, j1, 6–8 s | agent 2, j2, 8–15 s | network, 8–15 s | ∫τ² dt, network |",
            "| --- | ---: | --- | --- | --- | --- |"]
-    for v, label in RULES:
+    for v, label in rules:
         if v == "with-selection":
             r = pair(rows, "with-selection", "without-selection", "selection_flips")
             out.append(f"| {label} | {_num(r['mean_a']):.2f} | reference | reference | reference | reference |")
@@ -148,6 +153,9 @@ def ramps_table() -> str:
 if __name__ == "__main__":
     if "--ramps" in sys.argv:
         print(ramps_table())
+        sys.exit()
+    if "--holdout" in sys.argv:
+        print(paper_table("hysteresis_holdout", HOLDOUT_RULES))
         sys.exit()
     for title, make in (("paper scenario (docs/data/studies/hysteresis)", paper_table),
                         ("fine R grid (docs/data/studies/fine_ratio)", fine_table),

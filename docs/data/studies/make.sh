@@ -31,6 +31,9 @@ $S $C/hysteresis.toml --variant with-selection --variant without-selection --var
    --grid 'selection.period=0.001,0.01,0.1,0.5' --out $D/period
 $S $C/fine_ratio.toml --variant with-selection --variant without-selection --variant readmit-75 \
    --variant posterior-1pc --grid 'noise.schedule[1].R[2][0]=0.16,0.18,0.2,0.22,0.25' --out $D/fine_ratio
+# the holdout of study 3b's paper scenario: seeds 33-96
+noisesel sweep --seeds 33-96 $C/hysteresis.toml --variant with-selection --variant without-selection \
+   --variant readmit-75 --variant posterior-1pc --out $D/hysteresis_holdout
 python docs/examples/detection_curves.py
 # study 3d: noise ramps from 0.5 xi to 3 xi over 2, 5 and 10 s
 $S $C/ramps.toml --variant with-selection --variant without-selection --variant readmit-75 \
