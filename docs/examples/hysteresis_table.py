@@ -3,6 +3,7 @@
     python docs/examples/hysteresis_table.py            # every table
     python docs/examples/hysteresis_table.py --ramps    # the ramps only
     python docs/examples/hysteresis_table.py --holdout  # the paper's scenario on seeds 33-96
+    python docs/examples/hysteresis_table.py --cusum    # the CUSUM in the paper's scenario (section 3e)
 
 It reads the comparisons.csv of docs/data/studies/{hysteresis,period,fine_ratio} (made by the commands in the
 headers of configs/studies/hysteresis.toml and fine_ratio.toml) and prints three tables of paired ratios
@@ -153,6 +154,9 @@ def ramps_table() -> str:
 if __name__ == "__main__":
     if "--ramps" in sys.argv:
         print(ramps_table())
+        sys.exit()
+    if "--cusum" in sys.argv:
+        print(paper_table("cusum", CUSUM_RULES))
         sys.exit()
     if "--holdout" in sys.argv:
         print(paper_table("hysteresis_holdout", HOLDOUT_RULES))
