@@ -108,6 +108,24 @@ def fine_table() -> str:
     return "\n".join(out)
 
 
+def cusum_fine_table() -> str:
+    """docs/data/studies/cusum_fine: the CUSUM (h = 8) on the fine R grid, beside the rules of ``fine_table``."""
+    rows = load("cusum_fine")
+    key = "noise.schedule[1].R[2][0]"
+    out = ["| R/ξ | changes per run: (16) / readmit 0.75 ξ / posterior / CUSUM | CUSUM against (16), agent 2, j1, "
+           "6–12 s | CUSUM against readmit 0.75 ξ | CUSUM against no selection |", "| ---: | --- | --- | --- | --- |"]
+    for R in (0.16, 0.18, 0.2, 0.22, 0.25):
+        cell = {key: R}
+        flips = [_num(pair(rows, "without-selection", v, "selection_flips", cell)["mean_b"])
+                 for v in ("with-selection", "readmit-75", "posterior-1pc", "cusum")]
+        paper = pair(rows, "with-selection", "cusum", "rms_6-12s_a2_j1", cell)
+        hyst = pair(rows, "readmit-75", "cusum", "rms_6-12s_a2_j1", cell)
+        none = pair(rows, "without-selection", "cusum", "rms_6-12s_a2_j1", cell)
+        out.append(f"| {R / 0.2:g} | {' / '.join(f'{x:.1f}' for x in flips)} | {ratio(paper, 'both')} | "
+                   f"{ratio(hyst, 'both')} | {ratio(none)} |")
+    return "\n".join(out)
+
+
 def period_table() -> str:
     rows = load("period")
     key = "selection.period"
@@ -157,6 +175,8 @@ if __name__ == "__main__":
         sys.exit()
     if "--cusum" in sys.argv:
         print(paper_table("cusum", CUSUM_RULES))
+        print()
+        print(cusum_fine_table())
         sys.exit()
     if "--holdout" in sys.argv:
         print(paper_table("hysteresis_holdout", HOLDOUT_RULES))

@@ -38,6 +38,12 @@ python docs/examples/detection_curves.py
 # study 3d: noise ramps from 0.5 xi to 3 xi over 2, 5 and 10 s
 $S $C/ramps.toml --variant with-selection --variant without-selection --variant readmit-75 \
    --variant posterior-1pc --grid 'noise.schedule[1].ramp=2,5,10' --out $D/ramps
+# study 3e: the CUSUM on the innovation squares (the Python engine: about 10 and 30 min)
+$S $C/cusum.toml --variant with-selection --variant without-selection --variant readmit-75 \
+   --variant posterior-1pc --variant cusum --variant cusum-16 --out $D/cusum
+$S $C/cusum_fine.toml --variant with-selection --variant without-selection --variant readmit-75 \
+   --variant posterior-1pc --variant cusum --grid 'noise.schedule[1].R[2][0]=0.16,0.18,0.2,0.22,0.25' \
+   --out $D/cusum_fine
 $S $C/robustness.toml --grid 'controller.boundary_layer=0.0,0.001,0.01,0.05,0.1' --out $D/boundary_layer
 $S $C/estimators.toml --set simulation.duration=10 \
    --grid 'estimator.kind=inverse-wishart-window,fixed,oracle,sage-husa,variational-bayes' --out $D/estimators
@@ -63,3 +69,10 @@ $S $C/heavy_tails.toml --set 'noise.distribution.kind=student-t' --set 'noise.di
 $S $C/heavy_tails.toml --set 'noise.quantum=0.001' --out $D/heavy_tails_quantum
 # study 5c: the equations as printed (errata E1, E4, B^ae as a variance, the cumulative memory)
 $S $C/as_printed.toml --out $D/as_printed
+# study 8: faulty and lying neighbours, on K5 and K4; 8b: lies and biases against the linear prediction
+F="--variant none --variant bias --variant stuck --variant drift --variant outliers --variant byzantine"
+$S $C/faults.toml $F --grid 'selection.kind=all-neighbors,noise-threshold,w-msr' --out $D/faults
+$S $C/faults_k4.toml $F --grid 'selection.kind=all-neighbors,noise-threshold,w-msr' --out $D/faults_k4
+$S $C/faults_slope.toml --variant none --variant lie-005 --variant lie-010 --variant lie-020 --variant lie-030 \
+   --variant bias-010 --variant bias-030 --out $D/faults_slope
+python docs/examples/faults_table.py --trimmed
