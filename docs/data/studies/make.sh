@@ -74,5 +74,5 @@ F="--variant none --variant bias --variant stuck --variant drift --variant outli
 $S $C/faults.toml $F --grid 'selection.kind=all-neighbors,noise-threshold,w-msr' --out $D/faults
 $S $C/faults_k4.toml $F --grid 'selection.kind=all-neighbors,noise-threshold,w-msr' --out $D/faults_k4
 $S $C/faults_slope.toml --variant none --variant lie-005 --variant lie-010 --variant lie-020 --variant lie-030 \
-   --variant bias-010 --variant bias-030 --out $D/faults_slope
+   --variant bias-010 --variant bias-030 --variant none-g0 --variant bias-030-g0 --out $D/faults_slope
 python docs/examples/faults_table.py --trimmed
