@@ -5,9 +5,10 @@
     python docs/examples/comparators_table.py --weighting  # section 0's table of the normalised 1/ω weights
     python docs/examples/comparators_table.py --matching   # section 0's table of the κ/D-matched law
     python docs/examples/comparators_table.py --information  # section 0's table of the 1/P_qq weights
+    python docs/examples/comparators_table.py --bias     # section 0's table under a bias fault
 
-It reads docs/data/studies/comparators_{mismatch,kappa,process,delay}/comparisons.csv (made by the
-commands in configs/studies/comparators.toml) and prints, per regime:
+It reads docs/data/studies/comparators_{mismatch,kappa,process,delay,bias}/comparisons.csv (made by the
+commands in configs/studies/comparators.toml and comparators_bias.toml) and prints, per regime:
 - the errors: each variant against "filtered q, every neighbour" (filtered-all), as paired ratios with
   their 95 % CI, the seeds where the variant was lower, and the Holm-corrected Wilcoxon p;
 - the control cost of selection (with-selection against without-selection): peak |τ|, ∫τ² dt, torque
@@ -24,7 +25,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "docs" / "data" / "studies"
 STUDIES = {"mismatch": "robot.model_mass_scale", "kappa": "controller.kappa", "process": "noise.process",
-           "delay": "simulation.message_delay"}
+           "delay": "simulation.message_delay", "bias": "faults[0].offset"}
 ERRORS = [("rms_6-8s_a2_j1", "agent 2, j1, 6–8 s"), ("rms_8-15s_a2_j2", "agent 2, j2, 8–15 s"),
           ("rms_6-8s_network", "network, 6–8 s"), ("rms_8-15s_network", "network, 8–15 s"),
           ("rms_8-15s_worst", "worst agent-joint, 8–15 s")]
@@ -262,6 +263,9 @@ def information_table() -> str:
 def main() -> None:
     if "--information" in sys.argv:
         print(information_table())
+        return
+    if "--bias" in sys.argv:
+        print(error_table("bias"))
         return
     if "--weighting" in sys.argv:
         print(weighting_table())

@@ -11,6 +11,8 @@ $S $C/comparators.toml --grid 'robot.model_mass_scale=0.8,1.0,1.2,1.4' --out $D/
 $S $C/comparators.toml --grid 'controller.kappa=4,8,12,16' --out $D/comparators_kappa
 $S $C/comparators.toml --grid 'noise.process=0.0,1e-4' --out $D/comparators_process
 $S $C/comparators.toml --grid 'simulation.message_delay=0,5' --out $D/comparators_delay
+# study 0 under a bias fault of follower 1
+$S $C/comparators_bias.toml --grid 'faults[0].offset=0.0,0.1,0.3' --out $D/comparators_bias
 # study 0b: the normalised inverse-variance weights (the Python engine: about 15 min)
 $S $C/weighting.toml --out $D/weighting
 # study 0c: the switching amplitude kept at its value with every neighbour (the kappa/D-matched control)
