@@ -27,7 +27,14 @@ import numpy as np
 
 from noisesel.sim.streams import STREAM_FAULTS
 
-__all__ = ["Faults", "first_sample"]
+__all__ = ["Faults", "first_sample", "no_native_faults"]
+
+
+def no_native_faults() -> dict:
+    """The compiled core's ``faults.*`` settings without any fault (all empty): an FMU's, whose master applies the
+    faults, and the start of :meth:`Faults.native_settings`."""
+    return {"faults.stuck_start": np.zeros(0), "faults.lie_start": np.zeros(0),
+            "faults.lie_noise_level": np.zeros(0), "faults.lie_fixed": np.zeros(0)}
 
 
 def first_sample(t: float, h: float) -> int:
@@ -65,8 +72,7 @@ class Faults:
     def native_settings(self) -> dict:
         """The compiled core's ``faults.*`` settings (``noisesel/native/config.hpp``): each empty or ``(n, m)``."""
         n, m = self.n, self.m
-        out = {"faults.stuck_start": np.zeros(0), "faults.lie_start": np.zeros(0),
-               "faults.lie_noise_level": np.zeros(0), "faults.lie_fixed": np.zeros(0)}
+        out = no_native_faults()
         if self.stuck:
             start = np.full((n, m), -1.0)
             for a, J, k0, _ in self.stuck:

@@ -89,6 +89,7 @@ def engine_config(cfg, ctx, graph, threads: int = 1) -> dict:
     FMU's ``resources/engine.txt`` (one receiver).
     """
     from noisesel.model.integrators import tableau
+    from noisesel.sim.faults import no_native_faults
 
     rec = list(ctx.receivers)
     sim = cfg.simulation
@@ -104,8 +105,7 @@ def engine_config(cfg, ctx, graph, threads: int = 1) -> dict:
                 "simulation.message_delay": int(sim.message_delay), "simulation.exchange": sim.exchange,
                 "plant.a": a, "plant.b": b, "simulation.plant_substeps": int(sim.plant_substeps),
                 # the faults are the simulation's (build_engine sets them); an FMU's master applies them
-                "faults.stuck_start": np.zeros(0), "faults.lie_start": np.zeros(0),
-                "faults.lie_noise_level": np.zeros(0), "faults.lie_fixed": np.zeros(0),
+                **no_native_faults(),
                 "graph.leader": np.asarray(graph.b, dtype=float)[rec],
                 "graph.times": np.asarray(graph.times, dtype=float),
                 "graph.adjacency": np.ascontiguousarray(np.asarray(graph.adjacency, dtype=float)[:, rec, :])})
