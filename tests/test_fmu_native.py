@@ -353,7 +353,7 @@ def _parse(blob: bytes):
     return guid, fields
 
 
-def _pack(guid: str, fields, version: int = 1, counts=None) -> bytes:
+def _pack(guid: str, fields, version: int = 2, counts=None) -> bytes:
     import struct
 
     out = b"nselFMUs" + struct.pack("<I", version) + struct.pack("<I", len(guid)) + guid.encode()

@@ -118,12 +118,22 @@ OPTIONS = [
                                                                           "leader": [1, 0, 0, 1, 0]},
      "noise.schedule": [{"t": 0.0, "R": 0.01}],
      "faults": [{"kind": "byzantine", "agent": 2, "t": 0.1, "position": "0.5*sin(10*t)"}]},
+    {"selection": {"kind": "consistency", "window": 0.05}, "graph": {"topology": "complete", "n": 5,
+                                                                     "leader": [1, 0, 0, 1, 0]},
+     "noise.schedule": [{"t": 0.0, "R": 0.01}],
+     "faults": [{"kind": "byzantine", "agent": 3, "t": 0.1, "position": "0.5*sin(10*t)"},
+                {"kind": "stuck", "agent": 2, "joints": [2], "t": 0.2}]},
+    {"selection": {"kind": "threshold-and-consistency", "window": 0.02, "xi": 0.2, "period": 0.01, "ratio": 2.0,
+                   "quiet": 0.0},
+     "noise.schedule": HYSTERESIS_SCHEDULE, "simulation.message_delay": 1,
+     "faults": [{"kind": "outliers", "agent": 2, "t": 0.1, "fraction": 0.05, "scale": 10.0}]},
 ]
 OPTION_IDS = ["rk4-substeps-euler-plant", "forgetting-bias", "position-only", "ntsm-options", "coast-self-measured",
               "process-noise", "transmit-measurement", "model-mismatch", "message-delay", "square-root",
               "square-root-rk4-position", "jacobi", "jacobi-delay", "hysteresis", "posterior-threshold",
               "student-t", "outliers", "ar1-quantum", "kappa-matching",
-              "noise-ramp", "sensor-faults", "stuck-and-byzantine-faults", "w-msr", "w-msr-k5-liar"]
+              "noise-ramp", "sensor-faults", "stuck-and-byzantine-faults", "w-msr", "w-msr-k5-liar",
+              "consistency-k5-liar-stuck", "consistency-and-threshold-delay"]
 
 
 @pytest.mark.parametrize("overrides", OPTIONS, ids=OPTION_IDS)

@@ -145,6 +145,7 @@ bool Instance::act() {
   Engine& e = *eng;
   const double t = now();
   const int ph = e.topology().phase_at(t);
+  e.remember(ib_q.data(), ib_qd.data(), ib_qdd.data(), msg.data(), msg.data() + um, msg.data() + 2 * um);
   if (e.selection_due(k)) e.select(0, ib_nl.data(), m, ib_q.data(), ph);
   const bool ok = e.control(0, 0, ph, ib_q.data(), ib_qd.data(), ib_qdd.data(), lead.data(), t);
   report_events();

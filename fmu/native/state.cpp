@@ -11,7 +11,7 @@ namespace nsfmu {
 namespace {
 
 constexpr char kMagic[8] = {'n', 's', 'e', 'l', 'F', 'M', 'U', 's'};
-constexpr uint32_t kStateVersion = 1;  // bump when the fields of Instance::state_fields change
+constexpr uint32_t kStateVersion = 2;  // bump when the fields of Instance::state_fields change
 
 std::vector<double> as_doubles(const std::vector<double>& x) { return x; }
 std::vector<double> as_doubles(long x) { return {double(x)}; }

@@ -27,7 +27,12 @@ receives exactly those (:data:`OPTIONAL_INPUTS`):
   delay (``simulation.message_delay``) the inbox holds every sender's message
   as it arrives, the receiver's own included;
 - ``signals``: the estimator's extra message signals, ``{name: (n, m)}`` for
-  every sender (e.g. ``q_var`` with ``estimator.publish_position_variance``).
+  every sender (e.g. ``q_var`` with ``estimator.publish_position_variance``);
+- ``memory``: what the policy remembers of the messages it has heard.  A policy that declares it also
+  has ``start_memory(n, r, m)`` and ``remember(memory, inbox, sent) -> memory``, which the follower calls at
+  every sensor step (a selection refresh or not) with the whole inbox and the receivers' own messages as
+  they sent them (each a :class:`~noisesel.sim.follower.Message`); the memory travels in the follower's
+  state, so an FMU saves and restores it.
 
 The weights each receiver computes must follow from what it receives, so that
 a follower exported alone as an FMU selects as it does in the simulator.
@@ -47,11 +52,12 @@ from noisesel.errors import Problem
 __all__ = ["SelectionPolicy", "OPTIONAL_INPUTS", "policy_inputs", "NoiseThresholdConfig", "AllNeighborsConfig",
            "ConnectivityPreservingConfig", "OracleSelectionConfig", "InverseVarianceConfig",
            "NormalisedInverseVarianceConfig", "HuberConfig", "PosteriorThresholdConfig", "posterior_levels",
-           "InformationWeightedConfig", "CusumConfig", "WMSRConfig", "wmsr_weights",
+           "InformationWeightedConfig", "CusumConfig", "WMSRConfig", "wmsr_weights", "ConsistencyConfig",
+           "ThresholdConsistencyConfig",
            "noise_threshold_weights", "connectivity_preserving_weights", "BUILTIN_SELECTION"]
 
 #: the keyword-only inputs a policy's ``weights`` may declare
-OPTIONAL_INPUTS = ("t", "previous", "positions", "own", "own_noise_level", "signals")
+OPTIONAL_INPUTS = ("t", "previous", "positions", "own", "own_noise_level", "signals", "memory")
 
 
 def policy_inputs(policy) -> frozenset[str]:
@@ -82,6 +88,14 @@ def noise_threshold_weights(noise_level: np.ndarray, xi: np.ndarray) -> np.ndarr
     sender is already above the threshold and its weight is 0.
     """
     return (1.0 - noise_level) * (np.sign(xi - noise_level) + 1.0) / 2.0
+
+
+def native_selection(kind: str, period: float, xi: np.ndarray, *, readmit=(), f: int = 0, window: int = 0,
+                     high: float = 0.0, low: float = 0.0) -> dict:
+    """The compiled core's ``selection.*`` settings (``noisesel/native/config.hpp``), every one, in its order."""
+    return {"selection.kind": kind, "selection.period": float(period), "selection.xi": np.asarray(xi, dtype=float),
+            "selection.readmit": np.asarray(readmit, dtype=float), "selection.f": int(f),
+            "selection.window": int(window), "selection.high": float(high), "selection.low": float(low)}
 
 
 class _ThresholdPolicy:
@@ -183,9 +197,8 @@ class NoiseThresholdConfig(_Threshold):
                        "kind = \"connectivity-preserving\" never drops such a link", risky=True)]
 
     def native_spec(self, ctx: BuildContext) -> Optional[dict]:
-        readmit = np.zeros(0) if self.readmit is None else self.readmit_levels(ctx.m)
-        return {"selection.kind": self.kind, "selection.period": self.period, "selection.xi": self.noise_threshold(ctx.m),
-                "selection.readmit": readmit, "selection.f": 0}
+        readmit = () if self.readmit is None else self.readmit_levels(ctx.m)
+        return native_selection(self.kind, self.period, self.noise_threshold(ctx.m), readmit=readmit)
 
     def readmit_levels(self, m: int) -> np.ndarray:
         return np.array(np.broadcast_to(np.asarray(self.readmit, dtype=float), (m,)))
@@ -277,8 +290,7 @@ class PosteriorThresholdConfig(Component):
 
     def native_spec(self, ctx: BuildContext) -> dict:
         drop, readmit = self.levels(ctx)
-        return {"selection.kind": "noise-threshold", "selection.period": self.period, "selection.xi": drop,
-                "selection.readmit": readmit, "selection.f": 0}
+        return native_selection("noise-threshold", self.period, drop, readmit=readmit)
 
     def build(self, ctx: BuildContext) -> _HysteresisPolicy:
         drop, readmit = self.levels(ctx)
@@ -603,8 +615,7 @@ class WMSRConfig(Component):
         return out
 
     def native_spec(self, ctx: BuildContext) -> dict:
-        return {"selection.kind": self.kind, "selection.period": self.period or ctx.sensor_period,
-                "selection.xi": np.zeros(ctx.m), "selection.readmit": np.zeros(0), "selection.f": self.F}
+        return native_selection(self.kind, self.period or ctx.sensor_period, np.zeros(ctx.m), f=self.F)
 
     def build(self, ctx: BuildContext) -> _WMSRPolicy:
         return _WMSRPolicy(self.F, self.period)
@@ -653,10 +664,130 @@ class AllNeighborsConfig(Component):
         return _AllPolicy()
 
     def native_spec(self, ctx: BuildContext) -> dict:
-        return {"selection.kind": self.kind, "selection.period": ctx.sensor_period, "selection.xi": np.zeros(ctx.m),
-                "selection.readmit": np.zeros(0), "selection.f": 0}
+        return native_selection(self.kind, ctx.sensor_period, np.zeros(ctx.m))
+
+
+class _ConsistencyPolicy:
+    def __init__(self, window: int, high: float, low: float, h: float, xi: Optional[np.ndarray],
+                 period: Optional[float]) -> None:
+        self.window, self.high, self.low, self.h, self.xi, self.period = window, high, low, h, xi, period
+
+    def start_memory(self, n: int, r: int, m: int):
+        from noisesel.model.consistency import start_memory
+
+        return start_memory(self.window, n, r, m)
+
+    def remember(self, memory, inbox, sent):
+        from noisesel.model.consistency import remember
+
+        return remember(memory, self.h, (inbox.q, inbox.qd, inbox.qdd_hat), (sent.q, sent.qd, sent.qdd_hat))
+
+    def weights(self, noise_level, adjacency, receivers, *, memory):
+        from noisesel.model.consistency import consistent
+
+        ok = consistent(memory, self.high, self.low)
+        if self.xi is None:
+            return ok
+        return ok * noise_threshold_weights(np.asarray(noise_level, float), self.xi)[None]
+
+
+class ConsistencyConfig(Component):
+    """Use a neighbour only while its messages are consistent with their own motion, as the receiver judges.
+
+    Each receiver predicts every sender's next q from the sender's last message (q, q̇, q̈̂), keeps the sum of
+    the last W squared prediction errors, and compares it with the same sum on its own messages, an F test on
+    each side (:mod:`noisesel.model.consistency`).  The sender's ω is not used, so a sender cannot talk its way
+    in.  A consistent neighbour has the weight 1.
+
+    What it can see: messages that jump more than the receiver's own (outliers, a lie that does not follow
+    its own velocity), and messages far smoother than a filtered sensor's (a stuck sensor, a lie computed
+    from the truth).  What it cannot: a constant bias or a slow drift, whose increments are a sound sensor's.
+    """
+
+    kind: Literal["consistency"] = "consistency"
+    window: PositiveFloat = param(0.01, description="the span of the innovations the test sums, a multiple of "
+                                  "the sensor period of at least 2 samples", unit="s", allow_inf_nan=False)
+    alpha: float = param(0.001, gt=0.0, lt=0.5, description="each side's level of the F test: an honest pair "
+                         "fails it with this probability, if its innovations were white and of equal variance",
+                         unit="1")
+    ratio: float = param(4.0, ge=1.0, le=1e6, description="how much larger than the receiver's own a sender's "
+                         "innovation variance may be before the upper test applies", unit="1")
+    quiet: float = param(0.25, ge=0.0, le=1.0, description="how much smaller it may be before the lower test "
+                         "applies; 0: no lower test", unit="1")
+    period: Optional[PositiveFloat] = param(None, description="the time between selection updates; a multiple "
+                                            "of the sensor period (unset: every sensor period; the sums are "
+                                            "updated every sensor period in any case)", unit="s",
+                                            allow_inf_nan=False)
+
+    def check(self, ctx: CheckContext) -> list[Problem]:
+        """The window holds a whole number (2 to 100000) of sensor periods; T_ns a multiple of h."""
+        problems = [Problem("window", p.message) for p in _period_problems(self.window, ctx.sensor_period,
+                                                                             "the window ")]
+        if not problems and not 2 <= self.samples(ctx.sensor_period) <= MAX_WINDOW_SAMPLES:
+            problems.append(Problem("window", f"{self.window} s is {self.samples(ctx.sensor_period)} samples of the "
+                                    f"sensor period {ctx.sensor_period} s; it must hold 2 to {MAX_WINDOW_SAMPLES}"))
+        if self.period is not None:
+            problems += _period_problems(self.period, ctx.sensor_period)
+        return problems
+
+    def advice(self, ctx: CheckContext) -> list:
+        """The two bounds the test works out to."""
+        from noisesel.components.base import Advice
+
+        if self.check(ctx):
+            return []
+        W = self.samples(ctx.sensor_period)
+        high, low = self.bounds(ctx.sensor_period)
+        lower = f"below {low:.3g} times" if self.quiet > 0 else "never for being quiet (quiet = 0)"
+        return [Advice("ratio", f"over {W} samples, a neighbour's joint is dropped when its innovations' sum "
+                       f"exceeds {high:.3g} times the receiver's own, and {lower}")]
+
+    def samples(self, h: float) -> int:
+        return int(round(self.window / h))
+
+    def bounds(self, h: float) -> tuple[float, float]:
+        from noisesel.model.consistency import bounds
+
+        return bounds(self.samples(h), self.alpha, self.ratio, self.quiet)
+
+    def native_spec(self, ctx: BuildContext) -> dict:
+        high, low = self.bounds(ctx.sensor_period)
+        xi = self.noise_threshold(ctx.m)
+        return native_selection("consistency", self.period or ctx.sensor_period, () if xi is None else xi,
+                                window=self.samples(ctx.sensor_period), high=high, low=low)
+
+    def build(self, ctx: BuildContext) -> _ConsistencyPolicy:
+        high, low = self.bounds(ctx.sensor_period)
+        return _ConsistencyPolicy(self.samples(ctx.sensor_period), high, low, ctx.sensor_period,
+                                  self.noise_threshold(ctx.m), self.period)
+
+
+#: the longest consistency window, in sensor periods
+MAX_WINDOW_SAMPLES = 100_000
+
+
+class ThresholdConsistencyConfig(ConsistencyConfig):
+    """The combination: a neighbour's joint is used only if the paper's threshold (eq. 16) keeps it AND the
+    consistency test passes it; a used joint has eq. (17)'s weight 1 − ω.
+
+    The threshold drops the senders that say they are noisy, the test the ones whose messages say otherwise
+    than their motion; neither sees a constant bias.
+    """
+
+    kind: Literal["threshold-and-consistency"] = "threshold-and-consistency"
+    xi: Union[float, list[float]] = param(0.2, description="ξ, eq. (16)'s threshold on the sender's ω, per joint, "
+                                          "in [0, 1)", unit="rad2", fmu="joint")
+
+    _xi_range = field_validator("xi")(_Threshold._xi_range.__func__)
+
+    def check(self, ctx: CheckContext) -> list[Problem]:
+        return super().check(ctx) + ctx.per_joint("xi", self.xi, "ξ")
+
+    def noise_threshold(self, m: int) -> np.ndarray:
+        return np.array(np.broadcast_to(np.asarray(self.xi, dtype=float), (m,)))
 
 
 BUILTIN_SELECTION = (NoiseThresholdConfig, AllNeighborsConfig, ConnectivityPreservingConfig, OracleSelectionConfig,
                      InverseVarianceConfig, NormalisedInverseVarianceConfig, HuberConfig, PosteriorThresholdConfig,
-                     InformationWeightedConfig, CusumConfig, WMSRConfig)
+                     InformationWeightedConfig, CusumConfig, WMSRConfig, ConsistencyConfig,
+                     ThresholdConsistencyConfig)

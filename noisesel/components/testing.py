@@ -178,6 +178,22 @@ def _step(section: str, comp: Component, rt, ctx: BuildContext) -> list[str]:
                        "own_noise_level": nl[list(ctx.receivers)],
                        # the shipped estimators' extra signals: P_qq and the CUSUM's alarm
                        "signals": {"q_var": nl * 0.1, "noise_alarm": (nl > 0.25).astype(float)}}
+            if "memory" in policy_inputs(rt):
+                if not (callable(getattr(rt, "start_memory", None)) and callable(getattr(rt, "remember", None))):
+                    out.append("weights() declares memory, but the runtime object has no start_memory(n, r, m) "
+                               "and remember(memory, inbox, sent)")
+                    return out
+                from types import SimpleNamespace
+
+                rows = list(ctx.receivers)
+                memory = rt.start_memory(n, r, m)
+                for step in range(3):                      # what the follower hands remember: the inbox, its own
+                    inbox = SimpleNamespace(q=q + 0.01 * step, qd=np.full((n, m), 0.01), qdd_hat=np.zeros((n, m)),
+                                            noise_level=nl, extra=offered["signals"])
+                    sent = SimpleNamespace(q=inbox.q[rows], qd=inbox.qd[rows], qdd_hat=inbox.qdd_hat[rows],
+                                           noise_level=nl[rows], extra={})
+                    memory = rt.remember(memory, inbox, sent)
+                offered["memory"] = memory
             W = np.asarray(rt.weights(nl, ctx.graph.at(0.3), ctx.receivers,
                                       **{k: offered[k] for k in policy_inputs(rt)}))
             if W.shape != (r, n, m) or not _finite(W) or np.any(W < 0):

@@ -179,7 +179,20 @@ std::vector<Problem> EngineConfig::problems(int m) const {
   } else if (selection_f != 0) {
     bad("selection.f", "only selection.kind = w-msr trims values; F must be 0");
   }
-  if (selection_kind == SelectionKind::NoiseThreshold) {
+  if (selection_kind == SelectionKind::Consistency) {
+    if (selection_window < 2 || selection_window > kMaxWindow)
+      bad("selection.window", "W must lie in [2, " + std::to_string(kMaxWindow) + "] samples");
+    else if (size_t(selection_window) * size_t(std::max(n_net, 1)) * size_t(std::max(m, 1)) > kMaxValues)
+      bad("selection.window", "W n_net m must be at most " + std::to_string(kMaxValues) + " remembered values");
+    if (!(std::isfinite(selection_high) && selection_high > 0))
+      bad("selection.high", "must be finite and positive");
+    if (!(std::isfinite(selection_low) && selection_low >= 0 && selection_low <= selection_high))
+      bad("selection.low", "must be finite, non-negative and at most selection.high");
+  } else if (selection_window != 0 || selection_high != 0.0 || selection_low != 0.0) {
+    bad("selection.window", "only selection.kind = consistency has a window and bounds; they must be 0");
+  }
+  if (selection_kind == SelectionKind::NoiseThreshold ||
+      (selection_kind == SelectionKind::Consistency && !selection_xi.empty())) {
     if (sized("selection.xi", selection_xi, size_t(m), "(m)") &&
         !all_of(selection_xi, [](double x) { return std::isfinite(x) && x >= 0 && x < 1; }))
       bad("selection.xi", "xi must lie in [0, 1): the weight 1 - omega must stay positive below the threshold");
@@ -249,6 +262,9 @@ std::vector<Problem> EngineConfig::problems(int m) const {
           !all_of(v, [](double x) { return x == -1.0 || (x >= 0 && x <= 9e15 && x == std::floor(x)); }))
         bad(key, "must be -1 (none) or a step, a whole number >= 0");
     };
+    if (!faults_agents.empty() && sized("faults.agents", faults_agents, size_t(n), "(n), or empty") &&
+        !all_of(faults_agents, [](double x) { return x == 0.0 || x == 1.0; }))
+      bad("faults.agents", "must be 0 or 1");
     starts("faults.stuck_start", faults_stuck_start);
     starts("faults.lie_start", faults_lie_start);
     const bool lie = !faults_lie_start.empty();

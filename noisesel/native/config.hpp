@@ -32,7 +32,7 @@ namespace noisesel {
 enum class EstimatorKind : int { Cumulative, Window, Forgetting };
 enum class UkfForm : int { Covariance, SquareRoot };
 enum class Measure : int { Full, Position };
-enum class SelectionKind : int { AllNeighbors, NoiseThreshold, WMSR };
+enum class SelectionKind : int { AllNeighbors, NoiseThreshold, WMSR, Consistency };
 enum class Bae : int { Zero, Std, Variance };
 enum class NoReference : int { AllNeighbors, Coast };
 enum class NeighborAcceleration : int { Estimate, None };
@@ -50,7 +50,7 @@ template <> struct EnumNames<EstimatorKind> {
 template <> struct EnumNames<UkfForm> { static constexpr std::array<const char*, 2> names{"covariance", "square-root"}; };
 template <> struct EnumNames<Measure> { static constexpr std::array<const char*, 2> names{"full", "position"}; };
 template <> struct EnumNames<SelectionKind> {
-  static constexpr std::array<const char*, 3> names{"all-neighbors", "noise-threshold", "w-msr"};
+  static constexpr std::array<const char*, 4> names{"all-neighbors", "noise-threshold", "w-msr", "consistency"};
 };
 template <> struct EnumNames<Bae> { static constexpr std::array<const char*, 3> names{"zero", "std", "variance"}; };
 template <> struct EnumNames<NoReference> { static constexpr std::array<const char*, 2> names{"all-neighbors", "coast"}; };
@@ -150,6 +150,9 @@ struct EngineConfig {
   std::vector<double> selection_xi;   // (m)
   std::vector<double> selection_readmit;  // (m) hysteresis: a dropped joint stays out while omega >= this; empty: none
   int selection_f = 0;                // w-msr: the neighbours' values trimmed on each side of the own, per joint
+  int selection_window = 0;           // consistency: W, the squared innovations summed (else 0)
+  double selection_high = 0.0;        // consistency: a sender passes while S_j <= high S_own ...
+  double selection_low = 0.0;         // ... and S_j >= low S_own (noisesel/model/consistency.py bounds)
 
   // ---- the controller (eqs. 18-21)
   std::vector<double> controller_alpha, controller_beta, controller_kappa;  // (n)
@@ -174,6 +177,8 @@ struct EngineConfig {
   std::vector<double> faults_lie_start;        // the step from which a joint's message is a lie, or -1
   std::vector<double> faults_lie_noise_level;  // the omega a liar reports for that joint
   std::vector<double> faults_lie_fixed;        // 1: it reports the lie's position (q' its second half), 0: q + lie
+  std::vector<double> faults_agents;           // (n) 1 for an agent with a fault of any kind (the records' sound
+                                               // listeners are the others), or empty: none
 
   // ---- the graph
   std::vector<double> graph_leader;     // (n) b_i
@@ -215,6 +220,9 @@ struct EngineConfig {
     f("selection.xi", c.selection_xi, "(m) the threshold");
     f("selection.readmit", c.selection_readmit, "(m) the readmission level (<= xi) of a dropped joint, or empty");
     f("selection.f", c.selection_f, "F of w-msr: the values trimmed above and below the own, per joint; else 0");
+    f("selection.window", c.selection_window, "W of consistency: the squared innovations summed; else 0");
+    f("selection.high", c.selection_high, "consistency: the largest S_j / S_own that passes");
+    f("selection.low", c.selection_low, "consistency: the smallest S_j / S_own that passes");
     f("controller.alpha", c.controller_alpha, "(n) alpha = p/q, odd p and q, in (1, 2)");
     f("controller.beta", c.controller_beta, "(n) beta > 0");
     f("controller.kappa", c.controller_kappa, "(n) kappa > 0 (rad/s^2)");
@@ -237,6 +245,7 @@ struct EngineConfig {
     f("faults.lie_start", c.faults_lie_start, "(n, m) the step from which a message is a lie, -1: none; or empty");
     f("faults.lie_noise_level", c.faults_lie_noise_level, "(n, m) the omega a liar reports; or empty");
     f("faults.lie_fixed", c.faults_lie_fixed, "(n, m) 1: a fixed lie, 0: the true q plus the lie; or empty");
+    f("faults.agents", c.faults_agents, "(n) 1 for an agent with a fault of any kind, else 0; or empty");
     f("graph.leader", c.graph_leader, "(n) the leader links b_i");
     f("graph.times", c.graph_times, "(S) the topology phases' start times (s)");
     f("graph.adjacency", c.graph_adjacency, "(S, n, n_net) the local agents' rows of A");

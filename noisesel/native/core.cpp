@@ -228,7 +228,7 @@ NB_MODULE(_native, mod) {
              e.start(q0.data(), y0.data());
            })
       .def("run", [](Engine& e, long k1, bool last, int dec, Arr zs, Arr w, Arr lead, Arr rq, Arr rqd, Arr rqh,
-                     Arr rqdh, Arr rtau, Arr rnl, Arr rsel, Arr rs, Arr lies) {
+                     Arr rqdh, Arr rtau, Arr rnl, Arr rsel, Arr riso, Arr rs, Arr lies) {
              const size_t n = size_t(e.n()), m = size_t(e.m()), p = size_t(e.p());
              if (dec < 1 || k1 < e.k()) throw std::invalid_argument("run: bad step range or decimation");
              const size_t K = size_t(k1) + 1, T = size_t(k1) / size_t(dec) + 1;
@@ -240,14 +240,14 @@ NB_MODULE(_native, mod) {
                throw std::invalid_argument("w must have the shape (K, n, 2m) or be empty");
              if (lead.ndim() != 3 || lead.shape(0) < K || lead.shape(1) != 3 || lead.shape(2) != m)
                throw std::invalid_argument("lead must have the shape (K+1, 3, m)");
-             for (const Arr* r : {&rq, &rqd, &rqh, &rqdh, &rtau, &rnl, &rsel, &rs})
+             for (const Arr* r : {&rq, &rqd, &rqh, &rqdh, &rtau, &rnl, &rsel, &riso, &rs})
                if (r->ndim() != 3 || r->shape(0) < T || r->shape(1) != n || r->shape(2) != m)
                  throw std::invalid_argument("the records must have the shape (T, n, m)");
              if (lies.size() > 0 && (lies.ndim() != 3 || lies.shape(0) < K || lies.shape(1) != n ||
                                      lies.shape(2) != 2 * m))
                throw std::invalid_argument("lies must have the shape (K+1, n, 2m) or be empty");
              const Engine::Record rec{rq.data(), rqd.data(), rqh.data(), rqdh.data(), rtau.data(), rnl.data(),
-                                      rsel.data(), rs.data()};
+                                      rsel.data(), riso.data(), rs.data()};
              nb::gil_scoped_release release;
              return e.run(k1, last, dec, zs.data(), w.size() > 0 ? w.data() : nullptr, lead.data(), rec,
                           lies.size() > 0 ? lies.data() : nullptr);

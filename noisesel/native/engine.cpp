@@ -44,6 +44,11 @@ Engine::Engine(std::shared_ptr<const dyn::Model> model, const EngineConfig& cfg,
   const size_t net = size_t(n_net_) * m;
   msg_q_.assign(net, 0.0); msg_qd_.assign(net, 0.0); msg_qdd_.assign(net, 0.0);
   self_q_.assign(n * m, 0.0); self_qd_.assign(n * m, 0.0); acc_.assign(n * m, 0.0); posterior_.assign(n * L, 0.0);
+  if (cfg_.selection_kind == SelectionKind::Consistency) {
+    cons_.reset(cfg_.selection_window, n_net_, n_, m_);
+    own_q_.assign(n * m, 0.0);
+    own_qd_.assign(n * m, 0.0);
+  }
   if (!cfg_.faults_stuck_start.empty()) stuck_y_.assign(n * m, 0.0);
   if (!cfg_.faults_lie_start.empty()) msg_R_.assign(n * p, 0.0);
   // the noise estimators: R's prior given or derived from the first noise phase, V's derived from its
@@ -216,8 +221,21 @@ void Engine::lie(long k, const double* lies) {
 }
 
 // ------------------------------------------------------------------ step 3: selection, law, torque, prediction
+void Engine::remember(const double* heard_q, const double* heard_qd, const double* heard_qdd, const double* own_q,
+                      const double* own_qd, const double* own_qdd) {
+  if (cfg_.selection_kind == SelectionKind::Consistency)
+    cons_.remember(cfg_.sensor_period, heard_q, heard_qd, heard_qdd, own_q, own_qd, own_qdd);
+}
+
 void Engine::select(int a, const double* nl, int stride, const double* heard_q, int phase) {
   const auto& hears = topo_.cols_any[size_t(a)];
+  if (cfg_.selection_kind == SelectionKind::Consistency) {
+    const double* xi = cfg_.selection_xi.empty() ? nullptr : cfg_.selection_xi.data();
+    if (consistency_weights(cons_, a, cfg_.selection_high, cfg_.selection_low, xi, m_, nl, stride, hears.data(),
+                            int(hears.size()), &omega_[size_t(a) * n_net_ * m_]))
+      omega_dirty_ = true;
+    return;
+  }
   if (cfg_.selection_kind == SelectionKind::WMSR) {
     const auto& now = topo_.cols[size_t(phase)][size_t(a)];
     if (wmsr_weights(cfg_.selection_f, m_, heard_q, own_q(a), now.data(), int(now.size()), hears.data(),
@@ -253,16 +271,25 @@ void Engine::plant(int a, int slot) {
   });
 }
 
-void Engine::received_selection(int s, double* out) const {
+void Engine::received_selection(int s, double* out, double* isolated) const {
   const double* A = &topo_.adj[size_t(s) * n_ * n_net_];
   for (int j = 0; j < n_net_; ++j) {
     const std::vector<int>& hear = topo_.rows[size_t(s)][size_t(j)];  // the nonzero A_ij, in index order
-    double deg = 0.0;
-    for (int i : hear) deg += A[size_t(i) * n_net_ + j];
+    double deg = 0.0, listeners = 0.0;
+    auto sound = [&](int i) { return A[size_t(i) * n_net_ + j] > 0 && !faulty(i); };
+    for (int i : hear) {
+      deg += A[size_t(i) * n_net_ + j];
+      if (sound(i)) listeners += 1.0;
+    }
     for (int kk = 0; kk < m_; ++kk) {
-      double sum = 0.0;
-      for (int i : hear) sum += A[size_t(i) * n_net_ + j] * omega_[(size_t(i) * n_net_ + j) * m_ + kk];
+      double sum = 0.0, zero = 0.0;
+      for (int i : hear) {
+        const double om = omega_[(size_t(i) * n_net_ + j) * m_ + kk];
+        sum += A[size_t(i) * n_net_ + j] * om;
+        if (sound(i) && om == 0.0) zero += 1.0;
+      }
       out[size_t(j) * m_ + kk] = deg > 0 ? sum / std::max(deg, 1e-300) : 1.0;
+      if (isolated) isolated[size_t(j) * m_ + kk] = listeners > 0 ? zero / listeners : 0.0;
     }
   }
 }
@@ -328,6 +355,10 @@ std::pair<int, long> Engine::run(long k1, bool last, int dec, const double* zs, 
     // qdd_hat while other agents' laws read it
     for (int a = 0; a < n_; ++a) message(a, &msg_q_[size_t(a) * m], &msg_qd_[size_t(a) * m]);
     std::copy(qdd_hat_.begin(), qdd_hat_.end(), msg_qdd_.begin());
+    if (!own_q_.empty()) {  // the messages as sent, for the consistency test's own streams
+      std::copy(msg_q_.begin(), msg_q_.begin() + long(n * m), own_q_.begin());
+      std::copy(msg_qd_.begin(), msg_qd_.begin() + long(n * m), own_qd_.begin());
+    }
     // the messages the neighbours act on: these, or those of step max(k - d, 0) (Scenario._run's `sent`)
     const double* sent_noise = R_.data();
     if (!msg_R_.empty()) {  // what the byzantine agents send instead
@@ -355,6 +386,7 @@ std::pair<int, long> Engine::run(long k1, bool last, int dec, const double* zs, 
     // step's messages (copies made above) and its own row of Omega; q, qd are recorded before the
     // plants move.
     const int ph = topo_.phase_at(t);
+    remember(heard_q, heard_qd, heard_qdd, own_q_.data(), own_qd_.data(), msg_qdd_.data());
     if (selection_due(k_))
       for (int i = 0; i < n_; ++i) select(i, heard_R, p_, heard_q, ph);
     if (selection_due(k_) || k_ == 0 || ph != topo_.phase_at(double(k_ - 1) * h)) check_cuts(k_, ph);
@@ -386,7 +418,7 @@ std::pair<int, long> Engine::run(long k1, bool last, int dec, const double* zs, 
           rec.qd_hat[off + a * m + kk] = posterior_[a * L + m + kk];
           rec.s[off + a * m + kk] = s_now_[a * m + kk];
         }
-      received_selection(ph, rec.selection + off);
+      received_selection(ph, rec.selection + off, rec.isolated + off);
     }
     if (fail >= 0) {
       events_.push({EventKind::CovarianceNotFinite, fail, t, 0.0});
@@ -456,6 +488,13 @@ std::string Engine::invariant_problem() const {
                    iw->ring.size() == (iw->memory == EstimatorKind::Window ? size_t(iw->N) * iw->n * iw->d : 0) &&
                    iw->ring_bias.size() == iw->ring.size()))
       return "the size of an inverse-Wishart state array";
+  }
+  if (cfg_.selection_kind == SelectionKind::Consistency) {
+    const Innovations &hd = cons_.heard, &ow = cons_.own;
+    if (!(hd.W == cfg_.selection_window && ow.W == hd.W && hd.k == n_net_ && ow.k == n_ && hd.m == m_ &&
+          ow.m == m_ && hd.sized() && ow.sized()))
+      return "the size of the consistency test's state";
+    if (!(cons_.count >= -1 && cons_.count <= 9000000000000000L)) return "the consistency test's count";
   }
   return "";
 }

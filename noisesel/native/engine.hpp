@@ -73,6 +73,11 @@ class Engine {
   // step 3a: whether step k reselects (every T_ns), and local agent a's selection from the noise
   // levels nl[j * stride + k] of the agents it hears
   bool selection_due(long k) const { return k % every_ == 0; }
+  // the consistency test's memory of the messages heard this step (n_net, m) each and of the local agents'
+  // own as they sent them (n, m) each; a no-op for every other policy, and called at every step, a
+  // selection refresh or not (FollowerController.act)
+  void remember(const double* heard_q, const double* heard_qd, const double* heard_qdd, const double* own_q,
+                const double* own_qd, const double* own_qdd);
   void select(int a, const double* nl, int stride, const double* heard_q, int phase);
   // step 3b-c and the prediction: agent a's law on the messages it hears (n_net, m) and the leader's
   // q0, qd0, qdd0 (3m), its torque tau = RNEA(q, qd, D^-1 u), and its filter's prediction to t + h;
@@ -86,7 +91,7 @@ class Engine {
   // zs (K+1, n, p) the scaled measurement noise (with the sensor faults), w (K, n, 2m) the process-noise
   // increments or null, lead (K+1, 3, m) the leader's q0, qd0, qdd0, lies (K+1, n, 2m) the byzantine agents'
   // q and qd lies (faults.lie_*) or null.  Every dec steps row k / dec of the records is written.
-  struct Record { double *q, *qd, *q_hat, *qd_hat, *tau, *noise_level, *selection, *s; };  // (T, n, m)
+  struct Record { double *q, *qd, *q_hat, *qd_hat, *tau, *noise_level, *selection, *isolated, *s; };  // (T, n, m)
   // returns (status, steps done): status 0, or the EventKind of the failure (its event last in events())
   std::pair<int, long> run(long k1, bool last, int dec, const double* zs, const double* w, const double* lead,
                            const Record& rec, const double* lies = nullptr);
@@ -94,8 +99,10 @@ class Engine {
   int filter_steps(const double* ys, long steps);
 
   // diag Omega_j as received in phase s: sum_i A_ij Omega_ij / sum_i A_ij over the local agents i
-  // (1 where nobody listens), out (n_net, m)
-  void received_selection(int s, double* out) const;
+  // (1 where nobody listens), out (n_net, m); and, unless null, the share of j's sound listeners (without a
+  // fault, faults.agents) that give its joint the weight 0 (0 where none listens), isolated (n_net, m)
+  // (scenario.received_selection)
+  void received_selection(int s, double* out, double* isolated = nullptr) const;
 
   // ---- Assumption 2 on the selected graph (graph.CutLog), for a whole network (n == n_net)
   struct Cut { long k; int joint; std::vector<int> agents; };  // agents: 1-based, cut off from the leader
@@ -113,6 +120,10 @@ class Engine {
     f("R", R_); f("V", V_); f("omega", omega_); f("tau", tau_); f("y", y_); f("k", k_);
     iwR_.state_fields([&](const char* nm, auto& x) { f((std::string("iwR.") + nm).c_str(), x); });
     iwV_.state_fields([&](const char* nm, auto& x) { f((std::string("iwV.") + nm).c_str(), x); });
+    f("consistency.heard.last", cons_.heard.last); f("consistency.heard.ring", cons_.heard.ring);
+    f("consistency.heard.total", cons_.heard.total); f("consistency.own.last", cons_.own.last);
+    f("consistency.own.ring", cons_.own.ring); f("consistency.own.total", cons_.own.total);
+    f("consistency.count", cons_.count);
   }
   // whether a restored state may be stepped ("" when it may): sizes, window positions, counts
   std::string invariant_problem() const;
@@ -152,11 +163,13 @@ class Engine {
   std::vector<double> q_, v_, mean_, cov_, qdd_hat_, qdd_var_, R_, V_, omega_, tau_, y_, s_now_;
   long k_ = 0;
   IW iwR_, iwV_;
+  Consistency cons_;  // selection.kind = consistency (else empty)
   std::vector<double> tau_applied_;                     // (n, m) the Jacobi exchange's torque of the last step
   std::vector<double> sent_q_, sent_qd_, sent_qdd_, sent_R_;  // the last d + 1 messages (a delay of d)
   // the faults (faults.*; the simulation's alone, so not in state_fields): the stuck readings held (n, m), and
   // the noise levels sent when some agent lies (n, p)
-  std::vector<double> stuck_y_, msg_R_;
+  std::vector<double> stuck_y_, msg_R_, own_q_, own_qd_;  // own_*: the messages as sent, before any lie
+  bool faulty(int i) const { return !cfg_.faults_agents.empty() && cfg_.faults_agents[size_t(i)] == 1.0; }
   void hold_stuck(long k);  // the stuck readings of sample k in y_ (noisesel/sim/faults.py Faults.hold)
   void lie(long k, const double* lies);  // the byzantine messages of step k (Faults.lie)
   // work arrays of a step (sized once)

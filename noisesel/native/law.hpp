@@ -88,6 +88,88 @@ inline bool wmsr_weights(int F, int m, const double* q, const double* own, const
   return changed;
 }
 
+// The receiver-side consistency test (noisesel/model/consistency.py): for k message streams, the last
+// message, the ring of the last W squared innovations and their running total, per joint (Innovations).
+struct Innovations {
+  int W = 0, k = 0, m = 0;
+  std::vector<double> last;   // (3, k, m) q, qd, qdd of the previous message
+  std::vector<double> ring;   // (W, k, m)
+  std::vector<double> total;  // (k, m)
+
+  void reset(int W_, int k_, int m_) {
+    W = W_; k = k_; m = m_;
+    last.assign(size_t(3) * k * m, 0.0);
+    ring.assign(size_t(W) * k * m, 0.0);
+    total.assign(size_t(k) * m, 0.0);
+  }
+  bool sized() const {
+    const size_t km = size_t(k) * size_t(m);
+    return last.size() == 3 * km && ring.size() == size_t(W) * km && total.size() == km;
+  }
+  // the messages q, qd, qdd (k, m), the count-th (0: the first, which has no innovation) (Innovations.push)
+  void push(long count, double h, const double* q, const double* qd, const double* qdd) {
+    const size_t km = size_t(k) * m;
+    if (count > 0) {
+      const double c2 = 0.5 * h * h;
+      double* slot = &ring[size_t((count - 1) % W) * km];
+      for (size_t i = 0; i < km; ++i) {
+        const double pred = last[i] + h * last[km + i] + c2 * last[2 * km + i];
+        const double nu = q[i] - pred;
+        const double sq = nu * nu;
+        total[i] = (total[i] - slot[i]) + sq;
+        slot[i] = sq;
+      }
+    }
+    std::copy(q, q + km, last.begin());
+    std::copy(qd, qd + km, last.begin() + long(km));
+    std::copy(qdd, qdd + km, last.begin() + long(2 * km));
+  }
+};
+
+// ConsistencyMemory: every sender's heard stream (n_net), each local receiver's own (n), the innovations held
+struct Consistency {
+  Innovations heard, own;
+  long count = -1;
+
+  void reset(int W, int n_net, int n, int m) {
+    heard.reset(W, n_net, m);
+    own.reset(W, n, m);
+    count = -1;
+  }
+  // this step's messages: heard (n_net, m) each, and the receivers' own as sent (n, m) each (remember)
+  void remember(double h, const double* q, const double* qd, const double* qdd, const double* own_q,
+                const double* own_qd, const double* own_qdd) {
+    ++count;
+    heard.push(count, h, q, qd, qdd);
+    own.push(count, h, own_q, own_qd, own_qdd);
+  }
+  // 1 when local receiver a finds sender j's joint kk consistent, else 0 (consistent); every sender passes
+  // until the window is full
+  double pass(int a, int j, int kk, double high, double low) const {
+    if (count < heard.W) return 1.0;
+    const double mine = own.total[size_t(a) * own.m + kk], theirs = heard.total[size_t(j) * heard.m + kk];
+    return (theirs <= high * mine && theirs >= low * mine) ? 1.0 : 0.0;
+  }
+};
+
+// The consistency policy's weights for one receiver: the test's 1 or 0, times eq. (16)-(17)'s weight when
+// xi is given (the combination).  Returns whether any weight changed.
+inline bool consistency_weights(const Consistency& c, int a, double high, double low, const double* xi, int m,
+                                const double* nl, int stride, const int* cols, int ncols, double* omega_row) {
+  bool changed = false;
+  for (int ci = 0; ci < ncols; ++ci) {
+    const int j = cols[ci];
+    for (int kk = 0; kk < m; ++kk) {
+      double om = c.pass(a, j, kk, high, low);
+      if (xi != nullptr) om = om * selection_weight(SelectionKind::NoiseThreshold, nl[j * stride + kk], xi[kk]);
+      double& held = omega_row[size_t(j) * m + kk];
+      if (!(held == om)) changed = true;
+      held = om;
+    }
+  }
+  return changed;
+}
+
 // One receiver's inputs to the law.
 struct LawInputs {
   const double* Arow;                 // (n_net) its row of A in this phase

@@ -34,7 +34,7 @@ def no_native_faults() -> dict:
     """The compiled core's ``faults.*`` settings without any fault (all empty): an FMU's, whose master applies the
     faults, and the start of :meth:`Faults.native_settings`."""
     return {"faults.stuck_start": np.zeros(0), "faults.lie_start": np.zeros(0),
-            "faults.lie_noise_level": np.zeros(0), "faults.lie_fixed": np.zeros(0)}
+            "faults.lie_noise_level": np.zeros(0), "faults.lie_fixed": np.zeros(0), "faults.agents": np.zeros(0)}
 
 
 def first_sample(t: float, h: float) -> int:
@@ -73,6 +73,8 @@ class Faults:
         """The compiled core's ``faults.*`` settings (``noisesel/native/config.hpp``): each empty or ``(n, m)``."""
         n, m = self.n, self.m
         out = no_native_faults()
+        if self:
+            out["faults.agents"] = np.array([float(a in self.agents) for a in range(n)])
         if self.stuck:
             start = np.full((n, m), -1.0)
             for a, J, k0, _ in self.stuck:

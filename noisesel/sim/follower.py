@@ -89,6 +89,7 @@ class FollowerState:
     tau : (r, m) the torque applied since the last instant (N m)
     y : (r, p) the last measurement
     diagnostics : (r, m) arrays from the last control step (e, ed, s, bae)
+    memory : what the selection policy remembers of the messages heard (a policy with ``remember``), or None
     """
 
     est: EstimatorState
@@ -97,6 +98,7 @@ class FollowerState:
     tau: np.ndarray
     y: np.ndarray
     diagnostics: dict
+    memory: object = None
 
 
 class FollowerController:
@@ -131,6 +133,7 @@ class FollowerController:
         from noisesel.components.selection import policy_inputs
 
         self._selection_inputs = policy_inputs(selection)
+        self._remembers = "memory" in self._selection_inputs
 
     @property
     def receivers(self) -> tuple[int, ...]:
@@ -140,13 +143,14 @@ class FollowerController:
         """The state at the first measurement ``y0 (r, p)``."""
         r, n, m = len(self.receivers), self.ctx.n, self.ctx.m
         est = self.estimator.init(np.asarray(y0, dtype=float), t0)
-        return FollowerState(est, np.ones((r, n, m)), 0, np.zeros((r, m)), np.array(y0, dtype=float), {})
+        memory = self.selection.start_memory(n, r, m) if self._remembers else None
+        return FollowerState(est, np.ones((r, n, m)), 0, np.zeros((r, m)), np.array(y0, dtype=float), {}, memory)
 
     def observe(self, state: FollowerState, y: np.ndarray, t: float) -> FollowerState:
         """Measurement update at ``t`` with ``y (r, p)`` (step 1)."""
         y = np.array(y, dtype=float)
         est = self.estimator.update(state.est, y, t)
-        return FollowerState(est, state.omega, state.k + 1, state.tau, y, state.diagnostics)
+        return FollowerState(est, state.omega, state.k + 1, state.tau, y, state.diagnostics, state.memory)
 
     def _own(self, state: FollowerState, signal: Signal) -> tuple[np.ndarray, np.ndarray]:
         """Own q and q̇ (contiguous copies, shape (r, m))."""
@@ -178,11 +182,14 @@ class FollowerController:
         -------
         the new state (filter propagated to ``t + h``) and ``tau (r, m)`` (N m)
         """
-        omega = state.omega
+        omega, memory = state.omega, state.memory
         q, qd = self._own(state, self.self_signal)
+        if self._remembers:                      # every step, whether the selection is refreshed or not
+            memory = self.selection.remember(memory, inbox, self.message(state))
         if state.k % self.selection_every == 0:
             offered = {"t": t, "previous": state.omega, "positions": inbox.q, "own": q,
-                       "own_noise_level": self.estimator.noise_level(state.est), "signals": inbox.extra}
+                       "own_noise_level": self.estimator.noise_level(state.est), "signals": inbox.extra,
+                       "memory": memory}
             extra = {k: offered[k] for k in self._selection_inputs}
             omega = np.array(self.selection.weights(inbox.noise_level, adjacency, self.receivers, **extra),
                              dtype=float)
@@ -192,7 +199,7 @@ class FollowerController:
                             adjacency=adjacency, b=b, q0=q0, qd0=qd0, qdd0=qdd0)
         tau, diag = self.controller.torque(inp)
         est = self.estimator.predict(state.est, tau, self.ctx.sensor_period)
-        return FollowerState(est, omega, state.k, tau, state.y, diag), tau
+        return FollowerState(est, omega, state.k, tau, state.y, diag, memory), tau
 
 
 def build_follower(cfg: Config, robot, receivers: Optional[Iterable[int]] = None):

@@ -237,7 +237,8 @@ def run_native(sc, variant: str, progress: Optional[Callable[[float, float], Non
     inp = scenario_inputs(sc)
     t_all, Q0, QD0, zs, w, noise_phase = inp.t_all, inp.q0_leader, inp.qd0_leader, inp.zs, inp.w, inp.noise_phase
     lead = inp.lead
-    rec = {k: np.zeros((T, n, m)) for k in ("q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection", "s")}
+    rec = {k: np.zeros((T, n, m)) for k in ("q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection",
+                                            "isolated", "s")}
     faults = sc.faults()
     lies = faults.native_lies()
     eng = build_engine(sc, threads, shared_q=shared_q, faults=faults)
@@ -247,7 +248,8 @@ def run_native(sc, variant: str, progress: Optional[Callable[[float, float], Non
     while k <= K:
         k1 = min(k + CHUNK - 1, K)
         status, _ = eng.run(k1, k1 == K, dec, zs, w, lead, rec["q"], rec["qd"], rec["q_hat"],
-                            rec["qd_hat"], rec["tau"], rec["noise_level"], rec["selection"], rec["s"], lies)
+                            rec["qd_hat"], rec["tau"], rec["noise_level"], rec["selection"], rec["isolated"],
+                            rec["s"], lies)
         _warn(eng, status)
         for step, joint, agents in eng.cuts():
             if cuts is not None:

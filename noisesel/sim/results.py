@@ -49,6 +49,9 @@ class SimulationResult:
     effort_limit: np.ndarray = field(default_factory=lambda: np.array([]))
     #: the sliding variable s (eq. 20), ``(T, n, m)``; ``None`` when the run did not record it
     s: Optional[np.ndarray] = None
+    #: the share of each sender's listeners that give its joint the weight 0, ``(T, n, m)``; ``None`` when the
+    #: run did not record it
+    isolated: Optional[np.ndarray] = None
     #: the run's numerical warnings, one :class:`noisesel.sim.diagnostics.NumericalEvent` per agent and kind
     numerical_events: tuple = ()
     #: when the selection cut followers of a joint off from the leader, and when they were reached again
@@ -72,8 +75,8 @@ class SimulationResult:
         """``q_i − q_0``, shape ``(T, n, m)`` (rad)."""
         return self.q - self.q_leader[:, None, :]
 
-    ARRAYS = ("t", "q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection", "R_true", "s", "q_leader",
-              "qd_leader")
+    ARRAYS = ("t", "q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection", "isolated", "R_true", "s",
+              "q_leader", "qd_leader")
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: getattr(self, k) for k in self.ARRAYS if getattr(self, k) is not None}

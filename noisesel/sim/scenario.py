@@ -196,7 +196,7 @@ class Scenario:
         K = self.steps
         T = K // dec + 1
         rec = {k: np.empty((T, n, m)) for k in ("q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection",
-                                                 "R_true", "s")}
+                                                 "isolated", "R_true", "s")}
         t_rec = np.empty(T)
         ql, qdl = np.empty((T, m)), np.empty((T, m))
         meas = MeasurementNoise(cfg.simulation.seed, n, 2 * m, cfg.noise.distribution)
@@ -219,6 +219,7 @@ class Scenario:
 
         quantum = float(cfg.noise.quantum)
         faults = self.faults()
+        faulty_agents = faults.agents
 
         def measure(k):
             z = meas.next()[:, :p]
@@ -309,10 +310,9 @@ class Scenario:
                         om = omega
                     if om is not last_omega or not single:
                         last_omega = om
-                        deg = A.sum(axis=0)
-                        sel = np.where(deg[:, None] > 0, np.einsum("ij,ijk->jk", A, om)
-                                       / np.maximum(deg, 1e-300)[:, None], 1.0)
+                        sel, iso = received_selection(A, om, faulty_agents)
                     rec["selection"][r] = sel
+                    rec["isolated"][r] = iso
                     rec["R_true"][r] = self.noise_R[noise_phase[k]]
                     ql[r], qdl[r] = Q0[k], QD0[k]
                     r += 1
@@ -340,6 +340,25 @@ class Scenario:
                                 q_leader=ql[:r], qd_leader=qdl[:r], config=cfg, wall_time=wall,
                                 sensor_period=h, joint_names=self.robot.joint_names,
                                 effort_limit=self.robot.limits.effort.copy())
+
+
+def received_selection(A: np.ndarray, omega: np.ndarray, faulty=frozenset()) -> tuple[np.ndarray, np.ndarray]:
+    """What each sender's joints receive from the weights ``omega (n, n, m)`` held under ``A (n, n)``:
+    ``(selection, isolated)``, each ``(n, m)``.
+
+    selection: ``Σ_i A_ij Ω_ij / Σ_i A_ij``, 1 where nobody listens; isolated: the share of j's sound
+    listeners (``A_ij > 0``, i not among the 0-based ``faulty``) that give its joint the weight 0, 0 where
+    none listens.
+    """
+    deg = A.sum(axis=0)
+    sel = np.where(deg[:, None] > 0, np.einsum("ij,ijk->jk", A, omega) / np.maximum(deg, 1e-300)[:, None], 1.0)
+    heard = (A > 0).astype(float)
+    if faulty:
+        heard[sorted(faulty)] = 0.0
+    listeners = heard.sum(axis=0)
+    zero = np.einsum("ij,ijk->jk", heard, (omega == 0).astype(float))
+    iso = np.where(listeners[:, None] > 0, zero / np.maximum(listeners, 1.0)[:, None], 0.0)
+    return sel, iso
 
 
 def _warn_run(variant: str, cuts, numerical, res: Optional[SimulationResult] = None) -> None:

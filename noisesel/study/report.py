@@ -89,6 +89,17 @@ class Cut(_Model):
     agents: list[int]
 
 
+class Isolation(_Model):
+    """How the network's sound listeners treated a faulty sender: after its fault at ``t``, the first time every
+    one of them gave every faulty joint the weight 0 (``delay``, s after ``t``; null: never), and the share of
+    the samples from ``t`` on at which they all did."""
+
+    agent: int
+    t: float
+    delay: Optional[float]
+    share: Optional[float]
+
+
 class VariantSummary(_Model):
     selection_kind: str
     engine: str = "python"
@@ -119,6 +130,11 @@ class VariantSummary(_Model):
     assumption2_violations: int = 0
     #: the time (s), summed over joints, during which some follower was cut off
     cut_off_s: float = 0.0
+    #: per window, the mean share of the honest agents' links (as senders, every joint) that their sound
+    #: listeners gave the weight 0: honest neighbours wrongly isolated (empty: the run did not record it)
+    wrongly_isolated: dict[str, Optional[float]] = {}
+    #: per fault of the run, how its sender was isolated (:class:`Isolation`)
+    isolation: list[Isolation] = []
 
 
 class Summary(_Model):
@@ -292,6 +308,8 @@ def summarize(results: Results, *, config_path: Optional[str] = None) -> Summary
     levels = [r.config.selection.noise_threshold(m) for r in results.values()]
     xi = next((x for x in levels if x is not None), None)
     xi_vec = None if xi is None else np.asarray(xi, dtype=float).tolist()
+    honest = honest_agents(first.R_true, reference_level([r.config for r in results.values()], m),
+                           {f.agent for r in results.values() for f in getattr(r.config, "faults", ())})
     variants = {}
     for name, r in results.items():
         err = r.tracking_error
@@ -313,15 +331,35 @@ def summarize(results: Results, *, config_path: Optional[str] = None) -> Summary
             noise_step_detection=detection_delays(r, xi_vec),
             torque_max=tmax.tolist(), effort_exceeded=(tmax > lim).tolist(),
             torque_sq_integral=_trapezoid(r.tau**2, r.t).tolist(),
-            **_cut_summary(r.selection_cuts, float(r.t[-1])))
+            **_cut_summary(r.selection_cuts, float(r.t[-1])), **_isolation_summary(r, windows, honest))
     return Summary(
         name=cfg.name, config=config_path, created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         noisesel_version=__version__, agents=list(range(1, n + 1)), joints=list(first.joint_names),
         duration=float(first.t[-1]), sensor_period=first.sensor_period, seed=cfg.simulation.seed, xi=xi_vec,
         windows=[Window(name=w, start=a, end=b) for w, a, b in windows], focus_agent=agents[0],
         focus_agents=agents, focus_joints=joints, variants=variants,
-        honest_agents=honest_agents(first.R_true, reference_level([r.config for r in results.values()], m),
-                                    {f.agent for r in results.values() for f in getattr(r.config, "faults", ())}))
+        honest_agents=honest)
+
+
+def _isolation_summary(r: SimulationResult, windows, honest: list[int]) -> dict:
+    """:attr:`VariantSummary.wrongly_isolated` and :attr:`VariantSummary.isolation` of one run."""
+    if r.isolated is None:
+        return {}
+    iso = np.asarray(r.isolated, dtype=float)                               # (T, n, m)
+    rows = [a - 1 for a in honest]
+    wrong = {}
+    for wname, a, b in windows:
+        mask = (r.t >= a) & ((r.t < b) if wname != "all" else (r.t <= b))
+        wrong[wname] = float(iso[mask][:, rows].mean()) if rows and mask.any() else None
+    out = []
+    for f in getattr(r.config, "faults", ()):
+        joints = [j - 1 for j in f.joints] if f.joints else list(range(iso.shape[2]))
+        after = r.t >= f.t - 1e-12
+        full = (iso[:, f.agent - 1, joints] >= 1.0).all(axis=1) & after
+        hit = np.flatnonzero(full)
+        out.append(Isolation(agent=f.agent, t=float(f.t), delay=float(r.t[hit[0]] - f.t) if hit.size else None,
+                             share=float(full[after].mean()) if after.any() else None))
+    return {"wrongly_isolated": wrong, "isolation": out}
 
 
 def _trapezoid(y: np.ndarray, t: np.ndarray) -> np.ndarray:

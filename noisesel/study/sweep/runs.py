@@ -51,7 +51,11 @@ def metrics_of(summary) -> dict[str, float]:
       (NaN when it never did), ``missed_detections``, and ``false_alarms`` (ω rising above ξ while the
       true variance is below it);
     - ``assumption2_violations`` (how often the selection cut a follower of a joint off from the leader)
-      and ``cut_off_s`` (for how long, summed over joints).
+      and ``cut_off_s`` (for how long, summed over joints);
+    - ``wrongly_isolated_<window>``: the share of the honest agents' links that their sound listeners gave
+      the weight 0; per faulty agent i, ``isolate_delay_a<i>`` (s from the fault until every sound listener
+      dropped every faulty joint; NaN: never) and ``isolated_share_a<i>`` (the share of the time after the
+      fault that they all did).
     """
     (vs,) = summary.variants.values()
     out: dict[str, float] = {}
@@ -99,6 +103,11 @@ def metrics_of(summary) -> dict[str, float]:
     out["false_alarms"] = float(vs.false_alarms)
     out["assumption2_violations"] = float(vs.assumption2_violations)
     out["cut_off_s"] = vs.cut_off_s
+    for w, share in vs.wrongly_isolated.items():
+        out[f"wrongly_isolated_{_tag(w)}"] = math.nan if share is None else share
+    for iso in vs.isolation:
+        out[f"isolate_delay_a{iso.agent}"] = math.nan if iso.delay is None else iso.delay
+        out[f"isolated_share_a{iso.agent}"] = math.nan if iso.share is None else iso.share
     return out
 
 
