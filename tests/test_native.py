@@ -127,13 +127,15 @@ OPTIONS = [
                    "quiet": 0.0},
      "noise.schedule": HYSTERESIS_SCHEDULE, "simulation.message_delay": 1,
      "faults": [{"kind": "outliers", "agent": 2, "t": 0.1, "fraction": 0.05, "scale": 10.0}]},
+    {"selection": {"kind": "huber", "c": 1.0}, "noise.schedule": HYSTERESIS_SCHEDULE, "simulation.message_delay": 1,
+     "faults": [{"kind": "byzantine", "agent": 3, "t": 0.1, "value": 0.3, "noise_level": 0.001}]},
 ]
 OPTION_IDS = ["rk4-substeps-euler-plant", "forgetting-bias", "position-only", "ntsm-options", "coast-self-measured",
               "process-noise", "transmit-measurement", "model-mismatch", "message-delay", "square-root",
               "square-root-rk4-position", "jacobi", "jacobi-delay", "hysteresis", "posterior-threshold",
               "student-t", "outliers", "ar1-quantum", "kappa-matching",
               "noise-ramp", "sensor-faults", "stuck-and-byzantine-faults", "w-msr", "w-msr-k5-liar",
-              "consistency-k5-liar-stuck", "consistency-and-threshold-delay"]
+              "consistency-k5-liar-stuck", "consistency-and-threshold-delay", "huber-liar-delay"]
 
 
 @pytest.mark.parametrize("overrides", OPTIONS, ids=OPTION_IDS)

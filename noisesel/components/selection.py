@@ -91,11 +91,12 @@ def noise_threshold_weights(noise_level: np.ndarray, xi: np.ndarray) -> np.ndarr
 
 
 def native_selection(kind: str, period: float, xi: np.ndarray, *, readmit=(), f: int = 0, window: int = 0,
-                     high: float = 0.0, low: float = 0.0) -> dict:
+                     high: float = 0.0, low: float = 0.0, c: float = 0.0) -> dict:
     """The compiled core's ``selection.*`` settings (``noisesel/native/config.hpp``), every one, in its order."""
     return {"selection.kind": kind, "selection.period": float(period), "selection.xi": np.asarray(xi, dtype=float),
             "selection.readmit": np.asarray(readmit, dtype=float), "selection.f": int(f),
-            "selection.window": int(window), "selection.high": float(high), "selection.low": float(low)}
+            "selection.window": int(window), "selection.high": float(high), "selection.low": float(low),
+            "selection.c": float(c)}
 
 
 class _ThresholdPolicy:
@@ -650,6 +651,9 @@ class HuberConfig(Component):
     kind: Literal["huber"] = "huber"
     c: PositiveFloat = param(1.345, description="Huber's constant, in standard deviations (1.345: 95 % "
                              "efficiency for Gaussian residuals)", unit="1")
+
+    def native_spec(self, ctx: BuildContext) -> dict:
+        return native_selection(self.kind, ctx.sensor_period, np.zeros(ctx.m), c=self.c)
 
     def build(self, ctx: BuildContext) -> _HuberPolicy:
         return _HuberPolicy(self.c)

@@ -191,6 +191,11 @@ std::vector<Problem> EngineConfig::problems(int m) const {
   } else if (selection_window != 0 || selection_high != 0.0 || selection_low != 0.0) {
     bad("selection.window", "only selection.kind = consistency has a window and bounds; they must be 0");
   }
+  if (selection_kind == SelectionKind::Huber) {
+    if (!(std::isfinite(selection_c) && selection_c > 0)) bad("selection.c", "Huber's c must be finite and positive");
+  } else if (selection_c != 0.0) {
+    bad("selection.c", "only selection.kind = huber has a constant c; it must be 0");
+  }
   if (selection_kind == SelectionKind::NoiseThreshold ||
       (selection_kind == SelectionKind::Consistency && !selection_xi.empty())) {
     if (sized("selection.xi", selection_xi, size_t(m), "(m)") &&

@@ -32,7 +32,7 @@ namespace noisesel {
 enum class EstimatorKind : int { Cumulative, Window, Forgetting };
 enum class UkfForm : int { Covariance, SquareRoot };
 enum class Measure : int { Full, Position };
-enum class SelectionKind : int { AllNeighbors, NoiseThreshold, WMSR, Consistency };
+enum class SelectionKind : int { AllNeighbors, NoiseThreshold, WMSR, Consistency, Huber };
 enum class Bae : int { Zero, Std, Variance };
 enum class NoReference : int { AllNeighbors, Coast };
 enum class NeighborAcceleration : int { Estimate, None };
@@ -50,7 +50,8 @@ template <> struct EnumNames<EstimatorKind> {
 template <> struct EnumNames<UkfForm> { static constexpr std::array<const char*, 2> names{"covariance", "square-root"}; };
 template <> struct EnumNames<Measure> { static constexpr std::array<const char*, 2> names{"full", "position"}; };
 template <> struct EnumNames<SelectionKind> {
-  static constexpr std::array<const char*, 4> names{"all-neighbors", "noise-threshold", "w-msr", "consistency"};
+  static constexpr std::array<const char*, 5> names{"all-neighbors", "noise-threshold", "w-msr", "consistency",
+                                                    "huber"};
 };
 template <> struct EnumNames<Bae> { static constexpr std::array<const char*, 3> names{"zero", "std", "variance"}; };
 template <> struct EnumNames<NoReference> { static constexpr std::array<const char*, 2> names{"all-neighbors", "coast"}; };
@@ -153,6 +154,7 @@ struct EngineConfig {
   int selection_window = 0;           // consistency: W, the squared innovations summed (else 0)
   double selection_high = 0.0;        // consistency: a sender passes while S_j <= high S_own ...
   double selection_low = 0.0;         // ... and S_j >= low S_own (noisesel/model/consistency.py bounds)
+  double selection_c = 0.0;           // huber: Huber's constant c (else 0)
 
   // ---- the controller (eqs. 18-21)
   std::vector<double> controller_alpha, controller_beta, controller_kappa;  // (n)
@@ -223,6 +225,7 @@ struct EngineConfig {
     f("selection.window", c.selection_window, "W of consistency: the squared innovations summed; else 0");
     f("selection.high", c.selection_high, "consistency: the largest S_j / S_own that passes");
     f("selection.low", c.selection_low, "consistency: the smallest S_j / S_own that passes");
+    f("selection.c", c.selection_c, "huber: Huber's constant c, in standard deviations; else 0");
     f("controller.alpha", c.controller_alpha, "(n) alpha = p/q, odd p and q, in (1, 2)");
     f("controller.beta", c.controller_beta, "(n) beta > 0");
     f("controller.kappa", c.controller_kappa, "(n) kappa > 0 (rad/s^2)");

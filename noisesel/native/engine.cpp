@@ -229,6 +229,12 @@ void Engine::remember(const double* heard_q, const double* heard_qd, const doubl
 
 void Engine::select(int a, const double* nl, int stride, const double* heard_q, int phase) {
   const auto& hears = topo_.cols_any[size_t(a)];
+  if (cfg_.selection_kind == SelectionKind::Huber) {
+    if (huber_weights(cfg_.selection_c, m_, heard_q, own_q(a), nl, stride, &R_[size_t(a) * p_], hears.data(),
+                      int(hears.size()), &omega_[size_t(a) * n_net_ * m_]))
+      omega_dirty_ = true;
+    return;
+  }
   if (cfg_.selection_kind == SelectionKind::Consistency) {
     const double* xi = cfg_.selection_xi.empty() ? nullptr : cfg_.selection_xi.data();
     if (consistency_weights(cons_, a, cfg_.selection_high, cfg_.selection_low, xi, m_, nl, stride, hears.data(),

@@ -170,6 +170,26 @@ inline bool consistency_weights(const Consistency& c, int a, double high, double
   return changed;
 }
 
+// Huber's weights (selection._HuberPolicy) for one receiver: min(1, c sigma / |q_j - q_own|) per joint with
+// sigma = sqrt(max(omega_j, 0) + max(omega_own, 0)); q (n_net, m) the heard positions, own (m) the receiver's
+// own q, nl[j * stride + kk] the heard noise levels, own_nl (m) its own.  Returns whether any weight changed.
+inline bool huber_weights(double c, int m, const double* q, const double* own, const double* nl, int stride,
+                          const double* own_nl, const int* cols, int ncols, double* omega_row) {
+  bool changed = false;
+  for (int ci = 0; ci < ncols; ++ci) {
+    const int j = cols[ci];
+    for (int kk = 0; kk < m; ++kk) {
+      const double scale = std::sqrt(std::max(nl[j * stride + kk], 0.0) + std::max(own_nl[kk], 0.0));
+      const double resid = std::fabs(q[size_t(j) * m + kk] - own[kk]);
+      const double w = resid > c * scale ? c * scale / resid : 1.0;
+      double& held = omega_row[size_t(j) * m + kk];
+      if (!(held == w)) changed = true;
+      held = w;
+    }
+  }
+  return changed;
+}
+
 // One receiver's inputs to the law.
 struct LawInputs {
   const double* Arow;                 // (n_net) its row of A in this phase
