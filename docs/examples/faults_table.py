@@ -4,6 +4,10 @@
     python docs/examples/faults_table.py --slope    # 8b only: lies and biases against the linear prediction
     python docs/examples/faults_table.py --trimmed  # measures how much W-MSR trims without a fault (32 runs,
                                                     # about 2 min), writes docs/data/studies/faults_trimmed.json
+    python docs/examples/faults_table.py --paper    # the paper's scenario under the combination policy (96 runs,
+                                                    # about 4 min), writes docs/data/studies/consistency_paper.json
+    python docs/examples/faults_table.py --rtf      # the native engine's real-time factor per policy on the paper
+                                                    # scenario (5 rounds), writes docs/data/studies/policies_rtf.json
 
 It reads the runs.csv of docs/data/studies/{faults,faults_k4,faults_slope} (the commands in the headers of
 configs/studies/faults*.toml).  Every ratio is paired by seed, with a 95 % BCa bootstrap interval over the seeds
@@ -28,7 +32,9 @@ from comparators_table import _num  # noqa: E402 (the sibling script's parser of
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "docs" / "data" / "studies"
 FAULTS = ["bias", "stuck", "drift", "outliers", "byzantine"]
-POLICIES = [("all-neighbors", "every neighbour"), ("noise-threshold", "the paper's rule"), ("w-msr", "W-MSR, F = 1")]
+POLICIES = [("all-neighbors", "every neighbour"), ("noise-threshold", "the paper's rule"), ("huber", "Huber"),
+            ("w-msr", "W-MSR, F = 1"), ("consistency", "the consistency test"),
+            ("threshold-and-consistency", "the paper's rule AND the test")]
 KEY = "grid:selection.kind"
 WINDOW = "6-15s"
 FAULTY = 3
@@ -81,6 +87,12 @@ def _holm(cells: list[dict]) -> None:
         c["p_holm"] = float(p)
 
 
+def _policies(rows) -> list[tuple[str, str]]:
+    """The policies of :data:`POLICIES` that the study ran, in that order."""
+    ran = {r[KEY] for r in rows}
+    return [(p, label) for p, label in POLICIES if p in ran]
+
+
 def faults_table(study: str) -> str:
     """Per fault and policy: the honest network error against the same policy without the fault, and in how many
     seeds every honest follower stays within 1.5 × its own fault-free error."""
@@ -88,7 +100,8 @@ def faults_table(study: str) -> str:
     agents = _agents(rows)
     metric = f"rms_{WINDOW}_network"
     cells, within = {}, {}
-    for pol, _ in POLICIES:
+    policies = _policies(rows)
+    for pol, _ in policies:
         clean = _by(rows, "none", pol)
         for fault in FAULTS:
             hit = _by(rows, fault, pol)
@@ -100,12 +113,39 @@ def faults_table(study: str) -> str:
                 hit[s]["status"] == "ok" and clean[s]["status"] == "ok" and
                 all(_agent_rms(hit[s], a) <= 1.5 * _agent_rms(clean[s], a) for a in agents) for s in seeds)
     _holm(list(cells.values()))
-    head = "| fault of follower 3 | " + " | ".join(f"{label}: with the fault / without it" for _, label in POLICIES)
-    out = [head + " |", "| --- | " + " | ".join("---" for _ in POLICIES) + " |"]
+    out = ["| fault of follower 3 | policy | honest network, with the fault / without it | every honest follower "
+           "≤ 1.5× its fault-free error |", "| --- | --- | --- | --- |"]
     for fault in FAULTS:
-        out.append(f"| {fault} | " + " | ".join(
-            f"{_fmt(cells[(fault, pol)])}; every honest follower ≤ 1.5× in {within[(fault, pol)]}/32"
-            for pol, _ in POLICIES) + " |")
+        for pol, label in policies:
+            out.append(f"| {fault} | {label} | {_fmt(cells[(fault, pol)])} | {within[(fault, pol)]}/32 |")
+    return "\n".join(out)
+
+
+def _median(xs) -> float:
+    xs = [x for x in xs if math.isfinite(x)]
+    return float(np.median(xs)) if xs else math.nan
+
+
+def isolation_table(study: str) -> str:
+    """Per fault and policy: how fast and how long follower 3 is isolated, and how many honest links are dropped,
+    with the fault and without it (the sweeps' isolate_delay_a3, isolated_share_a3, wrongly_isolated_6-15s)."""
+    rows = load(study)
+    if f"wrongly_isolated_{WINDOW}" not in rows[0]:
+        return f"(docs/data/studies/{study} has no isolation columns: it was swept before they existed)"
+    out = ["| fault of follower 3 | policy | isolated by every sound listener (seeds) | time to isolate, median "
+           "(s) | share of 6–15 s isolated, median | honest links dropped, 6–15 s, mean: with the fault / without |",
+           "| --- | --- | --- | --- | --- | --- |"]
+    for fault in FAULTS:
+        for pol, label in _policies(rows):
+            hit, clean = _by(rows, fault, pol), _by(rows, "none", pol)
+            ok = [r for r in hit.values() if r["status"] == "ok"]
+            delays = [_num(r[f"isolate_delay_a{FAULTY}"]) for r in ok]
+            shares = [_num(r[f"isolated_share_a{FAULTY}"]) for r in ok]
+            wrong = np.mean([_num(r[f"wrongly_isolated_{WINDOW}"]) for r in ok])
+            wrong0 = np.mean([_num(r[f"wrongly_isolated_{WINDOW}"]) for r in clean.values() if r["status"] == "ok"])
+            found = sum(math.isfinite(d) for d in delays)
+            out.append(f"| {fault} | {label} | {found}/{len(ok)} | {_median(delays):.3f} | {_median(shares):.3f} | "
+                       f"{100 * wrong:.2f} % / {100 * wrong0:.2f} % |")
     return "\n".join(out)
 
 
@@ -114,7 +154,7 @@ def clean_table(study: str) -> str:
     rows = load(study)
     ref = _by(rows, "none", "noise-threshold")
     cells = []
-    for pol, label in POLICIES:
+    for pol, label in _policies(rows):
         if pol == "noise-threshold":
             continue
         other = _by(rows, "none", pol)
@@ -200,7 +240,82 @@ def trimmed(seeds=range(1, 33)) -> dict:
     return out
 
 
+# ---------------------------------------------------------------- the paper's scenario under the combination
+def paper_scenario(seeds=range(1, 33)) -> dict:
+    """Figs. 3-4 under the combination: agent 2's joint-1 RMS error over 8-15 s for the paper's rule, the
+    combination and no selection, per seed, and the share of the honest agents' (2, 4) links dropped."""
+    import warnings
+
+    import noisesel
+
+    warnings.simplefilter("ignore")
+    base = noisesel.load_config(ROOT / "configs" / "paper.toml").variant("with-selection")
+    policies = {"noise-threshold": None, "threshold-and-consistency": {"kind": "threshold-and-consistency"},
+                "all-neighbors": {"kind": "all-neighbors"}}
+    runs = {p: {"rms_a2_j1_8-15s": [], "honest_links_dropped": []} for p in policies}
+    for seed in seeds:
+        for pol, sel in policies.items():
+            cfg = base if sel is None else noisesel.with_overrides(base, {"selection": sel})
+            r = noisesel.simulate(noisesel.with_overrides(cfg, {"simulation.seed": seed}))["base"]
+            t = np.asarray(r.t)
+            e = np.asarray(r.tracking_error)[t >= 8.0]
+            runs[pol]["rms_a2_j1_8-15s"].append(float(np.sqrt(np.mean(e[:, 1, 0] ** 2))))
+            runs[pol]["honest_links_dropped"].append(float(np.asarray(r.isolated)[t >= 1.0][:, [1, 3]].mean()))
+    ref = np.array(runs["noise-threshold"]["rms_a2_j1_8-15s"])
+    comb = np.array(runs["threshold-and-consistency"]["rms_a2_j1_8-15s"])
+    none = np.array(runs["all-neighbors"]["rms_a2_j1_8-15s"])
+    return {"seeds": list(seeds), "runs": runs,
+            "combination / paper's rule": paired(ref, comb), "no selection / combination": paired(comb, none),
+            "no selection / paper's rule": paired(ref, none)}
+
+
+# ---------------------------------------------------------------- what each policy costs the native engine
+def policy_rtf(rounds: int = 5) -> dict:
+    """The native engine's real-time factor on the paper scenario (with-selection, 15 s, one thread) per policy,
+    the policies interleaved round by round, and each policy's median over the rounds against the paper's rule's
+    (a ratio from the same rounds: this machine is noisy)."""
+    import warnings
+
+    import noisesel
+    from noisesel.sim.scenario import Scenario
+
+    warnings.simplefilter("ignore")
+    base = noisesel.with_overrides(noisesel.load_config(ROOT / "configs" / "paper.toml").variant("with-selection"),
+                                   {"simulation.engine": "native", "robot.threads": 1, "output.figures": False})
+    kinds = ["noise-threshold", "all-neighbors", "huber", "w-msr", "consistency", "threshold-and-consistency"]
+    rtf = {k: [] for k in kinds}
+    for _ in range(rounds):
+        for k in kinds:
+            cfg = base if k == "noise-threshold" else noisesel.with_overrides(base, {"selection": {"kind": k}})
+            rtf[k].append(Scenario(cfg).run().real_time_factor)
+    ref = float(np.median(rtf["noise-threshold"]))
+    return {"rounds": rounds, "rtf": rtf,
+            "median_ratio_to_the_papers_rule": {k: float(np.median(v)) / ref for k, v in rtf.items()}}
+
+
 if __name__ == "__main__":
+    if "--rtf" in sys.argv:
+        result = policy_rtf()
+        dest = DATA / "policies_rtf.json"
+        dest.write_text(json.dumps({"what": "native engine, configs/paper.toml variant with-selection, 15 s, one "
+                                    "thread: real-time factor per selection policy, interleaved rounds",
+                                    "command": "python docs/examples/faults_table.py --rtf", **result}, indent=1) + "\n")
+        print(json.dumps(result["median_ratio_to_the_papers_rule"], indent=1))
+        sys.exit()
+    if "--paper" in sys.argv:
+        result = paper_scenario()
+        dest = DATA / "consistency_paper.json"
+        dest.write_text(json.dumps({"what": "configs/paper.toml, variant with-selection, 32 seeds: agent 2's joint-1 "
+                                    "RMS error over 8-15 s under the paper's rule, the combination "
+                                    "threshold-and-consistency and no selection (paired ratios b/a with BCa 95 % "
+                                    "intervals, a_lower: seeds where a was lower, Wilcoxon p uncorrected), and the "
+                                    "share of agents 2 and 4's links their listeners dropped after 1 s",
+                                    "command": "python docs/examples/faults_table.py --paper", **result}, indent=1)
+                        + "\n")
+        print(json.dumps({k: v for k, v in result.items() if k not in ("runs", "seeds")}, indent=1))
+        for pol, r in result["runs"].items():
+            print(pol, "honest links dropped, mean over seeds:", np.mean(r["honest_links_dropped"]))
+        sys.exit()
     if "--trimmed" in sys.argv:
         result = trimmed()
         dest = DATA / "faults_trimmed.json"
@@ -218,6 +333,8 @@ if __name__ == "__main__":
         if (DATA / study / "runs.csv").is_file():
             print(f"\n{title} (docs/data/studies/{study})\n")
             print(faults_table(study))
+            print()
+            print(isolation_table(study))
             print()
             print(clean_table(study))
     if (DATA / "faults_slope" / "runs.csv").is_file():
