@@ -248,7 +248,7 @@ def test_huber_weights():
     assert w[0, 1, 0] == pytest.approx(0.2 / 0.8)
 
 
-@pytest.mark.parametrize("sel", [{"kind": "inverse-variance", "xi": 0.2}, {"kind": "huber"},
+@pytest.mark.parametrize("sel", [{"kind": "inverse-variance", "xi": 0.2}, {"kind": "normalised-inverse-variance"},
                                  {"kind": "oracle", "xi": 0.2}, {"kind": "connectivity-preserving"}])
 def test_every_new_policy_runs_in_the_python_engine_and_says_why(sel):
     cfg = _paper(**{"selection": sel, "simulation.duration": 0.5})

@@ -231,7 +231,7 @@ def test_export_ssp_writes_a_validated_archive(tmp_path):
 @pytest.mark.parametrize("args, field", [
     (["--set", "simulation.message_delay=1"], "simulation.message_delay"),
     (["--set", "estimator.kind=variational-bayes"], "estimator: "),
-    (["--set", "selection.kind=huber"], "selection: "),
+    (["--set", "selection.kind=inverse-variance"], "selection: "),
     (["--variant", "nope"], "simulation.variants"),
 ])
 def test_export_ssp_refuses_what_a_system_cannot_run(tmp_path, args, field):
