@@ -480,6 +480,7 @@ timeseries_<variant>.npz NumPy .npz (zip of .npy arrays), read with numpy.load(p
                             simulation.exchange = "jacobi" each drives the plant one sample later)
     noise_level  (T, n, m)  transmitted noise levels omega (eq. 15), rad^2
     selection    (T, n, m)  selection weights diag(Omega_j) (eq. 16), 1
+    isolated     (T, n, m)  the share of agent j's sound listeners that give its joint the weight 0, 1
     R_true       (T, n, m)  true position-noise variances, rad^2
     s            (T, n, m)  the controller's sliding variable (eq. 20), rad (NaN if not reported)
     q_leader, qd_leader (T, m) leader reference (rad, rad/s)
