@@ -99,25 +99,28 @@ def faults_table(study: str) -> str:
     rows = load(study)
     agents = _agents(rows)
     metric = f"rms_{WINDOW}_network"
-    cells, within = {}, {}
+    cells, torque, within = {}, {}, {}
     policies = _policies(rows)
     for pol, _ in policies:
         clean = _by(rows, "none", pol)
         for fault in FAULTS:
             hit = _by(rows, fault, pol)
             seeds = sorted(set(clean) & set(hit))
-            xa = np.array([_num(clean[s][metric]) if clean[s]["status"] == "ok" else math.nan for s in seeds])
-            xb = np.array([_num(hit[s][metric]) if hit[s]["status"] == "ok" else math.nan for s in seeds])
-            cells[(fault, pol)] = paired(xa, xb)
+            for out, key in ((cells, metric), (torque, "torque_sq_int_network")):
+                xa = np.array([_num(clean[s][key]) if clean[s]["status"] == "ok" else math.nan for s in seeds])
+                xb = np.array([_num(hit[s][key]) if hit[s]["status"] == "ok" else math.nan for s in seeds])
+                out[(fault, pol)] = paired(xa, xb)
             within[(fault, pol)] = sum(
                 hit[s]["status"] == "ok" and clean[s]["status"] == "ok" and
                 all(_agent_rms(hit[s], a) <= 1.5 * _agent_rms(clean[s], a) for a in agents) for s in seeds)
-    _holm(list(cells.values()))
+    _holm(list(cells.values()) + list(torque.values()))
     out = ["| fault of follower 3 | policy | honest network, with the fault / without it | every honest follower "
-           "≤ 1.5× its fault-free error |", "| --- | --- | --- | --- |"]
+           "≤ 1.5× its fault-free error | ∫τ² dt, every follower, with the fault / without it |",
+           "| --- | --- | --- | --- | --- |"]
     for fault in FAULTS:
         for pol, label in policies:
-            out.append(f"| {fault} | {label} | {_fmt(cells[(fault, pol)])} | {within[(fault, pol)]}/32 |")
+            out.append(f"| {fault} | {label} | {_fmt(cells[(fault, pol)])} | {within[(fault, pol)]}/32 | "
+                       f"{_fmt(torque[(fault, pol)])} |")
     return "\n".join(out)
 
 
