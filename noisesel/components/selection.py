@@ -704,7 +704,7 @@ class ConsistencyConfig(Component):
     in.  A consistent neighbour has the weight 1.
 
     What it can see: messages that jump more than the receiver's own (outliers, a lie that does not follow
-    its own velocity), and messages far smoother than a filtered sensor's (a stuck sensor, a lie computed
+    its own velocity), and messages far smoother than any sensor's (a stuck sensor, a lie computed
     from the truth).  What it cannot: a constant bias or a slow drift, whose increments are a sound sensor's.
     """
 

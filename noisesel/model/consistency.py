@@ -16,7 +16,7 @@ Fisher's F(W, W).  Sender j's joint is *consistent* when
 
 The upper test catches a sender whose messages jump more than the receiver's own (outliers, a lie that
 does not follow its own velocity); the lower one catches a sender whose messages are far smoother than any
-filtered sensor can be (a stuck sensor, a lie computed from the truth).  Neither can see a constant bias or
+sensor can make them (a stuck sensor, a lie computed from the truth).  Neither can see a constant bias or
 a slow drift: a stream shifted by b has the same increments.
 
 The sums are kept for every sender of the network as heard (the innovations depend only on what arrived,
