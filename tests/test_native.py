@@ -21,7 +21,7 @@ from noisesel.sim.scenario import Scenario
 
 from .conftest import CONFIGS, shipped_configs
 
-FIELDS = ("q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection", "s")
+FIELDS = ("q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection", "isolated", "s")
 
 
 def _both(cfg):

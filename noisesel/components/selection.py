@@ -649,7 +649,7 @@ class HuberConfig(Component):
     """
 
     kind: Literal["huber"] = "huber"
-    c: PositiveFloat = param(1.345, description="Huber's constant, in standard deviations (1.345: 95 % "
+    c: PositiveFloat = param(1.345, allow_inf_nan=False, description="Huber's constant, in standard deviations (1.345: 95 % "
                              "efficiency for Gaussian residuals)", unit="1")
 
     def native_spec(self, ctx: BuildContext) -> dict:
@@ -700,8 +700,9 @@ class ConsistencyConfig(Component):
 
     Each receiver predicts every sender's next q from the sender's last message (q, q̇, q̈̂), keeps the sum of
     the last W squared prediction errors, and compares it with the same sum on its own messages, an F test on
-    each side (:mod:`noisesel.model.consistency`).  The sender's ω is not used, so a sender cannot talk its way
-    in.  A consistent neighbour has the weight 1.
+    each side (:mod:`noisesel.model.consistency`).  The sender's ω is not used, so reporting a small ω does
+    not get a sender in.  A consistent neighbour has the weight 1.  It is a fault detector, not an adversarial
+    guarantee: a liar that adds sensor-like noise to its lie passes it.
 
     What it can see: messages that jump more than the receiver's own (outliers, a lie that does not follow
     its own velocity), and messages far smoother than any sensor's (a stuck sensor, a lie computed
@@ -711,9 +712,9 @@ class ConsistencyConfig(Component):
     kind: Literal["consistency"] = "consistency"
     window: PositiveFloat = param(0.01, description="the span of the innovations the test sums, a multiple of "
                                   "the sensor period of at least 2 samples", unit="s", allow_inf_nan=False)
-    alpha: float = param(0.001, gt=0.0, lt=0.5, description="each side's level of the F test: an honest pair "
-                         "fails it with this probability, if its innovations were white and of equal variance",
-                         unit="1")
+    alpha: float = param(0.001, gt=0.0, lt=0.5, description="each side's nominal level of the F test: the "
+                         "probability that an honest pair fails it if its innovations were white and of equal "
+                         "variance (they are not quite: docs/theory.md)", unit="1")
     ratio: float = param(4.0, ge=1.0, le=1e6, description="how much larger than the receiver's own a sender's "
                          "innovation variance may be before the upper test applies", unit="1")
     quiet: float = param(0.25, ge=0.0, le=1.0, description="how much smaller it may be before the lower test "
@@ -730,6 +731,12 @@ class ConsistencyConfig(Component):
         if not problems and not 2 <= self.samples(ctx.sensor_period) <= MAX_WINDOW_SAMPLES:
             problems.append(Problem("window", f"{self.window} s is {self.samples(ctx.sensor_period)} samples of the "
                                     f"sensor period {ctx.sensor_period} s; it must hold 2 to {MAX_WINDOW_SAMPLES}"))
+        if not problems:
+            high, low = self.bounds(ctx.sensor_period)
+            if not (np.isfinite(high) and high > 0 and np.isfinite(low) and 0 <= low <= high):
+                problems.append(Problem("alpha", f"α = {self.alpha} with ratio = {self.ratio} over "
+                                        f"{self.samples(ctx.sensor_period)} samples gives the bounds {low:g} and "
+                                        f"{high:g}: raise α so that both are finite"))
         if self.period is not None:
             problems += _period_problems(self.period, ctx.sensor_period)
         return problems
@@ -771,8 +778,9 @@ MAX_WINDOW_SAMPLES = 100_000
 
 
 class ThresholdConsistencyConfig(ConsistencyConfig):
-    """The combination: a neighbour's joint is used only if the paper's threshold (eq. 16) keeps it AND the
-    consistency test passes it; a used joint has eq. (17)'s weight 1 − ω.
+    """The combination: the paper's threshold (eq. 16) AND the consistency test, each must keep a joint.
+
+    A used joint has eq. (17)'s weight 1 − ω.
 
     The threshold drops the senders that say they are noisy, the test the ones whose messages say otherwise
     than their motion; neither sees a constant bias.

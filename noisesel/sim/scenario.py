@@ -244,7 +244,7 @@ class Scenario:
         wall0 = time.perf_counter()
         last_report = wall0
         r = 0
-        last_omega, sel = None, None
+        last_omega, last_phase, sel = None, -1, None
         every = self.follower.selection_every
         cuts = cuts if cuts is not None else CutLog(b, m)
         # a communication delay of d steps: the neighbours act on the message of step max(k - d, 0)
@@ -308,8 +308,8 @@ class Scenario:
                         for g, rw in zip(groups, rows):
                             omega[rw] = g.selection()
                         om = omega
-                    if om is not last_omega or not single:
-                        last_omega = om
+                    if om is not last_omega or not single or graph_phase[k] != last_phase:
+                        last_omega, last_phase = om, graph_phase[k]
                         sel, iso = received_selection(A, om, faulty_agents)
                     rec["selection"][r] = sel
                     rec["isolated"][r] = iso

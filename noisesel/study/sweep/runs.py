@@ -106,6 +106,8 @@ def metrics_of(summary) -> dict[str, float]:
     for w, share in vs.wrongly_isolated.items():
         out[f"wrongly_isolated_{_tag(w)}"] = math.nan if share is None else share
     for iso in vs.isolation:
+        if f"isolate_delay_a{iso.agent}" in out:    # an agent's first fault is the one measured
+            continue
         out[f"isolate_delay_a{iso.agent}"] = math.nan if iso.delay is None else iso.delay
         out[f"isolated_share_a{iso.agent}"] = math.nan if iso.share is None else iso.share
     return out
