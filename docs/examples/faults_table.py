@@ -6,6 +6,8 @@
                                                     # about 2 min), writes docs/data/studies/faults_trimmed.json
     python docs/examples/faults_table.py --paper    # the paper's scenario under the combination policy (96 runs,
                                                     # about 4 min), writes docs/data/studies/consistency_paper.json
+    python docs/examples/faults_table.py --noisy-liar  # a lie with sensor-like increments against the test (96 runs,
+                                                       # about 3 min), writes docs/data/studies/faults_noisy_liar.json
     python docs/examples/faults_table.py --rtf      # the native engine's real-time factor per policy on the paper
                                                     # scenario (5 rounds), writes docs/data/studies/policies_rtf.json
 
@@ -272,6 +274,39 @@ def paper_scenario(seeds=range(1, 33)) -> dict:
             "no selection / paper's rule": paired(ref, none)}
 
 
+# ---------------------------------------------------------------- a liar that knows the test
+NOISY_LIE = "0.5*sin(10*t) + 0.2*sin(1000*t)"
+
+
+def noisy_liar(seeds=range(1, 33)) -> dict:
+    """Study 8's K5 with follower 3 sending the true q plus NOISY_LIE from 6 s (ω = 0.01): its increments look
+    like a sensor's.  Per policy and seed, the honest network error over 6-15 s and follower 3's isolation,
+    against the same policy without the fault."""
+    import warnings
+
+    import noisesel
+    from noisesel.study.report import summarize
+    from noisesel.study.sweep.runs import metrics_of
+
+    warnings.simplefilter("ignore")
+    cfg = noisesel.load_config(ROOT / "configs" / "studies" / "faults.toml")
+    lie = [{"kind": "byzantine", "agent": FAULTY, "t": 6.0, "noise_level": 0.01, "position": NOISY_LIE}]
+    out = {}
+    for pol in ("noise-threshold", "consistency"):
+        rows = {"clean": [], "lie": [], "isolated_share": []}
+        for seed in seeds:
+            for case in ("clean", "lie"):
+                c = noisesel.with_overrides(cfg.variant("none"), {"selection": {"kind": pol}, "simulation.seed": seed,
+                                                                  **({"faults": lie} if case == "lie" else {})})
+                m = metrics_of(summarize(noisesel.simulate(c)))
+                rows[case].append(m[f"rms_{WINDOW}_network"])
+                if case == "lie":
+                    rows["isolated_share"].append(m[f"isolated_share_a{FAULTY}"])
+        out[pol] = {**rows, "lie / clean": paired(np.array(rows["clean"]), np.array(rows["lie"])),
+                    "isolated_share_median": float(np.median(rows["isolated_share"]))}
+    return out
+
+
 # ---------------------------------------------------------------- what each policy costs the native engine
 def policy_rtf(rounds: int = 5) -> dict:
     """The native engine's real-time factor on the paper scenario (with-selection, 15 s, one thread) per policy,
@@ -297,6 +332,20 @@ def policy_rtf(rounds: int = 5) -> dict:
 
 
 if __name__ == "__main__":
+    if "--noisy-liar" in sys.argv:
+        result = noisy_liar()
+        dest = DATA / "faults_noisy_liar.json"
+        dest.write_text(json.dumps({"what": "configs/studies/faults.toml, K5, follower 3 byzantine from 6 s with "
+                                    f"position = {NOISY_LIE!r} and omega = 0.01; honest network RMS over 6-15 s "
+                                    "per seed with and without the lie, paired b/a with a BCa 95 % interval "
+                                    "(a_lower: seeds where the clean run was lower; Wilcoxon p uncorrected), and "
+                                    "the share of 6-15 s that follower 3 was isolated",
+                                    "command": "python docs/examples/faults_table.py --noisy-liar", **result},
+                                   indent=1) + "\n")
+        for pol, r in result.items():
+            print(pol, {k: v for k, v in r["lie / clean"].items()}, "isolated share median",
+                  r["isolated_share_median"])
+        sys.exit()
     if "--rtf" in sys.argv:
         result = policy_rtf()
         dest = DATA / "policies_rtf.json"
