@@ -17,7 +17,7 @@ The commands hold options and printing; what they check and the texts they print
 
 import sys
 
-from noisesel.cli import bench, cosim, fmu, inspect, run, sweep  # noqa: F401  (each registers its commands)
+from noisesel.cli import bench, cosim, fmu, inspect, run, sweep, view  # noqa: F401  (each registers its commands)
 from noisesel.cli.app import app
 
 __all__ = ["app", "main"]

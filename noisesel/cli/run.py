@@ -32,6 +32,7 @@ def run(
     sets: list[str] = typer.Option([], "--set", help=SET_HELP, metavar="KEY=VALUE"),
     variant: list[str] = typer.Option([], "--variant", help=VARIANT_HELP, metavar="NAME"),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Write the PNG figures."),
+    view: bool = typer.Option(False, "--view", help="Also write RESULTS/view.html, the run in 3D (noisesel view)."),
 ) -> None:
     """Run a scenario and write results, figures and a summary."""
     from noisesel.sim.scenario import simulate
@@ -44,3 +45,7 @@ def run(
     names = list(dict.fromkeys(variant)) or cfg.variant_names() or ["base"]
     simulate_write_report(cfg, config, out_dir, figures,
                            lambda report: simulate(cfg, variants=names, progress=report))
+    if view:
+        from noisesel.cli.view import write_page
+
+        write_page(out_dir, None, None)
