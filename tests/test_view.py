@@ -106,14 +106,22 @@ def _chromium() -> str:
     return exe
 
 
+def html_unescape(text: str) -> str:
+    import html
+
+    return html.unescape(text)
+
+
 def _browse(page: Path, t: float, what: str, tmp_path: Path) -> tuple[str, str]:
-    """Open ``page#t=<t>`` headless; ``what``: ``dump`` (the DOM) or ``shot`` (a PNG in tmp_path).
-    Returns (stdout, stderr)."""
+    """Open ``page#t=<t>`` headless (a page whose name already holds a ``#``: as it is); ``what``: ``dump``
+    (the DOM) or ``shot`` (a PNG in tmp_path).  Returns (stdout, stderr)."""
     args = [_chromium(), "--headless", "--no-sandbox", "--disable-gpu-sandbox", "--enable-unsafe-swiftshader",
             "--use-angle=swiftshader", "--window-size=1000,700", "--virtual-time-budget=4000",
             "--enable-logging=stderr", "--v=0", f"--user-data-dir={tmp_path / 'profile'}"]
     args += ["--dump-dom"] if what == "dump" else [f"--screenshot={tmp_path / f'shot_{t:g}.png'}"]
-    proc = subprocess.run(args + [f"{page.as_uri()}#t={t}"], capture_output=True, text=True, timeout=240)
+    name, _, fragment = str(page).partition("#")
+    url = Path(name).as_uri() + "#" + (fragment or f"t={t}")
+    proc = subprocess.run(args + [url], capture_output=True, text=True, timeout=240)
     assert proc.returncode == 0, proc.stderr[-2000:]
     return proc.stdout, proc.stderr
 
@@ -158,3 +166,80 @@ def test_in_chromium_the_arms_are_drawn_and_move_with_the_timeline(paper_run, tm
     assert drawn > 0.01, f"the canvas is almost blank ({drawn:.4f} of the pixels differ from the background)"
     moved = (np.abs(a[scene] - b[scene]).sum(axis=2) > 60).mean()
     assert moved > 0.002, f"the scene did not change between 0.3 s and 3 s ({moved:.4f})"
+
+
+# ---------------------------------------------------------------- noisesel report
+SWEEP = ROOT / "docs" / "data" / "studies" / "faults"
+
+
+def test_a_run_report_has_the_headline_and_the_3d_view(paper_run, tmp_path):
+    out = tmp_path / "run.html"
+    res = runner.invoke(app, ["report", str(paper_run), "--out", str(out)])
+    assert res.exit_code == 0 and "run report:" in res.output, res.output
+    page = out.read_text(encoding="utf-8")
+    assert 'id="headline"' in page and "<iframe" in page and "srcdoc=" in page
+    assert "selection harmed no agent" in page or "selection raised" in page
+    assert not re.findall(r"""(?:src|href)\s*=\s*["']?(?:https?:)?//""", page)
+
+
+def test_a_sweep_report_has_its_tables_forest_plot_and_plots(tmp_path):
+    out = tmp_path / "sweep.html"
+    res = runner.invoke(app, ["report", str(SWEEP), "--out", str(out)])
+    assert res.exit_code == 0 and "sweep report:" in res.output, res.output
+    page = out.read_text(encoding="utf-8")
+    assert 'id="comparisons"' in page and 'id="cells"' in page and "image/svg+xml" in page
+    assert page.count("data:image/png;base64,") >= 10
+
+
+def test_report_refuses_a_folder_that_is_neither(tmp_path):
+    res = runner.invoke(app, ["report", str(tmp_path)])
+    assert res.exit_code == 2 and "neither a results folder" in res.output.replace("\n", " ")
+    assert "Traceback" not in res.output
+
+
+@pytest.mark.slow
+def test_in_chromium_the_report_tables_sort_and_its_figures_decode(tmp_path):
+    out = tmp_path / "sweep.html"
+    assert runner.invoke(app, ["report", str(SWEEP), "--out", str(out)]).exit_code == 0
+    states = {}
+    for order in ("asc", "desc"):
+        dom, err = _browse(Path(f"{out}#sort=comparisons:ratio_b_over_a:{order}"), 0, "dump", tmp_path)
+        assert not [ln for ln in err.splitlines() if "CONSOLE" in ln or "Refused" in ln]
+        found = re.search(r'<pre id="state">([^<]*)</pre>', dom)
+        assert found, dom[-1000:]
+        states[order] = json.loads(html_unescape(found.group(1)))
+    for order, state in states.items():
+        table = state["tables"]["comparisons"]
+        assert table["sorted"].endswith(order) and table["rows"] > 10
+        assert state["figures"] >= 10 and state["broken"] == 0
+    header = ["grid:selection.kind", "a", "b", "metric", "n", "mean_a", "mean_b", "ratio_b_over_a"]
+    col = header.index("ratio_b_over_a")
+    low, high = (float(states[o]["tables"]["comparisons"]["first"][col]) for o in ("asc", "desc"))
+    assert low < 1.0 < high
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("arm, layout", [("panda", "line"), ("z1", "grid"), ("ur5", "ring")])
+def test_example_robot_data_arms_are_drawn_with_their_meshes(arm, layout, tmp_path):
+    """The Panda (fingers locked), the Z1 (gripper locked) and the UR5: every visual part is a mesh, each mesh
+    file is stored once for the five arms, and the layout of output.layout places them."""
+    from noisesel.study.report import write_results
+    from noisesel.study.view import scene_data
+
+    from .test_arms import ARMS, ring_config
+
+    robot, pose = ARMS[arm]
+    cfg = noisesel.with_overrides(ring_config(robot, pose, duration=0.05), {"output.layout": layout})
+    out = tmp_path / arm
+    write_results(noisesel.simulate(cfg), out, config_text=cfg.to_toml())
+    data = scene_data(out)
+    assert data["parts"] and all(p["kind"] == "mesh" for p in data["parts"])
+    assert len(data["meshes"]) <= len(data["parts"])
+    bases = np.array(data["bases"])
+    if layout == "line":
+        assert np.ptp(bases[:, 1]) == 0 and np.ptp(bases[:, 0]) > 0
+    elif layout == "ring":
+        radii = np.hypot(bases[:, 0], bases[:, 1])
+        assert np.ptp(radii) < 1e-9
+    else:
+        assert len({round(y, 9) for y in bases[:, 1]}) == 2        # 5 arms: rows of 3 and 2

@@ -46,3 +46,29 @@ def view(
 ) -> None:
     """Write one self-contained HTML page that shows a run in 3D: the arms, the graph and the selection."""
     write_page(results, out, variant)
+
+
+@app.command(epilog="Examples: noisesel report results/paper ; noisesel report docs/data/studies/faults --out "
+                     "faults.html")
+@user_errors
+def report(
+    folder: Path = typer.Argument(..., metavar="RESULTS_DIR|SWEEP_DIR", help="A results folder of `noisesel run` "
+                                  "or the output folder of `noisesel sweep`."),
+    out: Optional[Path] = typer.Option(None, "--out", metavar="FILE.html", help="The page (default: "
+                                       "FOLDER/report.html)."),
+) -> None:
+    """Write one self-contained HTML report of a run (summary, headline table, figures, 3D view) or a sweep
+    (sortable tables, forest plot, plots)."""
+    import time
+
+    from noisesel.errors import ConfigError, Problem
+    from noisesel.study.html_report import write_report
+    from noisesel.study.view import ViewError
+
+    t0 = time.perf_counter()
+    try:
+        path, size, kind = write_report(folder, out)
+    except ViewError as exc:
+        raise ConfigError(Problem("--out" if "--out" in str(exc) else "FOLDER", str(exc))) from None
+    console.print(f"{kind} report: [bold]{path}[/] ({size / 1e6:.1f} MB, written in {time.perf_counter() - t0:.1f} s)",
+                  highlight=False, soft_wrap=True)

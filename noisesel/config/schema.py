@@ -318,6 +318,9 @@ class OutputSection(Section):
                                "(default: results/<config name> in the working directory)")
     decimation: PositiveInt = param(1, description="store every k-th sensor sample")
     figures: bool = param(True, description="write the PNG figures")
+    layout: Literal["ring", "line", "grid"] = param("ring", description="where `noisesel view` stands the "
+                                                    "followers: on a ring around the leader, in a line, or on a "
+                                                    "square grid, spaced by the robot's reach")
 
 
 # ---------------------------------------------------------------- the model

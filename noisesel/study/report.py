@@ -495,7 +495,7 @@ fig5_tracking.png        joint tracking of all followers against the leader (Fig
 
 
 #: names a results folder may hold (what :func:`write_results` writes)
-_ARTEFACTS = ("config.toml", "summary.json", "README.txt", "timeseries_*.npz", "fig*.png", "view.html")
+_ARTEFACTS = ("config.toml", "summary.json", "README.txt", "timeseries_*.npz", "fig*.png", "view.html", "report.html")
 
 
 def is_results_folder(path: Path) -> bool:

@@ -27,7 +27,7 @@ from typing import Optional
 
 import numpy as np
 
-__all__ = ["ViewError", "scene_data", "write_view", "three_js"]
+__all__ = ["ViewError", "scene_data", "layout", "view_html", "write_view", "html_out", "write_atomically", "three_js"]
 
 #: frames per simulated second in the page
 FPS = 30
@@ -254,6 +254,22 @@ def _rotation_y_to(u: np.ndarray) -> np.ndarray:
     return np.eye(3) + K + K @ K * ((1 - c) / s ** 2)
 
 
+def layout(kind: str, n: int, spacing: float) -> np.ndarray:
+    """The followers' base positions ``(n, 3)``: ``ring`` (neighbours ``spacing`` apart, around the origin),
+    ``line`` (along x, centred) or ``grid`` (a square grid, row by row, centred)."""
+    if kind == "line":
+        x = (np.arange(n) - (n - 1) / 2) * spacing
+        return np.stack([x, np.full(n, spacing), np.zeros(n)], axis=1)
+    if kind == "grid":
+        cols = int(math.ceil(math.sqrt(n)))
+        i = np.arange(n)
+        x, y = (i % cols - (cols - 1) / 2) * spacing, -(i // cols - (math.ceil(n / cols) - 1) / 2) * spacing
+        return np.stack([x, y + spacing, np.zeros(n)], axis=1)
+    radius = 0.5 * spacing / math.sin(math.pi / n) if n > 1 else 0.0
+    angles = 2 * math.pi * np.arange(n) / n
+    return np.stack([radius * np.cos(angles), radius * np.sin(angles), np.zeros(n)], axis=1)
+
+
 def _reach(model, Q0: np.ndarray) -> float:
     import pinocchio as pin
 
@@ -276,9 +292,7 @@ def scene_data(results_dir: Path, variant: Optional[str] = None, fps: int = FPS)
     rows = np.arange(0, T, step)
     specs, where, meshes = _parts(model, visual)
     reach = _reach(model, q[0, 0])
-    radius = 1.3 * reach / math.sin(math.pi / n) if n > 1 else 0.0       # neighbours about 2.6 reaches apart
-    angles = 2 * math.pi * np.arange(n) / n
-    bases = np.stack([radius * np.cos(angles), radius * np.sin(angles), np.zeros(n)], axis=1)
+    bases = layout(getattr(cfg.output, "layout", "ring"), n, 2.6 * reach)
     poses = np.concatenate([_poses(model, visual, where, q[rows, a], bases[a]) for a in range(n)], axis=1)
     ghost = np.concatenate([_poses(model, visual, where, arr["q_leader"][rows], bases[a]) for a in range(n)],
                            axis=1)
@@ -314,27 +328,47 @@ def scene_data(results_dir: Path, variant: Optional[str] = None, fps: int = FPS)
     }
 
 
+def view_html(results_dir: Path, variant: Optional[str] = None) -> str:
+    """The page for ``results_dir`` as text (:func:`write_view` writes it)."""
+    from noisesel.study.view_page import PAGE
+
+    data = scene_data(Path(results_dir), variant)
+    page = (PAGE.replace("/*THREE*/", three_js())
+            .replace("/*DATA*/", json.dumps(data, separators=(",", ":")).replace("</", "<\\/")))
+    if len(page) > MAX_PAGE_BYTES:
+        raise ViewError(f"the page would be {len(page) / 1e6:.0f} MB, more than {MAX_PAGE_BYTES / 1e6:.0f} MB")
+    return page
+
+
+def html_out(out: Path) -> Path:
+    """``out`` if a page may be written there, else a ViewError naming --out."""
+    out = Path(out)
+    if out.exists() and (out.is_dir() or out.is_symlink()):
+        raise ViewError(f"--out {out} is a folder or a link; give a file name ending in .html")
+    if out.suffix.lower() not in (".html", ".htm"):
+        raise ViewError(f"--out {out} must end in .html")
+    return out
+
+
+def write_atomically(out: Path, text: str) -> int:
+    """Write ``text`` to ``out`` through a temporary file beside it; the size in bytes."""
+    raw = text.encode("utf-8")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_bytes(raw)
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return len(raw)
+
+
 def write_view(results_dir: Path, out: Optional[Path] = None, variant: Optional[str] = None) -> tuple[Path, int]:
     """Write the page for ``results_dir`` (``out``: default ``<results_dir>/view.html``) atomically.
 
     Returns the path and its size in bytes.  Raises :class:`ViewError` for a folder, variant or output that
     cannot be used.
     """
-    from noisesel.study.view_page import PAGE
-
-    data = scene_data(Path(results_dir), variant)
-    out = Path(out) if out is not None else Path(results_dir) / "view.html"
-    if out.exists() and (out.is_dir() or out.is_symlink()):
-        raise ViewError(f"--out {out} is a folder or a link; give a file name ending in .html")
-    if out.suffix.lower() not in (".html", ".htm"):
-        raise ViewError(f"--out {out} must end in .html")
-    page = (PAGE.replace("/*THREE*/", three_js())
-            .replace("/*DATA*/", json.dumps(data, separators=(",", ":")).replace("</", "<\\/")))
-    raw = page.encode("utf-8")
-    if len(raw) > MAX_PAGE_BYTES:
-        raise ViewError(f"the page would be {len(raw) / 1e6:.0f} MB, more than {MAX_PAGE_BYTES / 1e6:.0f} MB")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(raw)
-    os.replace(tmp, out)
-    return out, len(raw)
+    out = html_out(Path(out) if out is not None else Path(results_dir) / "view.html")
+    page = view_html(results_dir, variant)
+    return out, write_atomically(out, page)
