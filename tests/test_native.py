@@ -40,6 +40,10 @@ def _assert_same(a, b, tol):
         diff = np.abs(getattr(a, f) - getattr(b, f)).max()
         assert diff <= tol, f"{f}: {diff:.3g}"
     assert np.array_equal(a.selection == 0, b.selection == 0), "the selection histories differ"
+    assert (a.links is None) == (b.links is None)
+    if a.links is not None:                                   # NaN where i does not hear j, in both
+        assert np.array_equal(np.isnan(a.links), np.isnan(b.links))
+        assert np.nan_to_num(np.abs(a.links - b.links)).max() <= tol, "links"
     assert len(a.t) == len(b.t) and np.array_equal(a.t, b.t)
 
 

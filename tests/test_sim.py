@@ -50,7 +50,7 @@ def test_same_seed_gives_identical_arrays(paper):
     cfg = _short(paper.variant("with-selection"), 0.1)
     r1, r2 = Scenario(cfg).run(), Scenario(cfg).run()
     for k in r1.ARRAYS:
-        assert np.array_equal(getattr(r1, k), getattr(r2, k)), k
+        assert np.array_equal(getattr(r1, k), getattr(r2, k), equal_nan=True), k
     r3 = Scenario(with_overrides(cfg, {"simulation.seed": 2})).run()
     assert not np.array_equal(r1.q, r3.q)
 

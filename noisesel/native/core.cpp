@@ -228,7 +228,7 @@ NB_MODULE(_native, mod) {
              e.start(q0.data(), y0.data());
            })
       .def("run", [](Engine& e, long k1, bool last, int dec, Arr zs, Arr w, Arr lead, Arr rq, Arr rqd, Arr rqh,
-                     Arr rqdh, Arr rtau, Arr rnl, Arr rsel, Arr riso, Arr rs, Arr lies) {
+                     Arr rqdh, Arr rtau, Arr rnl, Arr rsel, Arr riso, Arr rs, Arr lies, Arr rlinks) {
              const size_t n = size_t(e.n()), m = size_t(e.m()), p = size_t(e.p());
              if (dec < 1 || k1 < e.k()) throw std::invalid_argument("run: bad step range or decimation");
              const size_t K = size_t(k1) + 1, T = size_t(k1) / size_t(dec) + 1;
@@ -246,8 +246,11 @@ NB_MODULE(_native, mod) {
              if (lies.size() > 0 && (lies.ndim() != 3 || lies.shape(0) < K || lies.shape(1) != n ||
                                      lies.shape(2) != 2 * m))
                throw std::invalid_argument("lies must have the shape (K+1, n, 2m) or be empty");
+             if (rlinks.size() > 0 && (rlinks.ndim() != 3 || rlinks.shape(0) < T || rlinks.shape(1) != n ||
+                                       rlinks.shape(2) != size_t(e.n_net())))
+               throw std::invalid_argument("links must have the shape (T, n, n_net) or be empty");
              const Engine::Record rec{rq.data(), rqd.data(), rqh.data(), rqdh.data(), rtau.data(), rnl.data(),
-                                      rsel.data(), riso.data(), rs.data()};
+                                      rsel.data(), riso.data(), rs.data(), rlinks.size() > 0 ? rlinks.data() : nullptr};
              nb::gil_scoped_release release;
              return e.run(k1, last, dec, zs.data(), w.size() > 0 ? w.data() : nullptr, lead.data(), rec,
                           lies.size() > 0 ? lies.data() : nullptr);

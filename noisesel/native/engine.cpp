@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <type_traits>
 
 namespace noisesel {
@@ -425,6 +426,17 @@ std::pair<int, long> Engine::run(long k1, bool last, int dec, const double* zs, 
           rec.s[off + a * m + kk] = s_now_[a * m + kk];
         }
       received_selection(ph, rec.selection + off, rec.isolated + off);
+      if (rec.links != nullptr) {  // scenario.link_weights: the joints' mean where i hears j, else NaN
+        double* lk = rec.links + size_t(k_ / dec) * n * size_t(n_net_);
+        for (size_t i = 0; i < n; ++i)
+          for (int j = 0; j < n_net_; ++j) {
+            const double* om = &omega_[(i * size_t(n_net_) + size_t(j)) * m];
+            double total = om[0];
+            for (size_t kk = 1; kk < m; ++kk) total = total + om[kk];
+            lk[i * size_t(n_net_) + size_t(j)] =
+                topo_.at(ph, int(i), j) > 0 ? total / double(m) : std::numeric_limits<double>::quiet_NaN();
+          }
+      }
     }
     if (fail >= 0) {
       events_.push({EventKind::CovarianceNotFinite, fail, t, 0.0});

@@ -91,7 +91,8 @@ class Engine {
   // zs (K+1, n, p) the scaled measurement noise (with the sensor faults), w (K, n, 2m) the process-noise
   // increments or null, lead (K+1, 3, m) the leader's q0, qd0, qdd0, lies (K+1, n, 2m) the byzantine agents'
   // q and qd lies (faults.lie_*) or null.  Every dec steps row k / dec of the records is written.
-  struct Record { double *q, *qd, *q_hat, *qd_hat, *tau, *noise_level, *selection, *isolated, *s; };  // (T, n, m)
+  // (T, n, m) each, but links: (T, n, n_net) or null (scenario.link_weights)
+  struct Record { double *q, *qd, *q_hat, *qd_hat, *tau, *noise_level, *selection, *isolated, *s, *links = nullptr; };
   // returns (status, steps done): status 0, or the EventKind of the failure (its event last in events())
   std::pair<int, long> run(long k1, bool last, int dec, const double* zs, const double* w, const double* lead,
                            const Record& rec, const double* lies = nullptr);

@@ -237,8 +237,11 @@ def run_native(sc, variant: str, progress: Optional[Callable[[float, float], Non
     inp = scenario_inputs(sc)
     t_all, Q0, QD0, zs, w, noise_phase = inp.t_all, inp.q0_leader, inp.qd0_leader, inp.zs, inp.w, inp.noise_phase
     lead = inp.lead
+    from noisesel.sim.results import MAX_LINK_AGENTS
+
     rec = {k: np.zeros((T, n, m)) for k in ("q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection",
                                             "isolated", "s")}
+    links = np.zeros((T, n, n)) if n <= MAX_LINK_AGENTS else np.zeros((0, 0, 0))
     faults = sc.faults()
     lies = faults.native_lies()
     eng = build_engine(sc, threads, shared_q=shared_q, faults=faults)
@@ -249,7 +252,7 @@ def run_native(sc, variant: str, progress: Optional[Callable[[float, float], Non
         k1 = min(k + CHUNK - 1, K)
         status, _ = eng.run(k1, k1 == K, dec, zs, w, lead, rec["q"], rec["qd"], rec["q_hat"],
                             rec["qd_hat"], rec["tau"], rec["noise_level"], rec["selection"], rec["isolated"],
-                            rec["s"], lies)
+                            rec["s"], lies, links)
         _warn(eng, status)
         for step, joint, agents in eng.cuts():
             if cuts is not None:
@@ -261,7 +264,8 @@ def run_native(sc, variant: str, progress: Optional[Callable[[float, float], Non
             progress(min(k, K) * h, time.perf_counter() - wall0)
     wall = time.perf_counter() - wall0
     rows = np.arange(T) * dec
-    return SimulationResult(variant=variant, t=t_all[rows], **rec, R_true=sc.noise_R[noise_phase[rows]],
+    return SimulationResult(variant=variant, t=t_all[rows], **rec, links=links if links.size else None,
+                            R_true=sc.noise_R[noise_phase[rows]],
                             q_leader=Q0[rows], qd_leader=QD0[rows], config=cfg, wall_time=wall, sensor_period=h,
                             joint_names=sc.robot.joint_names, effort_limit=sc.robot.limits.effort.copy())
 

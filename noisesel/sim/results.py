@@ -12,7 +12,10 @@ import numpy as np
 from noisesel.config.schema import Config
 from noisesel.errors import DivergenceError
 
-__all__ = ["SimulationResult", "Results", "check_finite"]
+__all__ = ["SimulationResult", "Results", "check_finite", "MAX_LINK_AGENTS"]
+
+#: the most agents whose per-link weights a run records (``SimulationResult.links``, n² values per sample)
+MAX_LINK_AGENTS = 16
 
 
 @dataclass
@@ -52,6 +55,9 @@ class SimulationResult:
     #: the share of each sender's listeners that give its joint the weight 0, ``(T, n, m)``; ``None`` when the
     #: run did not record it
     isolated: Optional[np.ndarray] = None
+    #: the weight receiver i gives sender j, averaged over the joints, where i hears j (NaN elsewhere),
+    #: ``(T, n, n)``; ``None`` when the run did not record it (more than 16 agents)
+    links: Optional[np.ndarray] = None
     #: the run's numerical warnings, one :class:`noisesel.sim.diagnostics.NumericalEvent` per agent and kind
     numerical_events: tuple = ()
     #: when the selection cut followers of a joint off from the leader, and when they were reached again
@@ -75,8 +81,8 @@ class SimulationResult:
         """``q_i − q_0``, shape ``(T, n, m)`` (rad)."""
         return self.q - self.q_leader[:, None, :]
 
-    ARRAYS = ("t", "q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection", "isolated", "R_true", "s",
-              "q_leader", "qd_leader")
+    ARRAYS = ("t", "q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection", "isolated", "links", "R_true",
+              "s", "q_leader", "qd_leader")
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: getattr(self, k) for k in self.ARRAYS if getattr(self, k) is not None}

@@ -29,10 +29,11 @@ from noisesel.errors import DivergenceError, EffortWarning, NumericalWarning, Se
 from noisesel.model.graph import CutLog
 from noisesel.model.plant import Plant
 from noisesel.sim.follower import FollowerController, Message, build_follower
-from noisesel.sim.results import Results, SimulationResult, check_finite
+from noisesel.sim.results import MAX_LINK_AGENTS, Results, SimulationResult, check_finite
 from noisesel.sim.streams import STREAM_INITIAL, STREAM_PROCESS, MeasurementNoise, NormalStream
 
-__all__ = ["SimulationResult", "Results", "Scenario", "LocalGroup", "build_follower", "simulate", "noise_variances"]
+__all__ = ["SimulationResult", "Results", "Scenario", "LocalGroup", "build_follower", "simulate", "noise_variances",
+           "MAX_LINK_AGENTS"]
 
 #: default half-width (rad) of the initial positions around the leader's start
 DEFAULT_SPREAD = 0.2
@@ -197,6 +198,7 @@ class Scenario:
         T = K // dec + 1
         rec = {k: np.empty((T, n, m)) for k in ("q", "qd", "q_hat", "qd_hat", "tau", "noise_level", "selection",
                                                  "isolated", "R_true", "s")}
+        links = np.empty((T, n, n)) if n <= MAX_LINK_AGENTS else None
         t_rec = np.empty(T)
         ql, qdl = np.empty((T, m)), np.empty((T, m))
         meas = MeasurementNoise(cfg.simulation.seed, n, 2 * m, cfg.noise.distribution)
@@ -313,6 +315,8 @@ class Scenario:
                         sel, iso = received_selection(A, om, faulty_agents)
                     rec["selection"][r] = sel
                     rec["isolated"][r] = iso
+                    if links is not None:
+                        links[r] = link_weights(A, om)
                     rec["R_true"][r] = self.noise_R[noise_phase[k]]
                     ql[r], qdl[r] = Q0[k], QD0[k]
                     r += 1
@@ -337,9 +341,20 @@ class Scenario:
         if progress is not None:
             progress(K * h, wall)
         return SimulationResult(variant=variant, t=t_rec[:r], **{k: a[:r] for k, a in rec.items()},
+                                links=None if links is None else links[:r],
                                 q_leader=ql[:r], qd_leader=qdl[:r], config=cfg, wall_time=wall,
                                 sensor_period=h, joint_names=self.robot.joint_names,
                                 effort_limit=self.robot.limits.effort.copy())
+
+
+def link_weights(A: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """``(n, n)``: the weight receiver i gives sender j, averaged over the joints (summed in joint order), where
+    i hears j (``A_ij > 0``); NaN elsewhere."""
+    m = omega.shape[2]
+    total = omega[:, :, 0].copy()
+    for k in range(1, m):
+        total = total + omega[:, :, k]
+    return np.where(A > 0, total / m, np.nan)
 
 
 def received_selection(A: np.ndarray, omega: np.ndarray, faulty=frozenset()) -> tuple[np.ndarray, np.ndarray]:

@@ -481,6 +481,8 @@ timeseries_<variant>.npz NumPy .npz (zip of .npy arrays), read with numpy.load(p
     noise_level  (T, n, m)  transmitted noise levels omega (eq. 15), rad^2
     selection    (T, n, m)  selection weights diag(Omega_j) (eq. 16), 1
     isolated     (T, n, m)  the share of agent j's sound listeners that give its joint the weight 0, 1
+    links        (T, n, n)  the weight receiver i gives sender j, the joints' mean, NaN where i does not
+                            hear j (up to 16 agents), 1
     R_true       (T, n, m)  true position-noise variances, rad^2
     s            (T, n, m)  the controller's sliding variable (eq. 20), rad (NaN if not reported)
     q_leader, qd_leader (T, m) leader reference (rad, rad/s)

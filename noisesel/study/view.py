@@ -301,7 +301,15 @@ def scene_data(results_dir: Path, variant: Optional[str] = None, fps: int = FPS)
     graph = build_graph(cfg)
     phase = np.searchsorted(graph.times, t[rows], side="right") - 1
     links = sorted({(i, j) for A in graph.adjacency for i, j in zip(*np.nonzero(A)) if i != j})
-    sel = np.asarray(arr["selection"], dtype=float)[rows].mean(axis=2)          # (F, n) per sender
+    if "links" in arr:          # Ω_ij averaged over the joints: what receiver i gives sender j
+        per_link = True
+        lk = np.asarray(arr["links"], dtype=float)[rows]
+        sel = np.stack([np.nan_to_num(lk[:, i, j], nan=0.0) for (i, j) in links], axis=1) if links else \
+            np.zeros((len(rows), 0))
+    else:                       # older results: the weight each sender receives on average
+        per_link = False
+        mean = np.asarray(arr["selection"], dtype=float)[rows].mean(axis=2)   # (F, n)
+        sel = np.stack([mean[:, j] for (i, j) in links], axis=1) if links else np.zeros((len(rows), 0))
     heard = np.array([[graph.adjacency[p][i, j] > 0 for (i, j) in links] for p in phase], dtype=np.uint8)
     omega = np.asarray(arr["noise_level"], dtype=float)[rows]                    # (F, n, m)
     xi = cfg.selection.noise_threshold(m)
@@ -322,6 +330,7 @@ def scene_data(results_dir: Path, variant: Optional[str] = None, fps: int = FPS)
         "parts": specs, "meshes": meshes, "bases": bases.tolist(), "leader_links": np.asarray(graph.b).tolist(),
         "poses": _b64(poses), "ghost": _b64(ghost), "parts_per_agent": len(where),
         "links": [list(map(int, l)) for l in links], "heard": _b64(heard), "weights": _b64(sel.astype(np.float32)),
+        "per_link": per_link,
         "omega": _b64(omega.astype(np.float32)), "xi": None if xi is None else np.asarray(xi).tolist(),
         "error": _b64(err[:, focus - 1, :].astype(np.float32)), "focus": focus, "events": events,
         "reach": reach,

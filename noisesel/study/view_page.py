@@ -117,7 +117,7 @@ function setFrame(f) {
   for (let a = 0; a < N; a++) { place(arms[a], P, a, frame); place(ghosts[a], G, a, frame); }
   state.links = {};
   D.links.forEach(([i, j], l) => {
-    const w = W[frame * N + j], heard = HEARD[frame * L + l] > 0, h = halves[l];
+    const w = W[frame * L + l], heard = HEARD[frame * L + l] > 0, h = halves[l];
     h.visible = heard; h.material.color.copy(weightColor(w)); h.scale.x = h.scale.z = (0.008 + 0.03 * w) * D.reach;
     state.links[(j + 1) + "->" + (i + 1)] = {weight: w, heard: heard, color: "#" + h.material.color.getHexString()};
   });
@@ -177,7 +177,8 @@ function tick(now) {
 }
 const frameAt = t => { let f = 0; while (f < F - 1 && D.t[f + 1] <= t + 1e-9) f++; return f; };
 document.getElementById("title").textContent = D.name + " / " + D.variant + " (" + D.robot + ", " + N + " followers)";
-document.getElementById("legend").innerHTML = "link halves: the weight the sender receives (green 1, red 0; gone: not heard); " +
+document.getElementById("legend").innerHTML = (D.per_link ? "link halves: the weight the receiver at the far end gives the sender at this end" :
+  "link halves: the weight the sender at this end receives on average") + " (green 1, red 0; gone: not heard); " +
   "base spheres and bars: noise level " + (xi ? "against &xi; (the tick)" : "") + "; grey ghosts: the leader; timeline: blue noise steps, orange selection events";
 const scrub = document.getElementById("scrub"); scrub.max = F - 1;
 scrub.oninput = () => { playing = false; setFrame(+scrub.value); };
