@@ -654,7 +654,10 @@ def test_cosim_names_an_fmu_whose_resources_are_corrupted(fmus, tmp_path):
     assert res.exit_code == 2 and "cannot be instantiated" in res.output and "'x' is not a number" in res.output, \
         res.output
     assert res.exception is None or isinstance(res.exception, SystemExit)
-    left = [p for p in set(Path(tempfile.gettempdir()).iterdir()) - before if p.name.startswith("tmp")]
+    # an unpacked FMU is a folder with a modelDescription.xml (other tests running in parallel, a browser's
+    # among them, may create and remove temporary folders of their own meanwhile)
+    left = [p for p in set(Path(tempfile.gettempdir()).iterdir()) - before
+            if p.name.startswith("tmp") and (p / "modelDescription.xml").is_file()]
     assert left == [], left
 
 
