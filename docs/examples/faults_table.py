@@ -331,51 +331,50 @@ def policy_rtf(rounds: int = 5) -> dict:
             "median_ratio_to_the_papers_rule": {k: float(np.median(v)) / ref for k, v in rtf.items()}}
 
 
+def write_data(name: str, what: str, flag: str, result: dict) -> None:
+    """docs/data/studies/<name>: what it is, the command that rebuilds it, and the result."""
+    (DATA / name).write_text(json.dumps({"what": what, "command": f"python docs/examples/faults_table.py {flag}",
+                                         **result}, indent=1) + "\n")
+
+
 if __name__ == "__main__":
     if "--noisy-liar" in sys.argv:
         result = noisy_liar()
-        dest = DATA / "faults_noisy_liar.json"
-        dest.write_text(json.dumps({"what": "configs/studies/faults.toml, K5, follower 3 byzantine from 6 s with "
+        write_data("faults_noisy_liar.json", "configs/studies/faults.toml, K5, follower 3 byzantine from 6 s with "
                                     f"position = {NOISY_LIE!r} and omega = 0.01; honest network RMS over 6-15 s "
-                                    "per seed with and without the lie, paired b/a with a BCa 95 % interval "
-                                    "(a_lower: seeds where the clean run was lower; Wilcoxon p uncorrected), and "
-                                    "the share of 6-15 s that follower 3 was isolated",
-                                    "command": "python docs/examples/faults_table.py --noisy-liar", **result},
-                                   indent=1) + "\n")
+                   "per seed with and without the lie, paired b/a with a BCa 95 % interval "
+                   "(a_lower: seeds where the clean run was lower; Wilcoxon p uncorrected), and "
+                   "the share of 6-15 s that follower 3 was isolated",
+                   "--noisy-liar", result)
         for pol, r in result.items():
             print(pol, {k: v for k, v in r["lie / clean"].items()}, "isolated share median",
                   r["isolated_share_median"])
         sys.exit()
     if "--rtf" in sys.argv:
         result = policy_rtf()
-        dest = DATA / "policies_rtf.json"
-        dest.write_text(json.dumps({"what": "native engine, configs/paper.toml variant with-selection, 15 s, one "
-                                    "thread: real-time factor per selection policy, interleaved rounds",
-                                    "command": "python docs/examples/faults_table.py --rtf", **result}, indent=1) + "\n")
+        write_data("policies_rtf.json", "native engine, configs/paper.toml variant with-selection, 15 s, one "
+                   "thread: real-time factor per selection policy, interleaved rounds",
+                   "--rtf", result)
         print(json.dumps(result["median_ratio_to_the_papers_rule"], indent=1))
         sys.exit()
     if "--paper" in sys.argv:
         result = paper_scenario()
-        dest = DATA / "consistency_paper.json"
-        dest.write_text(json.dumps({"what": "configs/paper.toml, variant with-selection, 32 seeds: agent 2's joint-1 "
-                                    "RMS error over 8-15 s under the paper's rule, the combination "
-                                    "threshold-and-consistency and no selection (paired ratios b/a with BCa 95 % "
-                                    "intervals, a_lower: seeds where a was lower, Wilcoxon p uncorrected), and the "
-                                    "share of agents 2 and 4's links their listeners dropped after 1 s",
-                                    "command": "python docs/examples/faults_table.py --paper", **result}, indent=1)
-                        + "\n")
+        write_data("consistency_paper.json", "configs/paper.toml, variant with-selection, 32 seeds: agent 2's joint-1 "
+                   "RMS error over 8-15 s under the paper's rule, the combination "
+                   "threshold-and-consistency and no selection (paired ratios b/a with BCa 95 % "
+                   "intervals, a_lower: seeds where a was lower, Wilcoxon p uncorrected), and the "
+                   "share of agents 2 and 4's links their listeners dropped after 1 s",
+                   "--paper", result)
         print(json.dumps({k: v for k, v in result.items() if k not in ("runs", "seeds")}, indent=1))
         for pol, r in result["runs"].items():
             print(pol, "honest links dropped, mean over seeds:", np.mean(r["honest_links_dropped"]))
         sys.exit()
     if "--trimmed" in sys.argv:
         result = trimmed()
-        dest = DATA / "faults_trimmed.json"
-        dest.write_text(json.dumps({"what": "without a fault, K5 (configs/studies/faults.toml, variant none), t > 2 s: "
-                                    "for the paper's rule the share of (time, sender, joint) whose weight is 0 at "
-                                    "every receiver; for W-MSR the mean share of receivers that trim a sender",
-                                    "command": "python docs/examples/faults_table.py --trimmed", **result}, indent=1)
-                        + "\n")
+        write_data("faults_trimmed.json", "without a fault, K5 (configs/studies/faults.toml, variant none), t > 2 s: "
+                   "for the paper's rule the share of (time, sender, joint) whose weight is 0 at "
+                   "every receiver; for W-MSR the mean share of receivers that trim a sender",
+                   "--trimmed", result)
         print(json.dumps(result, indent=1))
         sys.exit()
     if "--slope" in sys.argv:

@@ -103,16 +103,21 @@ def _num(x: str) -> float:
         return math.nan
 
 
+def _read(path: Path, parse):
+    """``parse`` of the text of ``path``, or a ViewError naming the file."""
+    try:
+        return parse(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise ViewError(f"{path} cannot be read: {exc}") from None
+
+
 # ---------------------------------------------------------------- a run
 def run_report(results_dir: Path) -> str:
     """The page of a results folder of ``noisesel run``."""
     from noisesel.study.report import Summary, harm_line
 
     results_dir = Path(results_dir)
-    try:
-        summary = Summary.model_validate_json((results_dir / "summary.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise ViewError(f"{results_dir / 'summary.json'} cannot be read: {exc}") from None
+    summary = _read(results_dir / "summary.json", Summary.model_validate_json)
     parts = [f"<h1>{html.escape(summary.name)}: a noisesel run</h1>",
              f"<p>{len(summary.agents)} followers, joints {', '.join(map(html.escape, summary.joints))}, "
              f"{summary.duration:g} s at h = {summary.sensor_period:g} s, seed {summary.seed}, ξ = {summary.xi}; "
@@ -196,10 +201,7 @@ def _forest(rows: list[dict], key: str, reference: Optional[str]) -> Optional[by
 def sweep_report(sweep_dir: Path) -> str:
     """The page of a sweep's output folder."""
     sweep_dir = Path(sweep_dir)
-    try:
-        meta = json.loads((sweep_dir / "sweep.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise ViewError(f"{sweep_dir / 'sweep.json'} cannot be read: {exc}") from None
+    meta = _read(sweep_dir / "sweep.json", json.loads)
     grid = meta.get("grid", {}) if isinstance(meta, dict) else {}
     runs = meta.get("runs", []) if isinstance(meta, dict) else []
     seeds = meta.get("seeds", []) if isinstance(meta, dict) else []
