@@ -83,6 +83,7 @@ add_library(noisesel_core STATIC
   noisesel/native/ukf.cpp
   noisesel/native/engine.cpp
   noisesel/native/config.cpp
+  noisesel/native/inputs.cpp
   noisesel/native/kernels_m3.cpp
   noisesel/native/kernels_m6.cpp
   noisesel/native/kernels_any.cpp)

@@ -11,6 +11,7 @@ import pytest
 import noisesel
 from noisesel.errors import ConfigError
 from noisesel.sim.faults import Faults, first_sample
+from noisesel.sim.streams import noise_source
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "configs" / "paper.toml"
@@ -72,8 +73,9 @@ def test_bias_and_drift_add_to_the_position_error_from_the_first_sample_on():
     f = Faults([_F(kind="bias", agent=2, joints=[1], t=0.0105, offset=0.3),
                 _F(kind="drift", agent=1, joints=[2, 3], t=0.0, rate=0.05)], n=3, m=3, h=h, seed=1, K=100)
     assert first_sample(0.0105, h) == 11 and first_sample(0.011, h) == 11
+    noise = noise_source(1, 3, 6, std=0.0, sensor_rows=f.sensor_rows(range(3)), h=h)  # the faults alone
     for k in (10, 11, 50):
-        e = f.sensor_error(k, np.zeros((3, 6)), np.ones((3, 6)))
+        e = noise.sample(k)
         assert e[1, 0] == (0.3 if k >= 11 else 0.0)
         assert np.allclose(e[0, 1:3], 0.05 * k * h) and not e[0, [0, 3, 4, 5]].any() and not e[2].any()
 
@@ -81,9 +83,10 @@ def test_bias_and_drift_add_to_the_position_error_from_the_first_sample_on():
 def test_outliers_replace_the_given_fraction_at_the_given_scale():
     f = Faults([_F(kind="outliers", agent=1, joints=[1], t=0.0, fraction=0.2, scale=10.0)], n=1, m=1, h=1e-3,
                seed=3, K=20000)
-    e = np.array([f.sensor_error(k, np.zeros((1, 2)), np.full((1, 2), 0.1))[0] for k in range(20000)])
-    hit = e[:, 0] != 0.0
-    assert abs(hit.mean() - 0.2) < 0.01 and not e[:, 1].any()              # positions only
+    e = noise_source(3, 1, 2, std=0.1, sensor_rows=f.sensor_rows([0])).table(0, 20000)[:, 0]
+    sound = noise_source(3, 1, 2, std=0.1).table(0, 20000)[:, 0]
+    hit = e[:, 0] != sound[:, 0]
+    assert abs(hit.mean() - 0.2) < 0.01 and np.array_equal(e[:, 1], sound[:, 1])  # positions only
     assert np.std(e[hit, 0]) == pytest.approx(1.0, rel=0.05)                # 10 σ with σ = 0.1
 
 

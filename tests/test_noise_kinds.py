@@ -14,20 +14,20 @@ import pytest
 import noisesel
 from noisesel.config.schema import AR1Noise, GaussianNoise, OutlierNoise, StudentTNoise
 from noisesel.errors import ConfigError
-from noisesel.sim.streams import STREAM_MEASUREMENT, MeasurementNoise, NormalStream
+from noisesel.native import _native
+from noisesel.sim.streams import STREAM_MEASUREMENT, noise_source
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 N_STEPS = 40_000
 
 
 def _draw(law, steps: int = N_STEPS, n: int = 2, d: int = 3) -> np.ndarray:
-    gen = MeasurementNoise(11, n, d, law)
-    return np.stack([gen.next().copy() for _ in range(steps)])
+    return noise_source(11, n, d, law).table(0, steps)
 
 
 def test_the_gaussian_law_is_the_measurement_stream_bit_for_bit():
-    ref = NormalStream(11, STREAM_MEASUREMENT, 2, 3)
-    assert np.array_equal(_draw(GaussianNoise(), 3000), np.stack([ref.next() for _ in range(3000)]))
+    ref = _native.streams.normals(11, STREAM_MEASUREMENT, [0, 1], 0, 3000, 3)
+    assert np.array_equal(_draw(GaussianNoise(), 3000), ref)
 
 
 @pytest.mark.parametrize("dof", [3.0, 5.0])

@@ -1,4 +1,8 @@
-"""The optimised implementation reproduces the plain one (stored reference, paper config)."""
+"""The optimised implementation reproduces the plain one (stored reference, paper config).
+
+The reference is the pre-optimisation engine's run on the counter-based noise streams (regenerated with them by
+``tests/data/make_paper_reference.py`` when the streams changed; ``tests/data/README.md``).
+"""
 
 from __future__ import annotations
 

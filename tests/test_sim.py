@@ -11,7 +11,7 @@ import noisesel
 from noisesel.config import load_config, parse_config, with_overrides
 from noisesel.errors import DivergenceError, NumericalWarning
 from noisesel.sim.scenario import Scenario
-from noisesel.sim.streams import NormalStream
+from noisesel.sim.streams import noise_source
 
 from .conftest import CONFIGS
 
@@ -56,9 +56,8 @@ def test_same_seed_gives_identical_arrays(paper):
 
 
 def test_adding_an_agent_keeps_the_others_noise():
-    s4, s5 = NormalStream(3, 1, 4, 6), NormalStream(3, 1, 5, 6)
-    for _ in range(2000):  # across a chunk boundary
-        assert np.array_equal(s4.next(), s5.next()[:4])
+    s4, s5 = noise_source(3, 4, 6), noise_source(3, 5, 6)
+    assert np.array_equal(s4.table(0, 2000), s5.table(0, 2000)[:, :4])
 
 
 def test_initial_positions_are_within_the_ranges(paper):

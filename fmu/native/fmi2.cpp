@@ -110,8 +110,15 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean, fmi2Real, fmi2Real 
   return guarded(c, "fmi2SetupExperiment", [&](Instance& s) {
     if (s.mode != Mode::Instantiated) return s.error("fmi2SetupExperiment is allowed only after fmi2Instantiate");
     if (!std::isfinite(startTime)) return s.error("fmi2SetupExperiment: the start time is not finite");
-    if (s.part && startTime != 0.0)
-      return s.error("fmi2SetupExperiment: this FMU's tables start at t = 0, not " + std::to_string(startTime));
+    if (s.part) {  // a plant or leader starts at a whole step of its streams and reference
+      const double steps = startTime / s.h;
+      const double k0 = std::nearbyint(steps);
+      if (k0 < 0 || k0 > 9e15 || std::fabs(steps - k0) > 1e-9 * std::max(1.0, k0))
+        return s.error("fmi2SetupExperiment: the start time " + precise(startTime) + " s is not a whole number "
+                       "of sensor periods h = " + precise(s.h) + " s at or after 0");
+      s.part->origin = long(k0);
+      s.part->restart();
+    }
     s.t0 = startTime;
     return fmi2OK;
   });

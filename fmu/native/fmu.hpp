@@ -20,7 +20,8 @@
 //                 (noisesel/native/config.hpp): the follower's and the plant's settings
 //   model.txt     Pinocchio's text serialization of the reduced robot model (not for the leader)
 //   follower.txt, plant.txt, leader.txt: what only the FMU knows: its identity, its variables and
-//                 tunable parameters, the agent and its neighbours; *.f64 tables for plant and leader
+//                 tunable parameters, the agent and its neighbours (a plant's and the leader's
+//                 time-driven inputs are engine.txt's inputs section)
 //
 // Files:  fmi2.cpp (the entry points), instance.cpp (modes, variables, parameters), follower.cpp,
 // parts.cpp (plant, leader), state.cpp (saved and serialized states), resources.cpp (reading them).
@@ -85,15 +86,15 @@ noisesel::EngineConfig read_engine_config(const std::string& path);
 struct Part {
   std::map<std::string, std::vector<double>> arrays;  // by group: inputs and outputs
   std::vector<std::string> inputs;                    // the groups that are inputs
-  long rows = 0;                                      // communication points in the tables
+  long origin = 0;                                    // the step of the start time (t0 = origin h)
   virtual ~Part() = default;
   virtual void restart() = 0;                      // the state at t0 (instantiate, reset)
   virtual std::string step(long k, double t) = 0;  // from point k to k + 1: "" or why not
   bool is_input(const std::vector<double>* a) const;
 };
 std::unique_ptr<Part> make_plant(std::shared_ptr<const noisesel::dyn::Model> model, const PartSettings& s,
-                                 const noisesel::EngineConfig& cfg, const std::string& resources);
-std::unique_ptr<Part> make_leader(const PartSettings& s, const std::string& resources);
+                                 const noisesel::EngineConfig& cfg);
+std::unique_ptr<Part> make_leader(const PartSettings& s, const noisesel::EngineConfig& cfg);
 
 // ------------------------------------------------------------------ saved states (state.cpp)
 // A saved state: the instance's fields, by name, as doubles (integers are exact up to 2^53).

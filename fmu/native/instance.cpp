@@ -35,23 +35,23 @@ fmi2Status Instance::error(const std::string& why) {
 
 void Instance::load(const std::string& resources_) {
   resources = resources_;
-  if (is_file(resources + "/leader.txt")) {  // no robot model: a table
+  if (is_file(resources + "/leader.txt")) {  // no robot model: the core's sinusoid
     exported = read_settings(resources + "/leader.txt");
-    part = make_leader(exported, resources);
+    engine_cfg = read_engine_config(resources + "/engine.txt");
+    part = make_leader(exported, engine_cfg);
   } else {
     model = noisesel::dyn::Model::from_text(read_file(resources + "/model.txt"));
     engine_cfg = read_engine_config(resources + "/engine.txt");
     if (is_file(resources + "/plant.txt")) {
       exported = read_settings(resources + "/plant.txt");
-      part = make_plant(model, exported, engine_cfg, resources);
+      part = make_plant(model, exported, engine_cfg);
     } else {
       exported = read_settings(resources + "/follower.txt");
       load_follower();
       return;
     }
   }
-  h = engine_cfg.sensor_period;  // a plant's is the engine's (engine.txt); a leader's its own
-  if (!model) h = exported.num("h");
+  h = engine_cfg.sensor_period;  // the engine's (engine.txt)
   if (!(std::isfinite(h) && h > 0)) throw std::runtime_error(exported.file + ": h must be positive");
   for (const auto& v : exported.vars) {
     auto g = part->arrays.find(v.group);
@@ -159,7 +159,10 @@ fmi2Status Instance::reset() {
   observed = acted = obs_taken = act_taken = false;
   before_observe.parts.clear();
   before_act.parts.clear();
-  if (part) part->restart();
+  if (part) {
+    part->origin = 0;
+    part->restart();
+  }
   for (size_t i = 0; i < exported.params.size(); ++i) par[i] = exported.params[i].start;
   for (auto* a : {&y, &lead, &nbr, &tau, &msg, &est}) std::fill(a->begin(), a->end(), 0.0);
   std::fill(sel.begin(), sel.end(), 1.0);

@@ -19,15 +19,29 @@ def _per_joint(v, m: int) -> np.ndarray:
 
 
 class _Sinusoid:
-    def __init__(self, offset, amplitude, frequency, phase) -> None:
-        self.offset, self.amplitude, self.frequency, self.phase = offset, amplitude, frequency, phase
+    """The sinusoid's q0, q̇0 = a ω cos(ω t + φ), q̈0 = −a ω² sin(ω t + φ), computed by the compiled core
+    (``noisesel/native/inputs.hpp`` ``sinusoid``), which the leader FMU runs too: every engine plays the same
+    numbers (numpy's own sin may round differently from the C library's)."""
 
-    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """q0, q̇0, q̈0 at ``t``, each ``(m,)``."""
-        arg = self.frequency * t + self.phase
-        s, c = np.sin(arg), np.cos(arg)
-        a, w = self.amplitude, self.frequency
-        return self.offset + a * s, a * w * c, -a * w * w * s
+    def __init__(self, offset, amplitude, frequency, phase) -> None:
+        self.offset, self.amplitude, self.frequency, self.phase = (np.ascontiguousarray(x, dtype=float)
+                                                                   for x in (offset, amplitude, frequency, phase))
+
+    def native_settings(self) -> dict:
+        """The core's ``leader.*`` settings."""
+        return {"leader.offset": self.offset, "leader.amplitude": self.amplitude, "leader.frequency": self.frequency,
+                "leader.phase": self.phase}
+
+    def __call__(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q0, q̇0, q̈0 at ``t``, each ``(m,)``; ``(K, m)`` for times of shape ``(K, 1)`` or ``(K,)``."""
+        from noisesel.native import _native
+
+        tt = np.asarray(t, dtype=float)
+        out = _native.streams.sinusoid(self.offset, self.amplitude, self.frequency, self.phase,
+                                       np.ascontiguousarray(tt.reshape(-1)))
+        if tt.ndim == 0:
+            return out[0, 0], out[0, 1], out[0, 2]
+        return out[:, 0], out[:, 1], out[:, 2]
 
 
 class SinusoidLeaderConfig(Component):
@@ -53,6 +67,10 @@ class SinusoidLeaderConfig(Component):
         m = ctx.m
         return _Sinusoid(*(_per_joint(getattr(self, k), m) for k in ("offset", "amplitude", "frequency", "phase")))
 
+    def native_spec(self, ctx: BuildContext) -> dict:
+        """The core's ``leader.*`` settings: the leader FMU plays this sinusoid at any time."""
+        return self.build(ctx).native_settings()
+
 
 class ConstantLeaderConfig(Component):
     """A constant set point ``q0``."""
@@ -66,6 +84,10 @@ class ConstantLeaderConfig(Component):
     def build(self, ctx: BuildContext) -> _Sinusoid:
         zero = np.zeros(ctx.m)
         return _Sinusoid(_per_joint(self.position, ctx.m), zero, zero, zero)
+
+    def native_spec(self, ctx: BuildContext) -> dict:
+        """The core's ``leader.*`` settings: a sinusoid of amplitude 0."""
+        return self.build(ctx).native_settings()
 
 
 BUILTIN_LEADERS = (SinusoidLeaderConfig, ConstantLeaderConfig)

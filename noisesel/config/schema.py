@@ -258,7 +258,7 @@ class SimulationSection(Section):
     """Run length, seed, initial states, plant integration and signal routing."""
 
     duration: PositiveFloat = param(..., description="simulated time", unit="s")
-    seed: int = param(0, ge=0, description="seed of the initial states and of every noise stream")
+    seed: int = param(0, ge=0, le=2**53 - 1, description="seed of the initial states and of every noise stream")
     initial_position: Optional[list[tuple[Number, Number]]] = param(
         None, description="per joint [low, high] of the uniform initial positions (default: the leader's "
         "initial position ± 0.2 rad, within the URDF limits)",

@@ -5,16 +5,17 @@ tool can open, and ``noisesel cosim CONFIG --engine libcosim`` runs it in
 libcosim (``libcosimpy``) with no Python inside the loop::
 
     SystemStructure.ssd            components, connectors, connections, parameters, the step
-    resources/noisesel_leader.fmu  the leader's q0, q̇0, q̈0 (a table of the communication points)
+    resources/noisesel_leader.fmu  the leader's q0, q̇0, q̈0 at the communication points
     resources/noisesel_plant<i>.fmu      robot i: Pinocchio's ABA, integrated inside; τ in, q, q̇, y out
     resources/noisesel_follower<i>.fmu   follower i's controller, exported without feedthrough
     resources/config.toml          the scenario (for people)
 
-Every part is the one native library (``fmu/native/noisesel_fmu.cpp``).  What
-depends only on time and the seed (the leader's reference, the measurement and
-process noise) is computed at export exactly as the in-process run computes it
-(:func:`noisesel.sim.native.scenario_inputs`) and tabulated in the plant and
-leader FMUs, so a system run draws the same numbers.
+Every part is the one native library (``fmu/native``).  What depends only on
+time and the seed (the leader's reference, the measurement and process noise)
+the plant and leader FMUs compute at each step with the core's functions of the
+step (``noisesel/native/inputs.hpp``, ``streams.hpp``), as the in-process run
+does: a system run draws the same numbers, for any duration, and the archive's
+size does not depend on it.
 
 A generic fixed-step master moves outputs to inputs once per communication
 step, so every connection carries one step of delay.  The system therefore
@@ -25,7 +26,6 @@ reproduces the in-process run with ``simulation.exchange = "jacobi"``
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import os
 import re
 import sys
@@ -51,9 +51,8 @@ SSD_NAMESPACES = {
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
 }
-#: the communication points the tables hold beyond the duration: the followers' outputs of the last
-#: point are read after one more doStep, which the plants and the leader must be able to take; and
-#: libcosimpy 0.0.6 drops the last sample of a time series it returns, so a run takes one step more
+#: the steps a system run takes beyond the duration: the followers' outputs of the last point are read
+#: after one more doStep; and libcosimpy 0.0.6 drops the last sample of a time series it returns
 EXTRA_POINTS = 2
 LEADER, PLANT, FOLLOWER = "leader", "plant{}", "follower{}"
 
@@ -63,7 +62,7 @@ def system_config(cfg, variant: Optional[str] = None):
 
     A config the system cannot reproduce is a :class:`ConfigError` naming the field.
     """
-    from noisesel.config.build import follower_model, load_robot
+    from noisesel.config.build import build_context, follower_model, load_robot
     from noisesel.fmu.native import unsupported
     from noisesel.sim.scenario import _variant_config
 
@@ -85,10 +84,14 @@ def system_config(cfg, variant: Optional[str] = None):
         if f.kind in STATE_FAULTS:
             raise ConfigError(Problem(f"faults[{i}].kind", f"= {f.kind!r}: this fault acts on the state inside the "
                                       "loop, which the system's plant and follower FMUs do not model (sensor "
-                                      "faults bias, drift and outliers are in the plants' tables); run it with "
+                                      "faults bias, drift and outliers are the plants' own); run it with "
                                       "noisesel run or noisesel cosim"))
     vcfg = with_jacobi(vcfg)
-    why = unsupported(vcfg, follower_model(vcfg, load_robot(vcfg)))
+    robot = load_robot(vcfg)
+    if not vcfg.leader.native_spec(build_context(vcfg, robot)):
+        raise ConfigError(Problem("leader.kind", f"= {vcfg.leader.kind!r} has no native form (native_spec), which the "
+                                  "system's leader FMU plays; run it with noisesel run or noisesel cosim"))
+    why = unsupported(vcfg, follower_model(vcfg, robot))
     if why is not None:
         section = why.split()[0]
         field = section if section in ("estimator", "selection", "controller") else "simulation.engine"
@@ -121,23 +124,34 @@ def _settings_text(title: str, guid: str, entries: list[tuple[str, object]], var
 
 
 def _part_fmu(cfg, dest: Path, ident: str, description: str, settings_name: str, entries, variables,
-              tables: dict[str, np.ndarray], extra: dict) -> Path:
-    """A plant or leader FMU: settings, tables, model description, one library."""
+              extra: dict) -> Path:
+    """A plant or leader FMU: settings, model description, one library."""
     from noisesel.fmu.native import content_guid, model_description, write_fmu
 
-    blobs = {name: np.ascontiguousarray(a, dtype="<f8").tobytes() for name, a in tables.items()}
     guid = content_guid(_settings_text(description, "-", entries, variables), ident,
-                        *(hashlib.sha256(b).hexdigest() for b in blobs.values()),
                         *(v for v in extra.values() if isinstance(v, str)))
     text = _settings_text(description, guid, entries, variables)
     md = model_description(cfg, ident, guid, description, variables, feedthrough=False, can_save_state=False)
-    return write_fmu(dest, ident, md, {settings_name: text, **blobs, **extra})
+    return write_fmu(dest, ident, md, {settings_name: text, **extra})
+
+
+def _part_engine_text(cfg, sc, agent: int) -> str:
+    """A plant's or the leader's ``resources/engine.txt``: follower ``agent``'s EngineConfig (its plant settings,
+    h, the measured channels) with the inputs section of robot ``agent`` (1-based): its noise streams, law,
+    schedule and sensor faults, and the leader's sinusoid."""
+    from noisesel.config.build import build_context, build_graph
+    from noisesel.sim.native import _native, engine_config
+    from noisesel.sim.streams import input_settings
+
+    ctx = build_context(cfg, sc.robot, receivers=[agent - 1])
+    return _native.EngineConfig({**engine_config(cfg, ctx, build_graph(cfg)),
+                                 **input_settings(sc, [agent - 1])}).to_text()
 
 
 def export_plant(cfg, sc, inputs, agent: int, dest: Path) -> Path:
-    """Robot ``agent``'s (1-based) plant FMU: the URDF's model, integrated as the in-process plant, and
-    its measurement noise (and process noise) tabulated."""
-    from noisesel.fmu.native import _Var, engine_text
+    """Robot ``agent``'s (1-based) plant FMU: the URDF's model, integrated as the in-process plant, measured
+    with the core's noise of any step (``engine.txt``'s inputs section): it runs for any duration."""
+    from noisesel.fmu.native import _Var
 
     i, m, p = agent - 1, sc.m, sc.p
     q0, y0 = inputs.q0[i], inputs.y0[i]
@@ -150,20 +164,16 @@ def export_plant(cfg, sc, inputs, agent: int, dest: Path) -> Path:
                        0.0) for k in range(m)]
     variables += [_Var(S.y(k), "output", f"robot {agent}'s measurement [q; qd], component {k + 1}", units_y[k], "y",
                        k, float(y0[k])) for k in range(p)]
-    # the plant's settings are the core's (engine.txt: its tableau, substeps, h, measured channels)
-    entries = [("rows", inputs.zs.shape[0]), ("q0", q0), ("process", inputs.w.size > 0)]
-    tables = {"measurement_noise.f64": inputs.zs[:, i]}
-    if inputs.w.size:
-        tables["process_noise.f64"] = inputs.w[:, i]
     model_text = sc.robot.model.saveToString()
-    engine = engine_text(cfg, sc.robot, agent)
     return _part_fmu(cfg, dest, f"noisesel_plant{agent}", f"noisesel plant {agent}: {sc.robot.name}'s forward "
                      "dynamics (Pinocchio ABA) and its noisy measurement (native)", "plant.txt",
-                     entries, variables, tables, {"model.txt": model_text, "engine.txt": engine})
+                     [("q0", q0)], variables, {"model.txt": model_text,
+                                               "engine.txt": _part_engine_text(cfg, sc, agent)})
 
 
 def export_leader(cfg, sc, inputs, dest: Path) -> Path:
-    """The leader FMU: q0, q̇0, q̈0 at every communication point of the config's leader."""
+    """The leader FMU: q0, q̇0, q̈0 of the config's leader at every communication point, computed at each step
+    (the core's sinusoid, ``engine.txt``'s ``leader.*`` settings)."""
     from noisesel.fmu.native import _Var
 
     m = sc.m
@@ -171,10 +181,9 @@ def export_leader(cfg, sc, inputs, dest: Path) -> Path:
     for s, sig in enumerate(S.LEADER):
         variables += [_Var(f"{sig.name}[{k + 1}]", "output", f"{sig.description}, joint {k + 1}", sig.unit,
                            sig.name, k, float(inputs.lead[0, s, k])) for k in range(m)]
-    entries = [("m", m), ("h", sc.h), ("rows", inputs.lead.shape[0])]
     return _part_fmu(cfg, dest, "noisesel_leader", f"noisesel leader: the reference of the {cfg.leader.kind} "
-                     "leader, tabulated at the communication points (native)", "leader.txt", entries, variables,
-                     {"leader.f64": inputs.lead}, {})
+                     "leader at the communication points (native)", "leader.txt", [("m", m)], variables,
+                     {"engine.txt": _part_engine_text(cfg, sc, 1)})
 
 
 # ---------------------------------------------------------------- SystemStructure.ssd
@@ -274,8 +283,8 @@ def export_ssp(cfg, out: Path, variant: Optional[str] = None,
     sc = Scenario(vcfg)
     n, m, p = sc.n, sc.m, sc.p
     say = progress or (lambda _msg: None)
-    say("drawing the noise streams and the leader's reference")
-    inputs = scenario_inputs(sc, extra=EXTRA_POINTS)
+    say("the start values (the first readings and the leader's reference at t = 0)")
+    inputs = scenario_inputs(sc, steps=0)
     neighbors = {a: neighbors_of(vcfg, a) for a in range(1, n + 1)}
     out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="noisesel_ssp_") as tmp:

@@ -81,6 +81,76 @@ std::string odd_ratio_problem(double x, double* out) {
 }
 
 // ------------------------------------------------------------------ validation
+namespace {
+bool whole_in(double x, double lo, double hi) { return x >= lo && x <= hi && x == std::floor(x); }
+
+}  // namespace
+
+// the scenario's time-driven inputs (inputs.hpp): each empty where a front end does not need it
+std::vector<Problem> EngineConfig::input_problems(int m) const {
+  const EngineConfig& c = *this;
+  std::vector<Problem> out;
+  const bool dims = m >= 1 && m <= 64 && n_net >= 1 && n_net <= kMaxAgents && n >= 1 && n <= n_net;
+  auto bad = [&](const std::string& key, const std::string& why) { out.push_back({key, why}); };
+  auto finite_all = [](const std::vector<double>& v, double lo) {
+    return std::all_of(v.begin(), v.end(), [lo](double x) { return std::isfinite(x) && x >= lo; });
+  };
+  if (!whole_in(c.simulation_seed, 0.0, 9007199254740991.0))
+    bad("simulation.seed", "must be a whole number in [0, 2^53), got " + number(c.simulation_seed));
+  if (!(std::isfinite(c.noise_dof) && c.noise_dof > 2.0)) bad("noise.distribution.dof", "must be > 2 and finite");
+  if (!(c.noise_fraction >= 0.0 && c.noise_fraction <= 1.0)) bad("noise.distribution.fraction", "must lie in [0, 1]");
+  if (!(std::isfinite(c.noise_scale) && c.noise_scale > 0.0)) bad("noise.distribution.scale", "must be positive");
+  if (!(c.noise_rho > -1.0 && c.noise_rho < 1.0)) bad("noise.distribution.rho", "must lie in (-1, 1)");
+  if (!(std::isfinite(sensor_period) && sensor_period > 0)) return out;
+  if (!dims) return out;
+  const size_t na = size_t(c.n), pp = size_t(c.p(m)), L = size_t(2 * m);
+  if (!c.noise_std.empty() || !c.noise_phase_start.empty()) {
+    const size_t P = c.noise_phase_start.size();
+    bool ok = P >= 1 && c.noise_phase_start[0] == 0.0;
+    for (size_t i = 0; ok && i < P; ++i)
+      ok = whole_in(c.noise_phase_start[i], 0.0, 9e15) && (i == 0 || c.noise_phase_start[i] > c.noise_phase_start[i - 1]);
+    if (!ok) bad("noise.phase_start", "must be steps: 0, then increasing whole numbers");
+    if (c.noise_std.size() != P * na * pp)
+      bad("noise.std", "needs " + std::to_string(P * na * pp) + " values (P, n, p), got " + std::to_string(c.noise_std.size()));
+    else if (!finite_all(c.noise_std, 0.0)) bad("noise.std", "must be finite and non-negative");
+    if (c.noise_streams.size() != na)
+      bad("noise.streams", "needs " + std::to_string(na) + " values (n), got " + std::to_string(c.noise_streams.size()));
+  }
+  if (!c.noise_streams.empty() && !std::all_of(c.noise_streams.begin(), c.noise_streams.end(),
+                                               [](double x) { return whole_in(x, 0.0, 4294967295.0); }))
+    bad("noise.streams", "must be agent indices, whole numbers >= 0");
+  if (!c.noise_process.empty()) {
+    if (c.noise_process.size() != L)
+      bad("noise.process", "needs " + std::to_string(L) + " values (L = 2m), got " + std::to_string(c.noise_process.size()));
+    else if (!finite_all(c.noise_process, 0.0)) bad("noise.process", "must be finite and non-negative");
+  }
+  if (c.faults_sensor.size() % 8) bad("faults.sensor", "needs rows of 8 values, got " + std::to_string(c.faults_sensor.size()));
+  else
+    for (size_t r = 0; r < c.faults_sensor.size() / 8; ++r) {
+      const double* f = &c.faults_sensor[8 * r];
+      const std::string row = "row " + std::to_string(r) + ": ";
+      if (!whole_in(f[0], 0, 2)) bad("faults.sensor", row + "the kind must be 0 (bias), 1 (drift) or 2 (outliers)");
+      else if (!whole_in(f[1], 0, double(na) - 1)) bad("faults.sensor", row + "no such local agent");
+      else if (!whole_in(f[2], 0, double(m) - 1)) bad("faults.sensor", row + "no such joint");
+      else if (!whole_in(f[3], 0, 9e15)) bad("faults.sensor", row + "the first sample must be a whole number >= 0");
+      else if (!std::isfinite(f[4]) || (f[0] == 2 && !(f[4] >= 0 && f[4] <= 1)))
+        bad("faults.sensor", row + "the value must be finite (a fraction in [0, 1] for outliers)");
+      else if (!(std::isfinite(f[5]) && f[5] >= 0)) bad("faults.sensor", row + "the scale must be finite and >= 0");
+      else if (!whole_in(f[6], 0, 4294967295.0) || !whole_in(f[7], 0, 1 << 20))
+        bad("faults.sensor", row + "the fault's index and the joint's place must be whole numbers >= 0");
+    }
+  const std::vector<double>* lead[] = {&c.leader_offset, &c.leader_amplitude, &c.leader_frequency, &c.leader_phase};
+  const char* lead_keys[] = {"leader.offset", "leader.amplitude", "leader.frequency", "leader.phase"};
+  const bool any = std::any_of(std::begin(lead), std::end(lead), [](auto* v) { return !v->empty(); });
+  for (int i = 0; any && i < 4; ++i) {
+    if (lead[i]->size() != size_t(m))
+      bad(lead_keys[i], "needs " + std::to_string(m) + " values (m) when the leader is set, got " +
+                            std::to_string(lead[i]->size()));
+    else if (!finite_all(*lead[i], -INFINITY)) bad(lead_keys[i], "must be finite");
+  }
+  return out;
+}
+
 std::vector<Problem> EngineConfig::problems(int m) const {
   std::vector<Problem> out;
   auto bad = [&](const std::string& key, const std::string& why) { out.push_back({key, why}); };
@@ -284,6 +354,7 @@ std::vector<Problem> EngineConfig::problems(int m) const {
         bad("faults.lie_fixed", "must be 0 or 1");
     }
   }
+  for (auto& pr : input_problems(m)) out.push_back(std::move(pr));
   return out;
 }
 

@@ -39,6 +39,7 @@ enum class NeighborAcceleration : int { Estimate, None };
 enum class Transmit : int { Estimate, Measurement, MeasuredPosition };
 enum class SelfSignal : int { Estimate, Measurement };
 enum class Exchange : int { Ordered, Jacobi };
+enum class NoiseLaw : int { Gaussian, StudentT, Outliers, AR1 };
 
 template <class E>
 struct EnumNames;  // names: the spelling of each value, in the enum's order
@@ -63,6 +64,9 @@ template <> struct EnumNames<Transmit> {
 };
 template <> struct EnumNames<SelfSignal> { static constexpr std::array<const char*, 2> names{"estimate", "measurement"}; };
 template <> struct EnumNames<Exchange> { static constexpr std::array<const char*, 2> names{"ordered", "jacobi"}; };
+template <> struct EnumNames<NoiseLaw> {
+  static constexpr std::array<const char*, 4> names{"gaussian", "student-t", "outliers", "ar1"};
+};
 
 template <class E>
 const char* name_of(E e) {
@@ -182,6 +186,25 @@ struct EngineConfig {
   std::vector<double> faults_agents;           // (n) 1 for an agent with a fault of any kind (the records' sound
                                                // listeners are the others), or empty: none
 
+  // ---- the scenario's time-driven inputs (inputs.hpp, drawn from streams.hpp): what the plants sense and
+  // the leader plays.  The follower engine reads none of them; a front end that does not draw or play them
+  // leaves them empty (the extension's engines, a follower FMU).
+  double simulation_seed = 0.0;             // the seed of every stream: a whole number in [0, 2^53)
+  std::vector<double> noise_streams;        // (n) each local agent's 0-based index in the network (its streams)
+  NoiseLaw noise_law = NoiseLaw::Gaussian;  // the sensor noise's law (noisesel/config/schema.py NoiseSection)
+  double noise_dof = 3.0;                   // student-t: nu > 2
+  double noise_fraction = 0.01;             // outliers: the share of samples replaced
+  double noise_scale = 10.0;                // outliers: their standard deviation, in scheduled ones
+  double noise_rho = 0.9;                   // ar1: the correlation of successive samples
+  std::vector<double> noise_phase_start;    // (P) the first step of each noise phase: 0, then increasing
+  std::vector<double> noise_std;            // (P, n, p) the readings' scheduled standard deviations, or empty
+  std::vector<double> noise_process;        // (L) the plants' process-noise density (state^2/s), or empty: none
+  std::vector<double> faults_sensor;        // (F, 8) the bias, drift and outlier faults, one row per joint:
+                                            // kind (0 bias, 1 drift, 2 outliers), local agent, joint, first
+                                            // sample, value (offset, rate or fraction), scale, the fault's
+                                            // index (its stream), the joint's place among the fault's joints
+  std::vector<double> leader_offset, leader_amplitude, leader_frequency, leader_phase;  // (m) each, or empty
+
   // ---- the graph
   std::vector<double> graph_leader;     // (n) b_i
   std::vector<double> graph_times;      // (S) the phases' start times, the first 0, increasing
@@ -249,6 +272,21 @@ struct EngineConfig {
     f("faults.lie_noise_level", c.faults_lie_noise_level, "(n, m) the omega a liar reports; or empty");
     f("faults.lie_fixed", c.faults_lie_fixed, "(n, m) 1: a fixed lie, 0: the true q plus the lie; or empty");
     f("faults.agents", c.faults_agents, "(n) 1 for an agent with a fault of any kind, else 0; or empty");
+    f("simulation.seed", c.simulation_seed, "the seed of every random stream, a whole number in [0, 2^53)");
+    f("noise.streams", c.noise_streams, "(n) each local agent's index in the network (its streams), or empty");
+    f("noise.distribution.kind", c.noise_law, "the sensor noise's law");
+    f("noise.distribution.dof", c.noise_dof, "student-t: nu > 2");
+    f("noise.distribution.fraction", c.noise_fraction, "outliers: the share of samples replaced");
+    f("noise.distribution.scale", c.noise_scale, "outliers: their standard deviation, in scheduled ones");
+    f("noise.distribution.rho", c.noise_rho, "ar1: the correlation of successive samples");
+    f("noise.phase_start", c.noise_phase_start, "(P) the first step of each noise phase, or empty");
+    f("noise.std", c.noise_std, "(P, n, p) the readings' scheduled standard deviations, or empty");
+    f("noise.process", c.noise_process, "(L) the plants' process-noise density, or empty");
+    f("faults.sensor", c.faults_sensor, "(F, 8) the bias, drift and outlier faults, one row per joint; or empty");
+    f("leader.offset", c.leader_offset, "(m) the sinusoid's centre, or empty: no leader");
+    f("leader.amplitude", c.leader_amplitude, "(m) its amplitude, or empty");
+    f("leader.frequency", c.leader_frequency, "(m) its angular frequency, or empty");
+    f("leader.phase", c.leader_phase, "(m) its phase, or empty");
     f("graph.leader", c.graph_leader, "(n) the leader links b_i");
     f("graph.times", c.graph_times, "(S) the topology phases' start times (s)");
     f("graph.adjacency", c.graph_adjacency, "(S, n, n_net) the local agents' rows of A");
@@ -268,6 +306,8 @@ struct EngineConfig {
   std::vector<Problem> problems(int m) const;
   // the same, thrown as a ConfigError when there is any
   void validate(int m) const;
+  // the problems of the inputs section alone (what a plant, the leader or the extension's draws read)
+  std::vector<Problem> input_problems(int m) const;
   // Setting `key`, entry `index` of a vector setting, := value, as an FMU parameter sets it: "" or why not
   // (not a setting, not a whole number, no such entry, a choice); validity is problems()'s to judge.
   std::string set_value(const std::string& key, int index, double value);

@@ -26,7 +26,9 @@
 #endif
 
 #include "engine.hpp"
+#include "inputs.hpp"
 #include "linalg.hpp"
+#include "streams.hpp"
 
 namespace nb = nanobind;
 using namespace noisesel;
@@ -55,10 +57,11 @@ struct FromDict {
   nb::dict d;
   std::vector<Problem>* problems;
   std::set<std::string> seen;
+  bool partial = false;  // a missing key keeps its default
 
   nb::object get(const char* key) {
     if (!d.contains(key)) {
-      problems->push_back({key, "missing"});
+      if (!partial) problems->push_back({key, "missing"});
       return nb::none();
     }
     seen.insert(key);
@@ -120,10 +123,10 @@ struct ToDict {
   throw std::invalid_argument(describe(problems));
 }
 
-EngineConfig config_from_dict(const nb::dict& d) {
+EngineConfig config_from_dict(const nb::dict& d, bool partial = false) {
   EngineConfig c;
   std::vector<Problem> problems;
-  FromDict r{d, &problems, {}};
+  FromDict r{d, &problems, {}, partial};
   EngineConfig::visit(c, r);
   for (auto item : d) {
     const std::string key = nb::cast<std::string>(nb::str(item.first));
@@ -168,6 +171,17 @@ struct Owned {  // a numpy array the binding returns, owning its buffer
 
 std::vector<double> vec(const Arr& a) { return std::vector<double>(a.data(), a.data() + a.size()); }
 
+// draw(agent, step, out) of d numbers for every step and agent: (steps, agents, d)
+template <class Draw>
+nb::object draws(const std::vector<uint64_t>& agents, uint64_t step0, long steps, int d, Draw&& draw) {
+  if (steps < 0 || d < 0) throw std::invalid_argument("steps and d must be >= 0");
+  std::vector<double> out(size_t(steps) * agents.size() * size_t(d));
+  for (long k = 0; k < steps; ++k)
+    for (size_t a = 0; a < agents.size(); ++a)
+      draw(agents[a], step0 + uint64_t(k), &out[(size_t(k) * agents.size() + a) * size_t(d)]);
+  return Owned::make(std::move(out), {size_t(steps), agents.size(), size_t(d)});
+}
+
 }  // namespace
 
 NB_MODULE(_native, mod) {
@@ -177,6 +191,8 @@ NB_MODULE(_native, mod) {
   nb::class_<EngineConfig>(mod, "EngineConfig", "every setting of the core (noisesel/native/config.hpp)")
       .def("__init__", [](EngineConfig* self, const nb::dict& d) { new (self) EngineConfig(config_from_dict(d)); },
            nb::arg("settings"), "from a dict with exactly the visitor's keys (ValueError: every problem)")
+      .def_static("partial", [](const nb::dict& d) { return config_from_dict(d, true); }, nb::arg("settings"),
+                  "the defaults, with the settings of the dict (ValueError: an unknown key or a wrong type)")
       .def_static("keys", []() {
              std::vector<std::string> out;
              EngineConfig c;
@@ -214,6 +230,68 @@ NB_MODULE(_native, mod) {
     const auto w = unscented_weights(L, kappa, mu, varsigma);
     return std::make_tuple(w.lambda, w.spread, w.weight, w.central_cov);
   }, "eqs. (5)-(6): (lambda, c, W_i, W^c_0)");
+
+  // ---- the scenario's time-driven inputs (inputs.hpp, streams.hpp)
+  nb::module_ st = mod.def_submodule("streams", "the random streams and the time-driven inputs (noisesel/sim/streams.py)");
+  st.def("block", [](uint64_t seed, uint64_t stream, uint64_t agent, uint64_t step, uint64_t index) {
+    const auto w = streams::block(seed, stream, agent, step, index);
+    return std::make_tuple(w[0], w[1], w[2], w[3]);
+  }, "Philox4x64-10 of counter (index, step, agent, 0) under key (seed, stream): four words");
+  st.def("normals", [](uint64_t seed, uint64_t stream, std::vector<uint64_t> agents, uint64_t step0, long steps, int d) {
+    return draws(agents, step0, steps, d, [&](uint64_t a, uint64_t k, double* out) {
+      streams::normals(seed, stream, a, k, d, out);
+    });
+  }, "standard normals (steps, agents, d) of steps step0 ...");
+  st.def("uniforms", [](uint64_t seed, uint64_t stream, std::vector<uint64_t> agents, uint64_t step0, long steps, int d) {
+    return draws(agents, step0, steps, d, [&](uint64_t a, uint64_t k, double* out) {
+      streams::uniforms(seed, stream, a, k, d, out);
+    });
+  }, "uniforms in (0, 1), (steps, agents, d)");
+  st.def("gamma", [](double shape, uint64_t seed, uint64_t stream, uint64_t agent, uint64_t step0, long steps, int d) {
+    if (!(shape >= 1.0) || steps < 0 || d < 0) throw std::invalid_argument("gamma: shape >= 1, steps and d >= 0");
+    std::vector<double> out(size_t(steps) * size_t(d));
+    for (long k = 0; k < steps; ++k)
+      for (int j = 0; j < d; ++j) out[size_t(k) * size_t(d) + size_t(j)] = streams::gamma(shape, seed, stream, agent, step0 + uint64_t(k), uint64_t(j));
+    return Owned::make(std::move(out), {size_t(steps), size_t(d)});
+  }, "Gamma(shape, 1) draws (steps, d) of one agent");
+  nb::class_<SensorNoise>(st, "SensorNoise", "the readings' errors of the local agents (inputs.hpp)")
+      .def(nb::init<const EngineConfig&, int>(), nb::arg("config"), nb::arg("m"))
+      .def_prop_ro("n", &SensorNoise::n)
+      .def_prop_ro("p", &SensorNoise::p)
+      .def("phase", &SensorNoise::phase, nb::arg("k"))
+      .def("sample", [](SensorNoise& s, long k) {
+        if (k < 0) throw std::invalid_argument("sample: k must be >= 0");
+        std::vector<double> out(size_t(s.n()) * size_t(s.p()));
+        s.sample(k, out.data());
+        return Owned::make(std::move(out), {size_t(s.n()), size_t(s.p())});
+      }, nb::arg("k"), "e_k, (n, p)")
+      .def("table", [](SensorNoise& s, long k0, long count) {
+        if (k0 < 0 || count < 0) throw std::invalid_argument("table: k0 and count must be >= 0");
+        const size_t np = size_t(s.n()) * size_t(s.p());
+        std::vector<double> out(size_t(count) * np);
+        for (long k = 0; k < count; ++k) s.sample(k0 + k, &out[size_t(k) * np]);
+        return Owned::make(std::move(out), {size_t(count), size_t(s.n()), size_t(s.p())});
+      }, nb::arg("k0"), nb::arg("count"), "e_k0 ... e_(k0+count-1), (count, n, p)");
+  st.def("process_noise", [](const EngineConfig& cfg, int m, long k0, long count) {
+    const auto problems = cfg.input_problems(m);
+    if (!problems.empty()) raise_problems(problems);
+    if (cfg.noise_streams.size() != size_t(cfg.n)) throw std::invalid_argument("noise.streams: needs n values");
+    const size_t row = size_t(cfg.n) * size_t(2 * m);
+    std::vector<double> out(size_t(std::max(count, 0L)) * row, 0.0);
+    for (long k = 0; k < count; ++k) process_noise(cfg, m, k0 + k, &out[size_t(k) * row]);
+    return Owned::make(std::move(out), {size_t(std::max(count, 0L)), size_t(cfg.n), size_t(2 * m)});
+  }, nb::arg("config"), nb::arg("m"), nb::arg("k0"), nb::arg("count"), "w_k0 ..., (count, n, 2m)");
+  st.def("sinusoid", [](Arr offset, Arr amplitude, Arr frequency, Arr phase, Arr t) {
+    const size_t m = offset.size(), T = t.size();
+    if (amplitude.size() != m || frequency.size() != m || phase.size() != m)
+      throw std::invalid_argument("sinusoid: offset, amplitude, frequency and phase need m values each");
+    std::vector<double> out(T * 3 * m);
+    for (size_t k = 0; k < T; ++k) {
+      double* o = &out[k * 3 * m];
+      sinusoid(offset.data(), amplitude.data(), frequency.data(), phase.data(), int(m), t.data()[k], o, o + m, o + 2 * m);
+    }
+    return Owned::make(std::move(out), {T, 3, m});
+  }, "q0, qd0, qdd0 of the sinusoid at the times t: (T, 3, m)");
 
   // ---- the engine
   nb::class_<Engine>(mod, "Engine")

@@ -11,9 +11,9 @@ sample k₀ at or after its start time; the plants, and so the tracking errors t
   (with the true q̇ plus that function's central difference over one sensor period) or a fixed position
   (with q̇ = 0), and the stated ω.
 
-The sensor faults are part of the reading's error e_k (y = [q, q̇] + e_k), which the Python engine computes step
-by step and :func:`noisesel.sim.native.scenario_inputs` computes for the compiled core in the same order: the
-two engines read the same numbers.  ``stuck`` and ``byzantine`` depend on the state and act in the loop, the
+The sensor faults are part of the reading's error e_k (y = [q, q̇] + e_k), which the core computes for every
+engine and the plant FMUs (``noisesel/native/inputs.hpp`` ``SensorNoise``, from :meth:`Faults.sensor_rows`): they
+all read the same numbers.  ``stuck`` and ``byzantine`` depend on the state and act in the loop, the
 compiled core's as the Python engine's (:meth:`Faults.native_settings`, :meth:`Faults.native_lies`); at most
 one of each acts on an agent's joint.
 """
@@ -25,7 +25,6 @@ from typing import Sequence
 
 import numpy as np
 
-from noisesel.sim.streams import STREAM_FAULTS
 
 __all__ = ["Faults", "first_sample", "no_native_faults"]
 
@@ -54,9 +53,7 @@ class Faults:
             J = np.arange(m) if f.joints is None else np.asarray(f.joints, dtype=int) - 1
             k0 = first_sample(float(f.t), h)
             if f.kind in ("bias", "drift", "outliers"):
-                gen = (np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(STREAM_FAULTS, i)))
-                       if f.kind == "outliers" else None)
-                self.sensor.append((f, a, J, k0, gen))
+                self.sensor.append((i, f, a, J, k0))
             elif f.kind == "stuck":
                 self.stuck.append((a, J, k0, np.zeros(len(J))))
             else:
@@ -105,21 +102,24 @@ class Faults:
     @property
     def agents(self) -> frozenset[int]:
         """The faulty followers (0-based)."""
-        return frozenset(a for a, *_ in self.stuck + self.byzantine) | frozenset(s[1] for s in self.sensor)
+        return frozenset(a for a, *_ in self.stuck + self.byzantine) | frozenset(s[2] for s in self.sensor)
 
-    def sensor_error(self, k: int, e: np.ndarray, std: np.ndarray) -> np.ndarray:
-        """The reading's error of sample ``k``: ``e (n, p)``, the scaled sensor noise, with the bias, drift and
-        outlier faults applied (in place; returned).  ``std (n, p)``: the scheduled standard deviations."""
-        for f, a, J, k0, gen in self.sensor:
-            if f.kind == "outliers":
-                if k < k0:
-                    continue
-                u, big = gen.random(len(J)), gen.standard_normal(len(J))
-                hit = u < f.fraction
-                e[a, J] = np.where(hit, f.scale * std[a, J] * big, e[a, J])
-            elif k >= k0:
-                e[a, J] = e[a, J] + (f.offset if f.kind == "bias" else f.rate * ((k - k0) * self.h))
-        return e
+    def sensor_rows(self, agents) -> np.ndarray:
+        """The core's ``faults.sensor`` rows (``noisesel/native/config.hpp``) of the sensor faults on the local
+        agents ``agents`` (0-based network indices, in their local order): one per faulty joint, in the faults'
+        order: kind (0 bias, 1 drift, 2 outliers), local agent, joint, first sample, value, scale, the fault's
+        index (its ``STREAM_FAULTS`` stream) and the joint's place among its joints.  ``(F, 8)``, or empty."""
+        local = {a: i for i, a in enumerate(agents)}
+        rows = []
+        for i, f, a, J, k0 in self.sensor:
+            if a not in local:
+                continue
+            kind = ("bias", "drift", "outliers").index(f.kind)
+            value = {"bias": "offset", "drift": "rate", "outliers": "fraction"}[f.kind]
+            scale = float(f.scale) if f.kind == "outliers" else 0.0
+            rows += [[kind, local[a], int(j), k0, float(getattr(f, value)), scale, i, place]
+                     for place, j in enumerate(J)]
+        return np.array(rows, dtype=float).reshape(-1)
 
     def hold(self, k: int, y: np.ndarray) -> None:
         """The stuck faults on the reading ``y (n, p)`` of sample ``k``, in place."""

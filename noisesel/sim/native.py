@@ -90,6 +90,7 @@ def engine_config(cfg, ctx, graph, threads: int = 1) -> dict:
     """
     from noisesel.model.integrators import tableau
     from noisesel.sim.faults import no_native_faults
+    from noisesel.sim.streams import input_defaults
 
     rec = list(ctx.receivers)
     sim = cfg.simulation
@@ -106,6 +107,8 @@ def engine_config(cfg, ctx, graph, threads: int = 1) -> dict:
                 "plant.a": a, "plant.b": b, "simulation.plant_substeps": int(sim.plant_substeps),
                 # the faults are the simulation's (build_engine sets them); an FMU's master applies them
                 **no_native_faults(),
+                # the inputs section is the plants' and the leader's (Scenario draws them, a plant FMU sets them)
+                **input_defaults(),
                 "graph.leader": np.asarray(graph.b, dtype=float)[rec],
                 "graph.times": np.asarray(graph.times, dtype=float),
                 "graph.adjacency": np.ascontiguousarray(np.asarray(graph.adjacency, dtype=float)[:, rec, :])})
@@ -169,8 +172,8 @@ def _raise(sc, eng) -> None:
 class ScenarioInputs:
     """Everything of a scenario that depends only on time and the seed, as the Python engine computes it.
 
-    The native engine hands it to the core; ``noisesel export-ssp`` tabulates it into the plant and
-    leader FMUs, so that a system run draws exactly the same numbers.
+    The native engine hands it to the core; ``noisesel export-ssp`` takes the start values of the plant and
+    leader FMUs from its first point (they compute the rest themselves, from the same functions).
     """
 
     t_all: np.ndarray        # (K+1,) the communication points
@@ -184,31 +187,20 @@ class ScenarioInputs:
     y0: np.ndarray           # (n, p) the first measurement
 
 
-def scenario_inputs(sc, extra: int = 0) -> ScenarioInputs:
-    """The time-driven inputs of scenario ``sc``: the same streams as the Python engine, drawn in the
-    same order, scaled the same way.  ``extra``: points beyond the duration (the streams are drawn
-    step by step, so the first K + 1 points do not change)."""
-    from noisesel.sim.streams import STREAM_PROCESS, MeasurementNoise, NormalStream
+def scenario_inputs(sc, extra: int = 0, steps: Optional[int] = None) -> ScenarioInputs:
+    """The time-driven inputs of scenario ``sc`` over its steps and ``extra`` more (or over ``steps`` steps), as
+    the Python engine draws them (:class:`noisesel.sim.streams.Inputs`: every number a function of its step)."""
+    from noisesel.sim.streams import Inputs
 
-    cfg, n, m, h, p, K = sc.cfg, sc.n, sc.m, sc.h, sc.p, sc.steps + extra
+    cfg, n, m, h, p = sc.cfg, sc.n, sc.m, sc.h, sc.p
+    K = sc.steps + extra if steps is None else int(steps)
     t_all = np.arange(K + 1) * h
     Q0, QD0, QDD0 = (np.ascontiguousarray(x) for x in sc.leader(t_all[:, None]))
     lead = np.ascontiguousarray(np.stack([Q0, QD0, QDD0], axis=1))
     noise_phase = np.searchsorted(sc.noise_times, t_all, side="right") - 1
-    meas = MeasurementNoise(cfg.simulation.seed, n, 2 * m, cfg.noise.distribution)
-    std_phase = np.stack([np.sqrt(vp)[:, :p] for vp in sc.var_phase])
-    z = np.stack([meas.next()[:, :p] for _ in range(K + 1)])
-    zs = np.ascontiguousarray(z * std_phase[noise_phase])
-    faults = sc.faults(extra)
-    if faults.sensor:                             # bias, drift, outliers: as Scenario._run's measure, step by step
-        for k in range(K + 1):
-            faults.sensor_error(k, zs[k], std_phase[noise_phase[k]])
-    if np.any(sc.process_density > 0):
-        proc = NormalStream(cfg.simulation.seed, STREAM_PROCESS, n, 2 * m)
-        proc_std = np.sqrt(sc.process_density * h)
-        w = np.ascontiguousarray(np.stack([proc.next() * proc_std for _ in range(K)]))
-    else:
-        w = np.zeros((0,))
+    inputs = Inputs(sc)
+    zs = np.ascontiguousarray(inputs.noise.table(0, K + 1))
+    w = np.ascontiguousarray(inputs.process(0, K)) if np.any(sc.process_density > 0) else np.zeros((0,))
     q0 = np.ascontiguousarray(sc.initial_positions())
     y0 = np.concatenate([q0, np.zeros((n, m))], axis=1)[:, :p] + zs[0]
     quantum = float(cfg.noise.quantum)

@@ -30,7 +30,7 @@ from noisesel.model.graph import CutLog
 from noisesel.model.plant import Plant
 from noisesel.sim.follower import FollowerController, Message, build_follower
 from noisesel.sim.results import MAX_LINK_AGENTS, Results, SimulationResult, check_finite
-from noisesel.sim.streams import STREAM_INITIAL, STREAM_PROCESS, MeasurementNoise, NormalStream
+from noisesel.sim.streams import Inputs, initial_uniforms
 
 __all__ = ["SimulationResult", "Results", "Scenario", "LocalGroup", "build_follower", "simulate", "noise_variances",
            "MAX_LINK_AGENTS"]
@@ -134,10 +134,8 @@ class Scenario:
             hi = np.clip(q0 + DEFAULT_SPREAD, lower, upper)
         else:
             lo, hi = np.array(rng_ranges, dtype=float).T
-        seed = self.cfg.simulation.seed
-        return np.stack([
-            np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(STREAM_INITIAL, a))).uniform(lo, hi)
-            for a in range(self.n)])
+        u = initial_uniforms(self.cfg.simulation.seed, self.n, self.m)   # the STREAM_INITIAL stream, step 0
+        return lo + (hi - lo) * u
 
     def variances_at(self, t: float) -> np.ndarray:
         """True measurement-noise variances of ``[q, q̇]`` at ``t``, ``(n, 2m)``."""
@@ -201,9 +199,8 @@ class Scenario:
         links = np.empty((T, n, n)) if n <= MAX_LINK_AGENTS else None
         t_rec = np.empty(T)
         ql, qdl = np.empty((T, m)), np.empty((T, m))
-        meas = MeasurementNoise(cfg.simulation.seed, n, 2 * m, cfg.noise.distribution)
-        proc = NormalStream(cfg.simulation.seed, STREAM_PROCESS, n, 2 * m) if np.any(self.process_density > 0) else None
-        proc_std = np.sqrt(self.process_density * h)
+        inputs = Inputs(self)                    # the readings' errors e_k (law, schedule, sensor faults), w_k
+        process = bool(np.any(self.process_density > 0))
         b = self.graph.b
         groups = groups if groups is not None else [LocalGroup(self.follower)]
         single = len(groups) == 1 and tuple(groups[0].receivers) == tuple(range(n))
@@ -215,7 +212,6 @@ class Scenario:
         t_all = np.arange(K + 1) * h
         Q0, QD0, QDD0 = (np.ascontiguousarray(x) for x in self.leader(t_all[:, None]))
         noise_phase = np.searchsorted(self.noise_times, t_all, side="right") - 1
-        std_phase = [np.sqrt(vp)[:, : self.p] for vp in self.var_phase]
         graph_phase = np.searchsorted(self.graph.times, t_all, side="right") - 1
         p = self.p
 
@@ -224,11 +220,7 @@ class Scenario:
         faulty_agents = faults.agents
 
         def measure(k):
-            z = meas.next()[:, :p]
-            std = std_phase[noise_phase[k]]
-            e = z * std
-            if faults:                            # bias, drift, outliers (native: in scenario_inputs' zs)
-                e = faults.sensor_error(k, e, std)
+            e = inputs.noise.sample(k)            # with the bias, drift and outlier faults (native: the same zs)
             y = np.concatenate([q, v], axis=1)[:, :p] + e
             if quantum > 0:                       # the positions' resolution (native: plant.hpp measure)
                 y[:, :m] = np.rint(y[:, :m] / quantum) * quantum
@@ -322,7 +314,7 @@ class Scenario:
                     r += 1
                 if k == K:
                     break
-                w = proc.next() * proc_std if proc is not None else None
+                w = inputs.process(k, 1)[0] if process else None
                 q, v = plant.step(q, v, applied if jacobi else tau, h, w)
                 if jacobi:
                     applied = tau.copy()
