@@ -119,6 +119,8 @@ install(TARGETS _native LIBRARY DESTINATION noisesel/native)
 # next to the Pinocchio and boost libraries it needs, found through $ORIGIN.
 add_library(noisesel_fmu MODULE
   fmu/native/fmi2.cpp
+  fmu/native/fmi3.cpp
+  fmu/native/values.cpp
   fmu/native/instance.cpp
   fmu/native/follower.cpp
   fmu/native/parts.cpp

@@ -109,6 +109,11 @@ def parameter(section: str, path: str, k: int | None = None) -> str:
     return f"{section}.{path}" + ("" if k is None else index(k))
 
 
+def unindexed(name: str) -> str:
+    """An FMU variable's name without its joint index: the FMI 3 array that scalar ``name`` belongs to."""
+    return name.split("[", 1)[0]
+
+
 def is_measurement(name: str) -> bool:
     """Whether FMU variable ``name`` is a component of the measurement ``y``."""
     return name.startswith("y[")

@@ -129,7 +129,19 @@ def test_libcosim_runs_the_paper_system_as_the_jacobi_exchange(variant):
     assert a.s.shape == a.q.shape and np.isnan(a.s).all()  # no FMU outputs s (README.txt: NaN if not reported)
 
 
-#: options that change what the plant and leader FMUs tabulate or integrate (two systems, to keep exports few)
+@pytest.mark.slow
+def test_an_exported_system_runs_four_times_its_duration_bit_for_bit(short_ssp, tmp_path):
+    """The plants draw their noise and the leader plays its reference at each step: an archive exported for
+    0.3 s runs 1.2 s in libcosim as the in-process jacobi run of 1.2 s, bit for bit; and its size does not
+    depend on the duration it was exported with."""
+    cfg, path = short_ssp
+    long = with_overrides(cfg, {"simulation.duration": 4 * cfg.simulation.duration})
+    _assert_equal(ssp.run_libcosim(long, ssp=path), _in_process(long), 0.0)
+    other = ssp.export_ssp(long, tmp_path / "long.ssp")
+    assert abs(other.stat().st_size - path.stat().st_size) < 1024
+
+
+#: options that change what the plant and leader FMUs draw or integrate (two systems, to keep exports few)
 SYSTEMS = {
     "process-noise-mismatch-heun-plant": {"noise.process": 1e-5, "estimator.process_noise.estimate": True,
                                           "robot.model_mass_scale": 1.2, "simulation.plant_integrator": "heun",
@@ -225,7 +237,7 @@ def test_export_ssp_writes_a_validated_archive(tmp_path):
                               "--out", str(tmp_path)])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "noisesel_paper_with-selection.ssp").is_file()
-    assert "9 FMUs" in res.output and "jacobi" in res.output
+    assert "9 FMI 2.0 FMUs" in res.output and "jacobi" in res.output
 
 
 @pytest.mark.parametrize("args, field", [

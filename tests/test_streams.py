@@ -121,3 +121,11 @@ def test_a_seed_the_streams_cannot_take_names_the_field():
     assert any(k == "simulation.seed" for k, _ in bad.problems(3))
     with pytest.raises(ValueError, match=r"noise\.std"):
         ST.SensorNoise(_native.EngineConfig.partial({**settings, "n": 4, "n_net": 4, "noise.std": np.ones(5)}), 3)
+
+
+def test_an_ar1_replay_is_bounded_and_says_so():
+    """The AR(1) law is a recursion: a step far from the last one asked is an error, never minutes of replay."""
+    src = noise_source(4, 1, 2, AR1Noise(rho=0.5))
+    with pytest.raises(ValueError, match="ar1 sensor noise replays"):
+        src.sample(20_000_001)
+    assert np.isfinite(src.sample(10)).all()

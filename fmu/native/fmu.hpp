@@ -1,5 +1,6 @@
-// noisesel's native FMUs: FMI 2.0 co-simulation over the compiled core.  One library serves three
-// kinds of FMU; the resources folder says which (follower.txt, plant.txt or leader.txt).
+// noisesel's native FMUs: FMI 2.0 and FMI 3.0 co-simulation over the compiled core.  One library serves
+// three kinds of FMU, in either version; the resources folder says which (follower.txt, plant.txt or
+// leader.txt), and an FMI 3 FMU's settings also list its arrays and dimensions.
 //
 // A follower instance is one follower's controller: its CD-UKF, its inverse-Wishart noise estimators,
 // its neighbour selection and its NTSM law, exactly as the core runs them in a simulation (an Engine
@@ -12,7 +13,7 @@
 //
 // Exported without feedthrough (io.feedthrough 0, for a generic master: noisesel export-ssp), the
 // outputs are only those the last fmi2DoStep computed.  A plant instance integrates one robot's
-// forward dynamics and measures it; a leader instance plays the leader's reference from a table.
+// forward dynamics and measures it; a leader instance plays the leader's reference.
 //
 // The resources folder holds what noisesel export-fmu / export-ssp wrote (noisesel/fmu/native.py,
 // noisesel/fmu/ssp.py):
@@ -23,24 +24,29 @@
 //                 tunable parameters, the agent and its neighbours (a plant's and the leader's
 //                 time-driven inputs are engine.txt's inputs section)
 //
-// Files:  fmi2.cpp (the entry points), instance.cpp (modes, variables, parameters), follower.cpp,
-// parts.cpp (plant, leader), state.cpp (saved and serialized states), resources.cpp (reading them).
+// Files:  fmi2.cpp and fmi3.cpp (the two versions' entry points, nothing else), values.cpp (what both
+// share: instantiation, values by scalar value reference, states, the guard), instance.cpp (modes,
+// variables, parameters), follower.cpp, parts.cpp (plant, leader), state.cpp (saved and serialized
+// states), resources.cpp (reading them).
 //
 // There is no global mutable state: every instance owns its engine, so instances of one FMU, or of
 // FMUs of different robots, may live in one process and be stepped from different threads.
 #pragma once
 
+#include <functional>
 #include <map>
 #include <memory>
 #include <string>
 #include <vector>
 
 #include "engine.hpp"
-#include "fmi2Functions.h"
 
 namespace nsfmu {
 
 using noisesel::Engine;
+
+// The status of a call, with the values of fmi2Status and fmi3Status alike (the front ends cast it).
+enum Status : int { kOK = 0, kWarning = 1, kDiscard = 2, kError = 3, kFatal = 4 };
 
 constexpr int kSettingsFormat = 2;       // the "format" line of follower.txt, plant.txt and leader.txt
 constexpr long kMaxStepsPerCall = 100000;  // sensor periods one fmi2DoStep may take (docs/fmu.md)
@@ -67,8 +73,14 @@ struct PartSettings {
   std::string guid;
   struct Var { unsigned vr; std::string group; int offset; std::string name; };
   struct Param { unsigned vr; bool integer; double start; std::string name; std::string key; int index; };
+  // FMI 3: an array variable, value reference vr, made of the scalars first .. first + count - 1 above;
+  // a structural parameter (a dimension), which takes only its value
+  struct Array { unsigned vr; unsigned first; int count; std::string name; };
+  struct Structural { unsigned vr; std::string name; double value; };
   std::vector<Var> vars;
   std::vector<Param> params;
+  std::vector<Array> arrays;
+  std::vector<Structural> structurals;
 
   const std::vector<double>& at(const std::string& key) const;
   bool has(const std::string& key) const { return values.count(key) > 0; }
@@ -118,7 +130,8 @@ enum class Mode { Instantiated, Initialization, Stepping, Terminated, Failed };
 // ------------------------------------------------------------------ one instance
 struct Instance {
   std::string name;
-  fmi2CallbackFunctions cb{};
+  std::string api = "fmi2";         // the front end's prefix, in messages ("fmi2", "fmi3")
+  std::function<void(Status, const char* category, const std::string& message)> logger;  // the importer's
   bool logging = false;
   std::string resources;
   std::shared_ptr<const noisesel::dyn::Model> model;
@@ -145,16 +158,32 @@ struct Instance {
   std::vector<double> ib_q, ib_qd, ib_qdd, ib_nl;  // the inbox (n_net, m) of act
 
   // instance.cpp
-  void log(fmi2Status st, const std::string& msg_) const;
-  fmi2Status fail(const std::string& why);   // refuse to step until reset
-  fmi2Status error(const std::string& why);  // an error that leaves the instance as it was
+  void log(Status st, const std::string& msg_) const;
+  Status fail(const std::string& why);   // refuse to step until reset
+  Status error(const std::string& why);  // an error that leaves the instance as it was
   void load(const std::string& resources_);
   bool is_input(const std::vector<double>* arr) const;
   std::string vr_name(unsigned vr) const;
   std::string input_name(const std::vector<double>* arr, int offset, unsigned vr) const;
-  fmi2Status configure();                    // exitInitializationMode: the parameters, then the engine
-  fmi2Status do_step(double t, double dt);
-  fmi2Status reset();
+  Status configure();                    // exitInitializationMode: the parameters, then the engine
+  Status do_step(double t, double dt);
+  Status reset();
+
+  // values.cpp: what both front ends' entry points do, by scalar value reference (FMI 2's; an FMI 3
+  // front end expands its arrays with expand first)
+  Status setup(double start_time);                                  // the experiment's start
+  Status get_reals(const unsigned* vr, size_t nvr, double* value);
+  Status set_reals(const unsigned* vr, size_t nvr, const double* value);
+  Status get_integers(const unsigned* vr, size_t nvr, long long* value);
+  Status set_integers(const unsigned* vr, size_t nvr, const long long* value);
+  Status save_state(SavedState** state);                            // a new or reused saved state
+  Status restore_state(const SavedState* state);
+  Status deserialize_state(const char* buf, size_t size, SavedState** state);
+  Status serialized_size(const SavedState* state, size_t* size);
+  Status serialize_state(const SavedState* state, char* buf, size_t size);
+  // FMI 3: the scalars of array variables vr[0 .. nvr); "" or why not (no such variable, a wrong count)
+  std::string expand(const unsigned* vr, size_t nvr, size_t nvalues, std::vector<unsigned>& scalars) const;
+  std::map<unsigned, std::pair<unsigned, int>> array_of;            // FMI 3 vr -> (first scalar, count)
   double now() const { return t0 + double(k) * h; }
 
   // follower.cpp
@@ -170,13 +199,33 @@ struct Instance {
   template <class F>
   void state_fields(F&& f);
   SavedState save();
-  fmi2Status restore(const SavedState& st);
+  Status restore(const SavedState& st);
   std::string invariant_problem();
 };
 
 // No C++ exception crosses the C API: whatever escapes an entry point fails the instance with a
-// log line and fmi2Error (fmi2.cpp).
-fmi2Status guard_failure(fmi2Component c, const char* where);
-inline Instance* as_instance(fmi2Component c) { return static_cast<Instance*>(c); }
+// log line and an error status (values.cpp).
+Status guard_failure(void* c, const char* where);
+inline Instance* as_instance(void* c) { return static_cast<Instance*>(c); }
+
+// body() with every exception turned into a failed instance and an error (no C++ exception crosses
+// the C API); a null instance is an error too
+template <class F>
+Status guarded(void* c, const char* where, F&& body) {
+  try {
+    if (!c) return kError;
+    return body(*as_instance(c));
+  } catch (...) {
+    return guard_failure(c, where);
+  }
+}
+
+Status free_state(SavedState** state);
+
+// One new instance from the FMU's resources folder (a file: URI for FMI 2, a path for FMI 3), or null
+// with the reason logged: the front ends' instantiate, with their logger and prefix.
+Instance* instantiate(const char* instance_name, const char* token, const char* resources, bool uri,
+                      const std::string& api, std::function<void(Status, const char*, const std::string&)> logger,
+                      bool logging);
 
 }  // namespace nsfmu

@@ -62,7 +62,7 @@ void Instance::load_follower() {
 // start at the y set then, with the parameters set then): a provisional engine, which
 // exitInitializationMode builds again.
 bool Instance::initial_observe() {
-  if (configure() != fmi2OK) return false;
+  if (configure() != kOK) return false;
   mode = Mode::Initialization;
   return observe();
 }
@@ -70,7 +70,7 @@ bool Instance::initial_observe() {
 void Instance::report_events() {
   for (const auto& ev : eng->events().list())
     if (ev.kind == noisesel::EventKind::CovarianceRepaired)
-      log(fmi2Warning, "follower " + std::to_string(agent) + ": filter covariance lost positive-definiteness at t=" +
+      log(kWarning, "follower " + std::to_string(agent) + ": filter covariance lost positive-definiteness at t=" +
                            std::to_string(ev.t) + " s (smallest eigenvalue " + std::to_string(ev.value) +
                            "); repaired by eigenvalue flooring");
   eng->events().clear();

@@ -7,30 +7,21 @@
 
 namespace nsfmu {
 
-// The message is passed as the format itself, with every '%' doubled and no variadic arguments:
-// correct for loggers that format (as the standard says) and for those that do not.
-void Instance::log(fmi2Status st, const std::string& msg_) const {
-  if (!cb.logger || !(logging || st != fmi2OK)) return;
-  std::string fmt;
-  fmt.reserve(msg_.size());
-  for (char ch : msg_) {
-    fmt += ch;
-    if (ch == '%') fmt += '%';
-  }
-  cb.logger(cb.componentEnvironment, name.c_str(), st,
-            st == fmi2OK ? "logAll" : st == fmi2Warning ? "logStatusWarning" : "logStatusError", fmt.c_str());
+void Instance::log(Status st, const std::string& msg_) const {
+  if (!logger || !(logging || st != kOK)) return;
+  logger(st, st == kOK ? "logAll" : st == kWarning ? "logStatusWarning" : "logStatusError", msg_);
 }
 
-fmi2Status Instance::fail(const std::string& why) {
+Status Instance::fail(const std::string& why) {
   failure = why;
   mode = Mode::Failed;
-  log(fmi2Error, why);
-  return fmi2Error;
+  log(kError, why);
+  return kError;
 }
 
-fmi2Status Instance::error(const std::string& why) {
-  log(fmi2Error, why);
-  return fmi2Error;
+Status Instance::error(const std::string& why) {
+  log(kError, why);
+  return kError;
 }
 
 void Instance::load(const std::string& resources_) {
@@ -83,11 +74,11 @@ std::string Instance::input_name(const std::vector<double>* arr, int offset, uns
 }
 
 
-fmi2Status Instance::configure() {
+Status Instance::configure() {
   if (part) {
     k = 0;
     mode = Mode::Stepping;
-    return fmi2OK;
+    return kOK;
   }
   noisesel::EngineConfig cfg = engine_cfg;
   for (size_t i = 0; i < exported.params.size(); ++i) {
@@ -118,13 +109,13 @@ fmi2Status Instance::configure() {
   before_observe.parts.clear();
   before_act.parts.clear();
   mode = Mode::Stepping;
-  return fmi2OK;
+  return kOK;
 }
 
-fmi2Status Instance::do_step(double t, double dt) {
-  if (mode == Mode::Failed) return error("the instance failed (" + failure + "); call fmi2Reset");
-  if (mode == Mode::Terminated) return error("fmi2DoStep after fmi2Terminate");
-  if (mode != Mode::Stepping) return error("fmi2DoStep before fmi2ExitInitializationMode");
+Status Instance::do_step(double t, double dt) {
+  if (mode == Mode::Failed) return error("the instance failed (" + failure + "); call " + api + "Reset");
+  if (mode == Mode::Terminated) return error(api + "DoStep after " + api + "Terminate");
+  if (mode != Mode::Stepping) return error(api + "DoStep before " + api + "ExitInitializationMode");
   // a whole number of sensor periods: the controller samples every h, with the inputs held between
   const double ratio = dt / h;
   const double steps = std::round(ratio);
@@ -132,25 +123,25 @@ fmi2Status Instance::do_step(double t, double dt) {
     return error("the communication step must be a whole multiple of the sensor period h = " + precise(h) +
                  " s, got " + precise(dt));
   if (steps > double(kMaxStepsPerCall))
-    return error("the communication step " + precise(dt) + " s is " + precise(steps) + " sensor periods; one "
-                 "fmi2DoStep takes at most " + std::to_string(kMaxStepsPerCall) + " (docs/fmu.md)");
+    return error("the communication step " + precise(dt) + " s is " + precise(steps) + " sensor periods; one " +
+                 api + "DoStep takes at most " + std::to_string(kMaxStepsPerCall) + " (docs/fmu.md)");
   if (!(std::fabs(t - now()) <= 1e-6 * h))
-    return error("fmi2DoStep from t = " + std::to_string(t) + " s, but the FMU is at t = " + std::to_string(now()) +
+    return error(api + "DoStep from t = " + std::to_string(t) + " s, but the FMU is at t = " + std::to_string(now()) +
                  " s");
   for (long i = 0; i < long(steps); ++i) {
     if (part) {
       const std::string why = part->step(k, now());
       if (!why.empty()) return fail(why);
     } else {
-      if (!acted && !act()) return fmi2Error;
+      if (!acted && !act()) return kError;
       observed = acted = obs_taken = act_taken = false;
     }
     k += 1;
   }
-  return fmi2OK;
+  return kOK;
 }
 
-fmi2Status Instance::reset() {
+Status Instance::reset() {
   mode = Mode::Instantiated;
   failure.clear();
   eng.reset();
@@ -166,7 +157,7 @@ fmi2Status Instance::reset() {
   for (size_t i = 0; i < exported.params.size(); ++i) par[i] = exported.params[i].start;
   for (auto* a : {&y, &lead, &nbr, &tau, &msg, &est}) std::fill(a->begin(), a->end(), 0.0);
   std::fill(sel.begin(), sel.end(), 1.0);
-  return fmi2OK;
+  return kOK;
 }
 
 }  // namespace nsfmu

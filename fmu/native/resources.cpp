@@ -123,7 +123,7 @@ PartSettings read_settings(const std::string& path) {
   std::istringstream in(text);
   std::string line;
   int lineno = 0;
-  std::set<unsigned> vrs;
+  std::set<unsigned> vrs, vrs3;
   while (std::getline(in, line)) {
     ++lineno;
     if (line.empty() || line[0] == '#') continue;
@@ -142,6 +142,27 @@ PartSettings read_settings(const std::string& path) {
       if (!vrs.insert(v.vr).second) throw std::runtime_error(where + ": value reference " + std::to_string(v.vr) +
                                                               " is declared twice");
       s.vars.push_back(v);
+    } else if (key == "array" || key == "structural") {  // FMI 3 (their value references are FMI 3's own)
+      long long vr = -1;
+      if (key == "array") {
+        PartSettings::Array a;
+        long long first = -1;
+        if (!(ls >> vr >> first >> a.count >> a.name) || a.count < 1 || a.count > (1 << 20))
+          throw std::runtime_error(where + ": a malformed array line");
+        a.vr = checked_vr(vr, where);
+        a.first = checked_vr(first, where);
+        if (!vrs3.insert(a.vr).second) throw std::runtime_error(where + ": FMI 3 value reference " +
+                                                                  std::to_string(a.vr) + " is declared twice");
+        s.arrays.push_back(a);
+      } else {
+        PartSettings::Structural d;
+        if (!(ls >> vr >> d.name >> d.value) || !(d.value >= 1 && d.value <= 1e6 && d.value == std::floor(d.value)))
+          throw std::runtime_error(where + ": a malformed structural line");
+        d.vr = checked_vr(vr, where);
+        if (!vrs3.insert(d.vr).second) throw std::runtime_error(where + ": FMI 3 value reference " +
+                                                                  std::to_string(d.vr) + " is declared twice");
+        s.structurals.push_back(d);
+      }
     } else if (key == "param") {
       PartSettings::Param p;
       int integer = 0;

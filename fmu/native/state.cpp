@@ -188,7 +188,7 @@ std::string Instance::invariant_problem() {
   return why;
 }
 
-fmi2Status Instance::restore(const SavedState& st) {
+Status Instance::restore(const SavedState& st) {
   if (st.guid != exported.guid) return error("the state belongs to another FMU (GUID " + st.guid + ")");
   auto field = [&](const std::string& nm) -> const std::vector<double>* {
     for (const auto& pr : st.fields)
@@ -203,9 +203,9 @@ fmi2Status Instance::restore(const SavedState& st) {
   // the parameters first: they decide the shapes (the window length) of everything else
   std::vector<double> keep = par;
   par = *pars;
-  if (configure() != fmi2OK) {
+  if (configure() != kOK) {
     par = keep;
-    return fmi2Error;
+    return kError;
   }
   before_observe.take(*eng);
   before_act.take(*eng);
@@ -222,7 +222,7 @@ fmi2Status Instance::restore(const SavedState& st) {
   const std::string why = invariant_problem();
   if (!why.empty()) return fail("the state is corrupted: " + why);
   mode = Mode::Stepping;
-  return fmi2OK;
+  return kOK;
 }
 
 }  // namespace nsfmu

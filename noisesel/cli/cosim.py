@@ -43,11 +43,19 @@ def cosim(
     engine: str = typer.Option("fmpy", "--engine", help="fmpy: the follower FMUs with noisesel's plants, in "
                                "the paper's ordered exchange; libcosim: the whole system of native FMUs "
                                "(noisesel export-ssp) in libcosim, which runs simulation.exchange = 'jacobi'."),
+    fmi: str = typer.Option("2", "--fmi", help="FMI version of the follower FMUs exported on the fly (fmpy "
+                            "engine): 2 or 3. libcosim imports FMI 2 only."),
 ) -> None:
     """Co-simulate the follower-controller FMUs (fmpy), or the whole scenario as an SSP system (libcosim);
     writes the same artefacts as `run`."""
+    from noisesel.fmu.native import fmi_version
+
     if engine not in ("fmpy", "libcosim"):
         raise ConfigError(Problem("--engine", f"unknown engine {engine!r}; use fmpy or libcosim"))
+    version = fmi_version(fmi)
+    if version == 3 and engine == "libcosim":
+        raise ConfigError(Problem("--fmi", "= 3: libcosim does not import FMI 3.0 FMUs; run the FMI 3 followers "
+                                  "with --engine fmpy, or the system with --fmi 2"))
     if config.suffix.lower() == ".ssp":
         given = [name for name, v in (("--set", sets), ("--seed", seed), ("--variant", variant),
                                       ("--fmu-dir", fmu_dir)) if v]
@@ -83,7 +91,8 @@ def cosim(
     check_results_out(out_dir, where)
     simulate_write_report(cfg, config, out_dir, figures,
                            lambda report: cosimulate(cfg, variants=names or None, fmu_dir=fmu_dir,
-                                                     progress=report, backend=backend), label=" (co-simulation)")
+                                                     progress=report, backend=backend, fmi=version),
+                           label=" (co-simulation)")
 
 
 def _cosim_libcosim(cfg, config: Path, out: Optional[Path], fmu_dir, variant: list[str], figures: bool,

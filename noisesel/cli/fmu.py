@@ -46,13 +46,18 @@ def export_fmu(
                                           "(default: the first one)."),
     sets: list[str] = typer.Option([], "--set", help=SET_HELP, metavar="KEY=VALUE"),
     backend: str = typer.Option("auto", "--backend", help=BACKEND_HELP),
+    fmi: str = typer.Option("2", "--fmi", help="FMI version: 2 (the default) or 3 (native only: array variables "
+                            "whose dimensions are the structural parameters m and p)."),
 ) -> None:
-    """Export followers' controllers as FMI 2.0 co-simulation FMUs, one per follower."""
+    """Export followers' controllers as FMI co-simulation FMUs (2.0 by default, or 3.0), one per follower."""
     from fmpy.validation import validate_fmu
 
     from noisesel.fmu.export import choose_backend
     from noisesel.fmu.export import export_fmu as build
 
+    from noisesel.fmu.native import fmi_version
+
+    version = fmi_version(fmi)
     cfg = load_with_overrides(config, sets, None)
     if variant is not None:
         cfg = cfg.variant(variant)
@@ -73,13 +78,14 @@ def export_fmu(
     for k, a in enumerate(agents, 1):
         count = f" ({k}/{len(agents)})" if len(agents) > 1 else ""
         with console.status(f"building the {chosen} FMU of follower {a}{count}..."):
-            path = build(cfg, a, targets[a] if dest.suffix == ".fmu" else dest, chosen)
+            path = build(cfg, a, targets[a] if dest.suffix == ".fmu" else dest, chosen, fmi=version)
             problems = validate_fmu(str(path))
         if problems:
             err_console.print("[bold red]the FMU does not validate:[/]\n" + "\n".join(problems))
             raise typer.Exit(code=1)
         note = ", replacing the earlier FMU" if replacing[a] else ""
-        console.print(f"wrote {path} ({chosen}, {path.stat().st_size / 1024:.0f} KiB{note}), validated with fmpy")
+        console.print(f"wrote {path} ({chosen}, FMI {version}.0, {path.stat().st_size / 1024:.0f} KiB{note}), "
+                      "validated with fmpy")
 
 
 @app.command("export-ssp", epilog="Examples: noisesel export-ssp configs/paper.toml --out paper.ssp ; noisesel "
@@ -94,14 +100,19 @@ def export_ssp(
     variant: Optional[str] = typer.Option(None, "--variant", help="Export this variant of the scenario "
                                           "(default: the first one)."),
     sets: list[str] = typer.Option([], "--set", help=SET_HELP, metavar="KEY=VALUE"),
+    fmi: str = typer.Option("2", "--fmi", help="FMI version of the FMUs: 2 (the default; libcosim runs it) or 3 "
+                            "(array variables, connected whole; libcosim does not import FMI 3)."),
 ) -> None:
     """Export the whole scenario as an SSP 1.0 system: the leader, plant and follower FMUs (all native),
     their connections, parameter values and communication step, validated against the SSP schema."""
     import zipfile
 
+    from noisesel.fmu.native import fmi_version
+
     from noisesel.fmu.ssp import export_ssp as build
     from noisesel.fmu.ssp import system_config
 
+    version = fmi_version(fmi)
     cfg = load_with_overrides(config, sets, None)
     if variant is not None:
         cfg.variant(variant)
@@ -115,9 +126,11 @@ def export_ssp(
         console.print("[yellow]info:[/] a system's master exchanges values once per step, so the system "
                       "reproduces simulation.exchange = 'jacobi', which its config sets (docs/fmu.md, Systems)")
     with console.status("building the system...") as status:
-        path = build(cfg, dest, variant, progress=lambda msg: status.update(f"building the system: {msg}..."))
+        path = build(cfg, dest, variant, progress=lambda msg: status.update(f"building the system: {msg}..."),
+                     fmi=version)
     with zipfile.ZipFile(path) as z:
         fmus = [i for i in z.namelist() if i.endswith(".fmu")]
     note = ", replacing the earlier file" if replacing else ""
-    console.print(f"wrote {path} (variant {name!r}: {len(fmus)} FMUs, {path.stat().st_size / 1e6:.1f} MB{note}), "
+    console.print(f"wrote {path} (variant {name!r}: {len(fmus)} FMI {version}.0 FMUs, "
+                  f"{path.stat().st_size / 1e6:.1f} MB{note}), "
                   "validated against the SSP 1.0 schema")

@@ -62,23 +62,32 @@ def choose_backend(cfg: Config, backend: str = "auto") -> tuple[str, str]:
     return "python", why
 
 
-def export_fmu(cfg: Config, agent: int, out: Path | str, backend: str = "auto") -> Path:
+def export_fmu(cfg: Config, agent: int, out: Path | str, backend: str = "auto", fmi: int = 2) -> Path:
     """Build the FMU of follower ``agent`` (1-based) of a validated config at ``out``.
 
     ``out`` is a ``.fmu`` file name or a folder (then ``noisesel_follower<agent>.fmu`` in it).
     ``backend``: ``"native"``, ``"python"`` or ``"auto"`` (native when the config allows it).
+    ``fmi``: 2 or 3 (native only: pythonfmu writes FMI 2.0).
     Returns the FMU's path.
     """
+    from noisesel.fmu.native import fmi_version
+
+    fmi = fmi_version(fmi)
     n = len(cfg.graph.leader)
     if not 1 <= agent <= n:
         raise ConfigError(Problem("--agent", f"follower {agent} does not exist; the scenario has followers 1..{n}"))
     out = Path(out)
     ident = f"noisesel_follower{agent}"
     dest = out if out.suffix == ".fmu" else out / f"{ident}.fmu"
-    if choose_backend(cfg, backend)[0] == "native":
+    chosen, why = choose_backend(cfg, backend)
+    if chosen == "native":
         from noisesel.fmu.native import export_native
 
-        return export_native(cfg, agent, dest)
+        return export_native(cfg, agent, dest, fmi=fmi)
+    if fmi == 3:
+        raise ConfigError(Problem("--fmi", "= 3 needs the native backend, which cannot run this config"
+                                  + (f" ({why})" if why else "") + "; the pythonfmu backend writes FMI 2.0: "
+                                  "export with --fmi 2"))
     return _export_python(cfg, agent, dest, ident)
 
 

@@ -42,34 +42,44 @@ class FMUGroup:
     def __init__(self, fmu_path: Path, agent: int, n: int, m: int, h: float, *, instance_name: str | None = None,
                  logger=None):
         from fmpy import extract, read_model_description
-        from fmpy.fmi2 import FMU2Slave
 
         self.path = Path(fmu_path)
         self.agent, self.n, self.m, self.h = agent, n, m, h
         self.receivers = (agent - 1,)
         self.md = read_model_description(str(self.path))
+        self.fmi3 = self.md.fmiVersion.startswith("3")
         self.unzipdir = extract(str(self.path))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipdir,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier,
-                             instanceName=instance_name or f"follower{agent}")
-        self.neighbors = sorted({S.neighbor_of(name) for name in self.vr if S.neighbor_of(name) is not None})
+        if self.fmi3:
+            from fmpy.fmi3 import FMU3Slave as Slave
+        else:
+            from fmpy.fmi2 import FMU2Slave as Slave
+        self.fmu = Slave(guid=self.md.guid, unzipDirectory=self.unzipdir,
+                         modelIdentifier=self.md.coSimulation.modelIdentifier,
+                         instanceName=instance_name or f"follower{agent}")
+        names = {S.unindexed(name) for name in self.vr}
+        self.neighbors = sorted({S.neighbor_of(name) for name in names if S.neighbor_of(name) is not None})
         #: message signals: the paper's four, then the estimator's own (from the FMU's variables)
         self.signals = tuple(sig.name for sig in S.MESSAGE) + tuple(sorted(
-            {name.split(".")[1].split("[")[0] for name in self.vr if name.startswith("message.")}
-            - {sig.name for sig in S.MESSAGE}))
-        p = sum(1 for k in range(2 * m) if S.y(k) in self.vr)
-        self._y = [self.vr[S.y(k)] for k in range(p)]
-        self._lead = [self.vr[S.leader(sig.name, k)] for sig in S.LEADER for k in range(m)]
-        self._nbr = [self.vr[S.neighbor(j, f, k)] for j in self.neighbors for f in self.signals for k in range(m)]
-        self._msg = [self.vr[S.message(f, k)] for f in self.signals for k in range(m)]
-        self._est = [self.vr[S.estimate(sig.name, k)] for sig in S.ESTIMATE for k in range(m)]
-        self._tau = [self.vr[S.tau(k)] for k in range(m)]
-        self._sel = [self.vr[S.selection(j, k)] for j in self.neighbors for k in range(m)]
-        # the exchanges, with their value references and value buffers prepared once (fmpy's list-based
-        # getReal/setReal would rebuild both at every call)
-        self._x_y, self._x_msg, self._x_est = _Exchange(self._y), _Exchange(self._msg), _Exchange(self._est)
-        self._x_in, self._x_out = _Exchange(self._lead + self._nbr), _Exchange(self._tau + self._sel)
+            {name.split(".")[1] for name in names if name.startswith("message.")} - {sig.name for sig in S.MESSAGE}))
+        p = sum(1 for k in range(2 * m) if S.y(k) in self.vr) if not self.fmi3 else \
+            next(int(v.start) for v in self.md.modelVariables if v.name == "p")
+
+        def refs(scalar_names: list[str]) -> tuple[list[int], int]:
+            """Value references of these scalars: FMI 2's one each; FMI 3's one per array, in the same order."""
+            if not self.fmi3:
+                return [self.vr[x] for x in scalar_names], len(scalar_names)
+            arrays = list(dict.fromkeys(S.unindexed(x) for x in scalar_names))
+            return [self.vr[a] for a in arrays], len(scalar_names)
+
+        self._x_y = _Exchange(*refs([S.y(k) for k in range(p)]), self.fmi3)
+        self._x_msg = _Exchange(*refs([S.message(f, k) for f in self.signals for k in range(m)]), self.fmi3)
+        self._x_est = _Exchange(*refs([S.estimate(sig.name, k) for sig in S.ESTIMATE for k in range(m)]), self.fmi3)
+        self._x_in = _Exchange(*refs([S.leader(sig.name, k) for sig in S.LEADER for k in range(m)] +
+                                     [S.neighbor(j, f, k) for j in self.neighbors for f in self.signals
+                                      for k in range(m)]), self.fmi3)
+        self._x_out = _Exchange(*refs([S.tau(k) for k in range(m)] +
+                                      [S.selection(j, k) for j in self.neighbors for k in range(m)]), self.fmi3)
         self._rows = np.array(self.neighbors, dtype=int) - 1
         self.t = 0.0
         heard: list[str] = []
@@ -80,9 +90,13 @@ class FMUGroup:
             if logger is not None:
                 logger(status, message)
 
-        self._callbacks = _callbacks(keep)
         try:
-            self.fmu.instantiate(callbacks=self._callbacks, loggingOn=logger is not None)
+            if self.fmi3:
+                self._callbacks = _log3(keep)
+                self.fmu.instantiate(loggingOn=logger is not None, logMessage=self._callbacks)
+            else:
+                self._callbacks = _callbacks(keep)
+                self.fmu.instantiate(callbacks=self._callbacks, loggingOn=logger is not None)
         except Exception:  # fmpy's bare Exception("Failed to instantiate model")
             shutil.rmtree(self.unzipdir, ignore_errors=True)
             from noisesel.errors import ConfigError, Problem
@@ -93,8 +107,11 @@ class FMUGroup:
     # -- the controller-group interface used by Scenario.run
     def start(self, y0: np.ndarray, t0: float) -> None:
         self.t = t0
-        self.fmu.setupExperiment(startTime=t0)
-        self.fmu.enterInitializationMode()
+        if self.fmi3:
+            self.fmu.enterInitializationMode(startTime=t0)
+        else:
+            self.fmu.setupExperiment(startTime=t0)
+            self.fmu.enterInitializationMode()
         self.fmu.exitInitializationMode()
         self.observe(y0, t0)
 
@@ -153,22 +170,39 @@ class FMUGroup:
 
 
 class _Exchange:
-    """One getReal/setReal exchange: its value references and a value buffer, as ctypes arrays made once."""
+    """One get/set exchange of Float64 values: its value references (FMI 2: one per scalar; FMI 3: one per
+    array) and a value buffer, as ctypes arrays made once."""
 
-    def __init__(self, vrs: list[int]) -> None:
+    def __init__(self, vrs: list[int], nvalues: int, fmi3: bool = False) -> None:
         import ctypes
 
-        self.n = len(vrs)
+        self.n, self.nvalues, self.fmi3 = len(vrs), nvalues, fmi3
         self.vrs = (ctypes.c_uint * self.n)(*vrs)
-        self.values = np.zeros(self.n)
+        self.values = np.zeros(nvalues)
         self._ptr = self.values.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
 
     def set(self, fmu) -> None:
-        fmu.fmi2SetReal(fmu.component, self.vrs, self.n, self._ptr)
+        if self.fmi3:
+            fmu.fmi3SetFloat64(fmu.component, self.vrs, self.n, self._ptr, self.nvalues)
+        else:
+            fmu.fmi2SetReal(fmu.component, self.vrs, self.n, self._ptr)
 
     def get(self, fmu) -> np.ndarray:
-        fmu.fmi2GetReal(fmu.component, self.vrs, self.n, self._ptr)
+        if self.fmi3:
+            fmu.fmi3GetFloat64(fmu.component, self.vrs, self.n, self._ptr, self.nvalues)
+        else:
+            fmu.fmi2GetReal(fmu.component, self.vrs, self.n, self._ptr)
         return self.values.copy()
+
+
+def _log3(logger):
+    """An FMI 3 logMessage callback that passes every message to ``logger(status_name, message)``."""
+    labels = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL"]
+
+    def log(env, status, category, message):
+        logger(labels[status] if 0 <= status < len(labels) else str(status), message.decode("utf-8", "replace"))
+
+    return log
 
 
 def _callbacks(logger):
@@ -197,11 +231,11 @@ def _callbacks(logger):
     return cb
 
 
-def export_all(cfg: Config, folder: Path, backend: str = "auto") -> dict[int, Path]:
-    """Export the FMU of every follower of ``cfg`` into ``folder`` (``backend`` as in ``export_fmu``)."""
+def export_all(cfg: Config, folder: Path, backend: str = "auto", fmi: int = 2) -> dict[int, Path]:
+    """Export the FMU of every follower of ``cfg`` into ``folder`` (``backend`` and ``fmi`` as in ``export_fmu``)."""
     from noisesel.fmu.export import export_fmu
 
-    return {a: export_fmu(cfg, a, folder, backend) for a in range(1, len(cfg.graph.leader) + 1)}
+    return {a: export_fmu(cfg, a, folder, backend, fmi) for a in range(1, len(cfg.graph.leader) + 1)}
 
 
 #: config keys the master alone uses: an FMU exported without them still serves a run that sets them
@@ -278,11 +312,12 @@ def _check_exported(path: Path, cfg: Config, variant: str, agent: int) -> None:
 
 
 def cosimulate(cfg: Config, *, variants: Optional[list[str]] = None, fmu_dir: Optional[Path] = None,
-               progress=None, backend: str = "auto"):
+               progress=None, backend: str = "auto", fmi: int = 2):
     """Co-simulate every variant: n FMUs (exported on the fly unless ``fmu_dir`` holds them) + Python plants.
 
     ``backend``: the FMUs exported on the fly are native (``"auto"`` when the config allows it,
-    ``"native"``) or pythonfmu (``"python"``).
+    ``"native"``) or pythonfmu (``"python"``); ``fmi``: their FMI version, 2 or 3 (given FMUs are read
+    as they are, either version).
     Returns a :class:`noisesel.sim.scenario.Results`, like :func:`noisesel.simulate`.
     """
     from noisesel.sim.scenario import Results, Scenario, _variant_config
@@ -303,7 +338,7 @@ def cosimulate(cfg: Config, *, variants: Optional[list[str]] = None, fmu_dir: Op
             n = len(vcfg.graph.leader)
             paths = {a: folder / f"noisesel_follower{a}.fmu" for a in range(1, n + 1)}
             if fmu_dir is None:
-                paths = export_all(vcfg, folder, backend)
+                paths = export_all(vcfg, folder, backend, fmi)
             missing = [str(p) for p in paths.values() if not p.is_file()]
             if missing:
                 from noisesel.errors import ConfigError, Problem

@@ -28,6 +28,7 @@ from __future__ import annotations
 import datetime
 import functools
 import hashlib
+import re
 import shutil
 import tempfile
 import uuid
@@ -44,10 +45,13 @@ from noisesel._version import __version__
 from noisesel.errors import ConfigError, Problem
 
 __all__ = ["library", "bundled_libraries", "unsupported", "export_native", "model_description", "write_fmu",
-           "people_resources", "content_guid", "SETTINGS_FORMAT"]
+           "people_resources", "content_guid", "fmi_version", "fmi3_arrays", "fmi3_settings", "model_description3",
+           "SETTINGS_FORMAT", "FMI_VERSIONS"]
 
 #: the "format" line of resources/follower.txt, plant.txt and leader.txt (kSettingsFormat in fmu/native/fmu.hpp)
 SETTINGS_FORMAT = 2
+#: the FMI versions the native library serves (one library: fmi2.cpp and fmi3.cpp over the same instance code)
+FMI_VERSIONS = (2, 3)
 LIBRARY_NAME = "libnoisesel_fmu.so"
 #: the libraries every glibc Linux importer has (never bundled): the C and C++ runtimes
 _SYSTEM_LIBS = ("libc.so", "libm.so", "libdl.so", "librt.so", "libpthread.so", "libstdc++.so", "libgcc_s.so",
@@ -215,7 +219,7 @@ def engine_text(cfg, robot, agent: int) -> str:
 
 
 def _settings(agent: int, m: int, variables: list[_Var], neighbors: list[int], guid: str,
-              feedthrough: bool = True) -> str:
+              feedthrough: bool = True, extra: Optional[list[str]] = None) -> str:
     """The FMU's own settings (resources/follower.txt; read_settings in fmu/native/resources.cpp)."""
     lines = [f"# noisesel {__version__}: follower {agent}'s native FMU (docs/fmu.md); its engine: engine.txt",
              f"format {SETTINGS_FORMAT}", f"guid {guid}", f"agent {agent}", f"m {m}",
@@ -226,10 +230,41 @@ def _settings(agent: int, m: int, variables: list[_Var], neighbors: list[int], g
             lines.append(f"param {vr} {int(v.integer)} {_num(v.start)} {v.name} {_engine_key(v.name)}")
         else:
             lines.append(f"var {vr} {v.group} {v.offset} {v.name}")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + list(extra or [])) + "\n"
 
 
 # ---------------------------------------------------------------- modelDescription.xml
+def _timing(causality: str, calculated: bool) -> dict:
+    """A variable's variability and initial, FMI 2 and 3 alike."""
+    if causality == "parameter":
+        return {"variability": "fixed", "initial": "exact"}
+    if calculated:
+        return {"variability": "discrete", "initial": "calculated"}
+    if causality == "output":
+        # before the first communication point the outputs are their start values (0, Ω = 1):
+        # the engine starts at exitInitializationMode, with the first measurement
+        return {"variability": "discrete", "initial": "exact"}
+    return {"variability": "discrete"}
+
+
+def _header(root, cfg, units) -> None:
+    """The unit definitions, log categories and default experiment of a native FMU's model description."""
+    from noisesel.units import base_units
+
+    if units:
+        ud = ET.SubElement(root, "UnitDefinitions")
+        for u in units:
+            ET.SubElement(ET.SubElement(ud, "Unit", name=u), "BaseUnit",
+                          {k: str(e) for k, e in base_units(u).items()})
+    cats = ET.SubElement(root, "LogCategories")
+    for name, text in (("logStatusError", "errors: bad inputs, parameters and states, numerical failures"),
+                       ("logStatusWarning", "warnings: covariance repairs"), ("logAll", "everything")):
+        ET.SubElement(cats, "Category", name=name, description=text)
+    h = float(cfg.noise.sensor_period)
+    ET.SubElement(root, "DefaultExperiment", startTime="0.0", stopTime=_num(cfg.simulation.duration),
+                  stepSize=_num(h))
+
+
 def model_description(cfg, ident: str, guid: str, description: str, variables: list[_Var], *,
                       feedthrough: bool = True, can_save_state: bool = True) -> bytes:
     """The modelDescription.xml of a native FMU (a follower, or a plant or leader of noisesel.fmu.ssp).
@@ -237,8 +272,6 @@ def model_description(cfg, ident: str, guid: str, description: str, variables: l
     ``feedthrough``: whether outputs depend on the inputs at the same communication point (a
     follower's do; without, its outputs are those of the last doStep, as the plant's and the leader's).
     """
-    from noisesel.units import base_units
-
     root = ET.Element("fmiModelDescription", {
         "fmiVersion": "2.0", "modelName": ident, "guid": guid, "description": description,
         "author": "noisesel", "version": __version__, "generationTool": f"noisesel {__version__}",
@@ -250,17 +283,7 @@ def model_description(cfg, ident: str, guid: str, description: str, variables: l
         "canBeInstantiatedOnlyOncePerProcess": "false", "canNotUseMemoryManagementFunctions": "true",
         "canGetAndSetFMUstate": str(can_save_state).lower(), "canSerializeFMUstate": str(can_save_state).lower(),
         "providesDirectionalDerivative": "false"})
-    units = sorted({v.unit for v in variables if v.unit})
-    ud = ET.SubElement(root, "UnitDefinitions")
-    for u in units:
-        ET.SubElement(ET.SubElement(ud, "Unit", name=u), "BaseUnit", {k: str(e) for k, e in base_units(u).items()})
-    cats = ET.SubElement(root, "LogCategories")
-    for name, text in (("logStatusError", "errors: bad inputs, parameters and states, numerical failures"),
-                       ("logStatusWarning", "warnings: covariance repairs"), ("logAll", "everything")):
-        ET.SubElement(cats, "Category", name=name, description=text)
-    h = float(cfg.noise.sensor_period)
-    ET.SubElement(root, "DefaultExperiment", startTime="0.0", stopTime=_num(cfg.simulation.duration),
-                  stepSize=_num(h))
+    _header(root, cfg, sorted({v.unit for v in variables if v.unit}))
     mv = ET.SubElement(root, "ModelVariables")
 
     def calculated(v) -> bool:
@@ -269,17 +292,8 @@ def model_description(cfg, ident: str, guid: str, description: str, variables: l
         return not feedthrough and v.causality == "output" and S.after_update(v.name)
 
     for vr, v in enumerate(variables):
-        attrib = {"name": v.name, "valueReference": str(vr), "description": v.description, "causality": v.causality}
-        if v.causality == "parameter":
-            attrib.update(variability="fixed", initial="exact")
-        elif calculated(v):
-            attrib.update(variability="discrete", initial="calculated")
-        elif v.causality == "output":
-            # before the first communication point the outputs are their start values (0, Ω = 1):
-            # the engine starts at exitInitializationMode, with the first measurement
-            attrib.update(variability="discrete", initial="exact")
-        else:
-            attrib.update(variability="discrete")
+        attrib = {"name": v.name, "valueReference": str(vr), "description": v.description, "causality": v.causality,
+                  **_timing(v.causality, calculated(v))}
         sv = ET.SubElement(mv, "ScalarVariable", attrib)
         typ = {}
         if v.unit and not v.integer:
@@ -309,12 +323,147 @@ def model_description(cfg, ident: str, guid: str, description: str, variables: l
     return ET.tostring(root, encoding="utf-8", xml_declaration=True)
 
 
+# ---------------------------------------------------------------- FMI 3.0
+def fmi_version(value) -> int:
+    """``--fmi``: 2 (the default) or 3; anything else is an error naming the option."""
+    try:
+        v = int(str(value).strip().removesuffix(".0"))
+    except ValueError:
+        v = None
+    if v not in FMI_VERSIONS:
+        raise ConfigError(Problem("--fmi", f"{value!r} is not an FMI version this FMU serves; use 2 or 3"))
+    return v
+
+
+@dataclass
+class _Array:
+    """An FMI 3 variable: the scalars ``first`` … ``first + count - 1`` of the FMI 2 list, one name."""
+    name: str
+    causality: str
+    description: str
+    unit: Optional[str]
+    first: int
+    count: int
+    starts: list
+    integer: bool
+    dim: Optional[str]       # the structural parameter of its dimension ("m" or "p"), or None: a scalar
+
+
+_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
+
+
+def fmi3_arrays(variables: list[_Var], dims: dict[str, int]) -> list[_Array]:
+    """The FMI 3 variables of a native FMU's scalar ones: each run of ``name[1]`` … ``name[n]`` becomes the
+    array ``name`` of dimension ``p`` (the measurement ``y``) or ``m`` (every per-joint signal and parameter),
+    the others stay scalars.  A name FMI 3's structured convention cannot hold, or a run that is not a whole
+    array, is refused, naming the variable (export it with ``--fmi 2``)."""
+    out: list[_Array] = []
+    i = 0
+    while i < len(variables):
+        v = variables[i]
+        base, bracket, _ = v.name.partition("[")
+        j = i + 1
+        if bracket:
+            while j < len(variables) and variables[j].name.partition("[")[0] == base and \
+                    variables[j].causality == v.causality:
+                j += 1
+        run = variables[i:j]
+        if not _NAME.match(base):
+            raise ConfigError(Problem("--fmi", f"FMU variable {v.name!r} has no FMI 3 structured name; export "
+                                      "with --fmi 2"))
+        dim = ("p" if base == "y" else "m") if bracket else None
+        if bracket and ([w.name for w in run] != [f"{base}[{k + 1}]" for k in range(len(run))]
+                        or len(run) != dims.get(dim)):
+            raise ConfigError(Problem("--fmi", f"FMU variables {base}[...] are not one array of {dim} = "
+                                      f"{dims.get(dim)} elements, which FMI 3 needs; export with --fmi 2"))
+        units = {w.unit for w in run}
+        desc = re.sub(r", (joint|component) 1$", "", v.description)
+        out.append(_Array(base, v.causality, desc if len(run) > 1 else v.description,
+                          units.pop() if len(units) == 1 else None, i, len(run), [w.start for w in run],
+                          v.integer, dim))
+        i = j
+    return out
+
+
+def fmi3_settings(arrays: list[_Array], dims: dict[str, int]) -> tuple[list[str], dict[str, int]]:
+    """The settings lines of the FMI 3 variables (``structural`` and ``array``, fmu/native/resources.cpp) and
+    the value reference of each structural parameter: the dimensions first (0, 1), then the arrays."""
+    lines, vr_of = [], {}
+    for vr, (name, value) in enumerate(dims.items()):
+        lines.append(f"structural {vr} {name} {value}")
+        vr_of[name] = vr
+    lines += [f"array {len(dims) + k} {a.first} {a.count} {a.name}" for k, a in enumerate(arrays)]
+    return lines, vr_of
+
+
+def model_description3(cfg, ident: str, token: str, description: str, arrays: list[_Array], dims: dict[str, int], *,
+                       feedthrough: bool = True, can_save_state: bool = True) -> bytes:
+    """The FMI 3.0 modelDescription.xml of a native FMU: the FMI 2 one's variables as arrays whose dimensions are
+    the structural parameters m (joints) and p (measured channels), the same structure and start values."""
+    _, vr_of = fmi3_settings(arrays, dims)
+    root = ET.Element("fmiModelDescription", {
+        "fmiVersion": "3.0", "modelName": ident, "instantiationToken": token, "description": description,
+        "author": "noisesel", "version": __version__, "generationTool": f"noisesel {__version__}",
+        "generationDateAndTime": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "variableNamingConvention": "structured"})
+    h = float(cfg.noise.sensor_period)
+    ET.SubElement(root, "CoSimulation", {
+        "modelIdentifier": ident, "needsExecutionTool": "false", "canBeInstantiatedOnlyOncePerProcess": "false",
+        "canGetAndSetFMUState": str(can_save_state).lower(), "canSerializeFMUState": str(can_save_state).lower(),
+        "providesDirectionalDerivatives": "false", "providesAdjointDerivatives": "false",
+        "canHandleVariableCommunicationStepSize": "false", "fixedInternalStepSize": _num(h),
+        "maxOutputDerivativeOrder": "0", "providesIntermediateUpdate": "false", "mightReturnEarlyFromDoStep": "false",
+        "canReturnEarly": "false", "hasEventMode": "false"})
+    _header(root, cfg, sorted({a.unit for a in arrays if a.unit} | {"s"}))
+    mv = ET.SubElement(root, "ModelVariables")
+    dim_text = {"m": "the joints of the robot model (fixed by the export)",
+                "p": "the measured channels: m (positions) or 2m (positions and velocities)"}
+    for name, value in dims.items():
+        ET.SubElement(mv, "UInt64", {"name": name, "valueReference": str(vr_of[name]), "description": dim_text[name],
+                                     "causality": "structuralParameter", "variability": "fixed", "start": str(value)})
+
+    def calculated(a) -> bool:
+        return not feedthrough and a.causality == "output" and S.after_update(a.name)
+
+    vr3 = {a.name: len(dims) + k for k, a in enumerate(arrays)}
+    ET.SubElement(mv, "Float64", {"name": "time", "valueReference": str(len(dims) + len(arrays)),
+                                  "description": "simulation time", "causality": "independent",
+                                  "variability": "continuous", "unit": "s"})
+    for a in arrays:
+        attrib = {"name": a.name, "valueReference": str(vr3[a.name]), "description": a.description,
+                  "causality": a.causality, **_timing(a.causality, calculated(a))}
+        if a.unit and not a.integer:
+            attrib["unit"] = a.unit
+        if not calculated(a) and all(x is not None for x in a.starts):
+            attrib["start"] = " ".join(str(int(x)) if a.integer else _num(x) for x in a.starts)
+        el = ET.SubElement(mv, "Int32" if a.integer else "Float64", attrib)
+        if a.dim is not None:
+            ET.SubElement(el, "Dimension", valueReference=str(vr_of[a.dim]))
+    y_in = [vr3[a.name] for a in arrays if a.causality == "input" and a.name == "y"]
+    all_in = [vr3[a.name] for a in arrays if a.causality == "input"]
+    ms = ET.SubElement(root, "ModelStructure")
+    for a in arrays:
+        if a.causality != "output":
+            continue
+        deps = [] if not feedthrough else y_in if S.after_update(a.name) else all_in
+        ET.SubElement(ms, "Output", {"valueReference": str(vr3[a.name]), "dependencies": " ".join(map(str, deps)),
+                                     "dependenciesKind": " ".join(["dependent"] * len(deps))})
+    for a in arrays:
+        if calculated(a):
+            ET.SubElement(ms, "InitialUnknown", {"valueReference": str(vr3[a.name]),
+                                                 "dependencies": " ".join(map(str, y_in)),
+                                                 "dependenciesKind": " ".join(["dependent"] * len(y_in))})
+    ET.indent(root)
+    return ET.tostring(root, encoding="utf-8", xml_declaration=True)
+
+
 # ---------------------------------------------------------------- the archive
-def export_native(cfg, agent: int, dest: Path, *, feedthrough: bool = True) -> Path:
+def export_native(cfg, agent: int, dest: Path, *, feedthrough: bool = True, fmi: int = 2) -> Path:
     """Write follower ``agent``'s (1-based) native FMU to ``dest`` (a ``.fmu`` path); returns it.
 
     ``feedthrough=False``: the FMU for a generic master (``noisesel export-ssp``), whose outputs are
-    those the last doStep computed (see ``fmu/native/noisesel_fmu.cpp``).
+    those the last doStep computed (see ``fmu/native/fmu.hpp``).  ``fmi``: 2, or 3 (array variables
+    whose dimensions are the structural parameters m and p; the same library and resources).
     """
     from noisesel.config.build import follower_model, load_robot
     from noisesel.fmu.units import neighbors_of
@@ -333,13 +482,19 @@ def export_native(cfg, agent: int, dest: Path, *, feedthrough: bool = True) -> P
     _check_tunables(variables)
     model_text = robot.model.saveToString()
     engine = engine_text(cfg, robot, agent)
+    dims = {"m": m, "p": p}
+    extra = fmi3_settings(fmi3_arrays(variables, dims), dims)[0] if fmi_version(fmi) == 3 else []
     # a GUID from the content: the same export gives the same FMU identity
-    provisional = _settings(agent, m, variables, neighbors, "-", feedthrough)
+    provisional = _settings(agent, m, variables, neighbors, "-", feedthrough, extra)
     guid = content_guid(provisional, engine, model_text, ident)
-    settings = _settings(agent, m, variables, neighbors, guid, feedthrough)
+    settings = _settings(agent, m, variables, neighbors, guid, feedthrough, extra)
     description = (f"noisesel follower {agent}: CD-UKF, online noise estimation, neighbour selection and "
                    "sliding-mode control (native)")
-    md = model_description(cfg, ident, guid, description, variables, feedthrough=feedthrough)
+    if fmi == 3:
+        md = model_description3(cfg, ident, guid, description, fmi3_arrays(variables, dims), dims,
+                                feedthrough=feedthrough)
+    else:
+        md = model_description(cfg, ident, guid, description, variables, feedthrough=feedthrough)
     return write_fmu(dest, ident, md, {"model.txt": model_text, "engine.txt": engine, "follower.txt": settings,
                                        **people_resources(cfg, robot)})
 
@@ -401,11 +556,13 @@ def write_fmu(dest: Path, ident: str, model_description_xml: bytes, resources: d
             tmp.unlink(missing_ok=True)
         return dest
     try:
+        # the binaries' folder: FMI 2's platform name, or FMI 3's platform tuple
+        binaries = "binaries/x86_64-linux" if b'fmiVersion="3.0"' in model_description_xml else "binaries/linux64"
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml", model_description_xml)
-            z.write(lib, f"binaries/linux64/{ident}.so")
+            z.write(lib, f"{binaries}/{ident}.so")
             for dep in bundled_libraries(lib):
-                z.write(dep, f"binaries/linux64/{dep.name}")
+                z.write(dep, f"{binaries}/{dep.name}")
             for name, content in resources.items():
                 if isinstance(content, Path):
                     z.write(content, f"resources/{name}")

@@ -111,7 +111,7 @@ def with_jacobi(cfg):
 
 
 # ---------------------------------------------------------------- the plant and leader FMUs
-def _settings_text(title: str, guid: str, entries: list[tuple[str, object]], variables) -> str:
+def _settings_text(title: str, guid: str, entries: list[tuple[str, object]], variables, more=()) -> str:
     from noisesel.fmu.native import SETTINGS_FORMAT, _num
 
     lines = [f"# noisesel {__version__}: {title} (docs/fmu.md, Systems)", f"format {SETTINGS_FORMAT}",
@@ -120,18 +120,30 @@ def _settings_text(title: str, guid: str, entries: list[tuple[str, object]], var
         flat = np.atleast_1d(np.asarray(value, dtype=float)).ravel()
         lines.append(" ".join([key] + [_num(x) for x in flat]))
     lines += [f"var {vr} {v.group} {v.offset} {v.name}" for vr, v in enumerate(variables)]
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + list(more)) + "\n"
 
 
 def _part_fmu(cfg, dest: Path, ident: str, description: str, settings_name: str, entries, variables,
-              extra: dict) -> Path:
-    """A plant or leader FMU: settings, model description, one library."""
-    from noisesel.fmu.native import content_guid, model_description, write_fmu
+              extra: dict, dims: dict, fmi: int = 2) -> Path:
+    """A plant or leader FMU: settings, model description (FMI ``fmi``; ``dims``: its dimensions), one library."""
+    from noisesel.fmu.native import (
+        content_guid,
+        fmi3_arrays,
+        fmi3_settings,
+        model_description,
+        model_description3,
+        write_fmu,
+    )
 
-    guid = content_guid(_settings_text(description, "-", entries, variables), ident,
+    more = fmi3_settings(fmi3_arrays(variables, dims), dims)[0] if fmi == 3 else []
+    guid = content_guid(_settings_text(description, "-", entries, variables, more), ident,
                         *(v for v in extra.values() if isinstance(v, str)))
-    text = _settings_text(description, guid, entries, variables)
-    md = model_description(cfg, ident, guid, description, variables, feedthrough=False, can_save_state=False)
+    text = _settings_text(description, guid, entries, variables, more)
+    if fmi == 3:
+        md = model_description3(cfg, ident, guid, description, fmi3_arrays(variables, dims), dims,
+                                feedthrough=False, can_save_state=False)
+    else:
+        md = model_description(cfg, ident, guid, description, variables, feedthrough=False, can_save_state=False)
     return write_fmu(dest, ident, md, {settings_name: text, **extra})
 
 
@@ -148,7 +160,7 @@ def _part_engine_text(cfg, sc, agent: int) -> str:
                                  **input_settings(sc, [agent - 1])}).to_text()
 
 
-def export_plant(cfg, sc, inputs, agent: int, dest: Path) -> Path:
+def export_plant(cfg, sc, inputs, agent: int, dest: Path, fmi: int = 2) -> Path:
     """Robot ``agent``'s (1-based) plant FMU: the URDF's model, integrated as the in-process plant, measured
     with the core's noise of any step (``engine.txt``'s inputs section): it runs for any duration."""
     from noisesel.fmu.native import _Var
@@ -168,10 +180,11 @@ def export_plant(cfg, sc, inputs, agent: int, dest: Path) -> Path:
     return _part_fmu(cfg, dest, f"noisesel_plant{agent}", f"noisesel plant {agent}: {sc.robot.name}'s forward "
                      "dynamics (Pinocchio ABA) and its noisy measurement (native)", "plant.txt",
                      [("q0", q0)], variables, {"model.txt": model_text,
-                                               "engine.txt": _part_engine_text(cfg, sc, agent)})
+                                               "engine.txt": _part_engine_text(cfg, sc, agent)},
+                     {"m": m, "p": p}, fmi)
 
 
-def export_leader(cfg, sc, inputs, dest: Path) -> Path:
+def export_leader(cfg, sc, inputs, dest: Path, fmi: int = 2) -> Path:
     """The leader FMU: q0, q̇0, q̈0 of the config's leader at every communication point, computed at each step
     (the core's sinusoid, ``engine.txt``'s ``leader.*`` settings)."""
     from noisesel.fmu.native import _Var
@@ -183,12 +196,17 @@ def export_leader(cfg, sc, inputs, dest: Path) -> Path:
                            sig.name, k, float(inputs.lead[0, s, k])) for k in range(m)]
     return _part_fmu(cfg, dest, "noisesel_leader", f"noisesel leader: the reference of the {cfg.leader.kind} "
                      "leader at the communication points (native)", "leader.txt", [("m", m)], variables,
-                     {"engine.txt": _part_engine_text(cfg, sc, 1)})
+                     {"engine.txt": _part_engine_text(cfg, sc, 1)}, {"m": m}, fmi)
 
 
 # ---------------------------------------------------------------- SystemStructure.ssd
-def _connections(n: int, m: int, p: int, neighbors: dict[int, list[int]]) -> list[tuple[str, str, str, str]]:
-    """``(start element, start connector, end element, end connector)`` of every link of the system."""
+def _connections(n: int, m: int, p: int, neighbors: dict[int, list[int]], fmi: int = 2
+                 ) -> list[tuple[str, str, str, str]]:
+    """``(start element, start connector, end element, end connector)`` of every link of the system: one per
+    scalar (FMI 2), or one per array (FMI 3, whose variables are the FMI 2 names without the joint index)."""
+    if fmi == 3:
+        return list(dict.fromkeys((se, S.unindexed(sc), ee, S.unindexed(ec))
+                                  for se, sc, ee, ec in _connections(n, m, p, neighbors)))
     out = []
     for a in range(1, n + 1):
         fol, pl = FOLLOWER.format(a), PLANT.format(a)
@@ -228,9 +246,11 @@ def ssd_xml(cfg, fmus: dict[str, Path], connections, h: float, variant: str = "b
             kind = v.causality
             if kind not in ("input", "output", "parameter"):
                 continue
+            integer = v.type in ("Integer", "Int32")
             c = ET.SubElement(conns, q["ssd"]("Connector"), {"name": v.name, "kind": kind})
-            ET.SubElement(c, q["ssc"]("Integer" if v.type == "Integer" else "Real"))
-            if kind == "parameter":
+            ET.SubElement(c, q["ssc"]("Integer" if integer else "Real"))
+            # an SSP 1.0 parameter value is a scalar: an FMI 3 array parameter keeps its start values
+            if kind == "parameter" and not getattr(v, "dimensions", None):
                 params.append(v)
         if params:
             pset = ET.SubElement(ET.SubElement(ET.SubElement(ET.SubElement(comp, q["ssd"]("ParameterBindings")),
@@ -240,7 +260,7 @@ def ssd_xml(cfg, fmus: dict[str, Path], connections, h: float, variant: str = "b
             plist = ET.SubElement(pset, q["ssv"]("Parameters"))
             for v in params:
                 par = ET.SubElement(plist, q["ssv"]("Parameter"), {"name": v.name})
-                if v.type == "Integer":
+                if v.type in ("Integer", "Int32"):
                     ET.SubElement(par, q["ssv"]("Integer"), {"value": str(int(v.start))})
                 else:
                     ET.SubElement(par, q["ssv"]("Real"), {"value": repr(float(v.start))})
@@ -271,13 +291,15 @@ def validate_ssd(xml: bytes) -> list[str]:
 
 
 def export_ssp(cfg, out: Path, variant: Optional[str] = None,
-               progress: Optional[Callable[[str], None]] = None) -> Path:
-    """Write the system of ``cfg`` (its variant ``variant``, or its first) to ``out`` (a ``.ssp`` file)."""
-    from noisesel.fmu.native import export_native, people_resources
+               progress: Optional[Callable[[str], None]] = None, fmi: int = 2) -> Path:
+    """Write the system of ``cfg`` (its variant ``variant``, or its first) to ``out`` (a ``.ssp`` file), its FMUs
+    FMI ``fmi`` (2, or 3: array variables, connected whole; libcosim imports FMI 2 only, docs/fmu.md)."""
+    from noisesel.fmu.native import export_native, fmi_version, people_resources
     from noisesel.fmu.units import neighbors_of
     from noisesel.sim.native import scenario_inputs
     from noisesel.sim.scenario import Scenario
 
+    fmi = fmi_version(fmi)
     vcfg, name = system_config(cfg, variant)
     out = Path(out)
     sc = Scenario(vcfg)
@@ -291,13 +313,13 @@ def export_ssp(cfg, out: Path, variant: Optional[str] = None,
         folder = Path(tmp)
         fmus: dict[str, Path] = {}
         say("the leader FMU")
-        fmus[LEADER] = export_leader(vcfg, sc, inputs, folder / "noisesel_leader.fmu")
+        fmus[LEADER] = export_leader(vcfg, sc, inputs, folder / "noisesel_leader.fmu", fmi)
         for a in range(1, n + 1):
             say(f"robot {a}: plant and follower FMUs")
-            fmus[PLANT.format(a)] = export_plant(vcfg, sc, inputs, a, folder / f"noisesel_plant{a}.fmu")
+            fmus[PLANT.format(a)] = export_plant(vcfg, sc, inputs, a, folder / f"noisesel_plant{a}.fmu", fmi)
             fmus[FOLLOWER.format(a)] = export_native(vcfg, a, folder / f"noisesel_follower{a}.fmu",
-                                                     feedthrough=False)
-        xml = ssd_xml(vcfg, fmus, _connections(n, m, p, neighbors), sc.h, name)
+                                                     feedthrough=False, fmi=fmi)
+        xml = ssd_xml(vcfg, fmus, _connections(n, m, p, neighbors, fmi), sc.h, name)
         problems = validate_ssd(xml)
         if problems:  # a bug of this module, not of the user's input
             raise RuntimeError("the generated SystemStructure.ssd is not valid SSP 1.0: " + "; ".join(problems[:5]))

@@ -1,6 +1,8 @@
 #include "inputs.hpp"
 
 #include <cmath>
+#include <stdexcept>
+#include <string>
 
 #include "streams.hpp"
 
@@ -50,6 +52,10 @@ void SensorNoise::sample(long k, double* out) {
   if (cfg_.noise_law == NoiseLaw::AR1) {
     const double rho = cfg_.noise_rho, gain = std::sqrt(1.0 - rho * rho);
     if (k < last_k_) last_k_ = -1;
+    if (k - last_k_ > kMaxReplay)
+      throw std::invalid_argument("the ar1 sensor noise replays its recursion to step " + std::to_string(k) +
+                                  ", more than " + std::to_string(kMaxReplay) + " steps at once (start at 0, or "
+                                  "nearer the last step asked)");
     for (long s = last_k_ + 1; s <= k; ++s) {
       unit(s, z_.data());
       for (size_t i = 0; i < np; ++i) last_[i] = s == 0 ? z_[i] : rho * last_[i] + gain * z_[i];

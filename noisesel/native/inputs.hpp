@@ -24,6 +24,7 @@ namespace noisesel {
 //               fault's own kFaults stream
 class SensorNoise {
  public:
+  static constexpr long kMaxReplay = 10000000;  // ar1: the most steps one sample() replays (about 2 s of work)
   SensorNoise(const EngineConfig& cfg, int m);  // throws ConfigError unless the inputs section is complete
   void sample(long k, double* out);            // e_k, (n, p)
   int n() const { return n_; }
