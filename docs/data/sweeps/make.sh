@@ -1,10 +1,13 @@
 #!/bin/sh
-# Regenerates every sweep under docs/data/sweeps/ (32 seeds of configs/paper.toml and one ablation each).
+# Regenerates every sweep under docs/data/sweeps/counter_streams/ (32 seeds of configs/paper.toml and one
+# ablation each), with today's counter-based noise streams.  The folders one level up hold the same sweeps
+# under the numpy generators that noisesel used before (commit 9b8493e and earlier reproduce them bit for
+# bit); docs/reproduction.md reads its numbers there, and docs/examples/streams_check.py compares the two.
 # Run from the repository's top folder:  sh docs/data/sweeps/make.sh
 # A sweep whose folder already holds its runs (runs/, not committed) is only re-tabulated.
 set -e
 S="noisesel sweep configs/paper.toml --seeds 1-32"
-D=docs/data/sweeps
+D=docs/data/sweeps/counter_streams
 $S --out $D/baseline
 $S --out $D/V_fixed --set estimator.process_noise.estimate=false
 $S --out $D/bae_zero --set controller.bae=zero
