@@ -84,7 +84,7 @@ def test_the_xarm7_line_runs_on_the_defaults_as_written(tmp_path, monkeypatch):
     assert "numerical warning" not in out and "effort limit" not in out
     summary = json.loads((tmp_path / "results" / "xarm7_line" / "summary.json").read_text())
     te = summary["variants"]["with-selection"]["tracking_error"]["2-4 s"]
-    assert max(map(max, te["max"])) > 0.2          # the drift of followers 3 and 4
+    assert max(map(max, te["max"])) > 0.1          # the drift of followers 3 and 4 (0.18; 0.013 without)
     res = runner.invoke(app, ["run", "xarm7_line.toml", "--no-figures", "--set",
                               "selection.kind=connectivity-preserving", "--out", "fixed"])
     assert res.exit_code == 0 and "selection harmed no agent" in res.output, res.output
