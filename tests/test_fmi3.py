@@ -127,6 +127,11 @@ def test_nan_wrong_counts_and_structural_changes_are_fmi3error(fmu3):
         assert any("structural parameter m" in msg for _, msg in logs)
         assert g.fmu.getUInt64([vr["m"], vr["p"]]) == [3, 6]
         _drive(g, 3)
+        assert g.fmu.getFloat64([vr["time"]]) == [0.003]                  # the independent variable
+        t_and_tau = g.fmu.getFloat64([vr["time"], vr["tau"]], nValues=4)
+        assert t_and_tau[0] == 0.003 and len(t_and_tau) == 4
+        with pytest.raises(FMICallException):                     # more values than nValues
+            g.fmu.getFloat64([vr["tau"], vr["tau"]], nValues=3)
         with pytest.raises(FMICallException):                     # y holds p = 6 values, not 5
             g.fmu.setFloat64([vr["y"]], [0.0] * 5)
         with pytest.raises(FMICallException):

@@ -121,6 +121,11 @@ def test_a_seed_the_streams_cannot_take_names_the_field():
     assert any(k == "simulation.seed" for k, _ in bad.problems(3))
     with pytest.raises(ValueError, match=r"noise\.std"):
         ST.SensorNoise(_native.EngineConfig.partial({**settings, "n": 4, "n_net": 4, "noise.std": np.ones(5)}), 3)
+    # dimensions or a period the draws cannot take are problems, before any array is read
+    for over, key in (({"noise.sensor_period": 0.0}, "noise.sensor_period"), ({"n_net": 2}, "n"),
+                      ({"faults.sensor": [0, 9, 0, 0, 0.1, 0, 0, 0]}, "faults.sensor")):
+        with pytest.raises(ValueError, match=key.replace(".", r"\.")):
+            ST.SensorNoise(_native.EngineConfig.partial({**settings, "n": 4, "n_net": 4, **over}), 3)
 
 
 def test_an_ar1_replay_is_bounded_and_says_so():

@@ -3,6 +3,7 @@
 // value reference expanded into the scalars that the FMI 2 front end sets one by one), the dimensions as
 // structural parameters (m and p, which take only their exported values), and the new calls' shapes.
 // No event mode, no intermediate update, no clocks: the step is a synchronous doStep.
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 
@@ -41,8 +42,30 @@ Status with_scalars(Instance& s, const char* fn, const fmi3ValueReference vr[], 
 
 Status get_float64(Instance& s, const fmi3ValueReference vr[], size_t nvr, fmi3Float64 values[], size_t nv) {
   if (nv && !values) return s.error("fmi3GetFloat64: null arrays");
-  return with_scalars<double>(s, "fmi3GetFloat64", vr, nvr, nv,
-                              [&](const std::vector<unsigned>& sc) { return s.get_reals(sc.data(), sc.size(), values); });
+  if (nvr && !vr) return s.error("fmi3GetFloat64: null value references");
+  const long long tvr = s.exported.time_vr;
+  if (tvr < 0 || std::find(vr, vr + nvr, fmi3ValueReference(tvr)) == vr + nvr)
+    return with_scalars<double>(s, "fmi3GetFloat64", vr, nvr, nv, [&](const std::vector<unsigned>& sc) {
+      return s.get_reals(sc.data(), sc.size(), values);
+    });
+  size_t at = 0;  // the time among the arrays: one reference at a time
+  for (size_t i = 0; i < nvr; ++i) {
+    if (vr[i] == fmi3ValueReference(tvr)) {
+      if (at >= nv) return s.error("fmi3GetFloat64: the variables hold more than nValues values");
+      values[at++] = s.now();
+      continue;
+    }
+    auto it = s.array_of.find(vr[i]);
+    const size_t count = it == s.array_of.end() ? 0 : size_t(it->second.second);
+    if (at + count > nv) return s.error("fmi3GetFloat64: the variables hold more than nValues values");
+    const Status st = with_scalars<double>(s, "fmi3GetFloat64", &vr[i], 1, count, [&](const std::vector<unsigned>& sc) {
+      return s.get_reals(sc.data(), sc.size(), values + at);
+    });
+    if (st != kOK) return st;
+    at += count;
+  }
+  return at == nv ? kOK : s.error("fmi3GetFloat64: the variables hold " + std::to_string(at) + " values, nValues is " +
+                                  std::to_string(nv));
 }
 
 Status set_float64(Instance& s, const fmi3ValueReference vr[], size_t nvr, const fmi3Float64 values[], size_t nv) {

@@ -81,6 +81,7 @@ struct PartSettings {
   std::vector<Param> params;
   std::vector<Array> arrays;
   std::vector<Structural> structurals;
+  long long time_vr = -1;  // FMI 3: the independent variable's value reference, or -1
 
   const std::vector<double>& at(const std::string& key) const;
   bool has(const std::string& key) const { return values.count(key) > 0; }

@@ -142,6 +142,14 @@ PartSettings read_settings(const std::string& path) {
       if (!vrs.insert(v.vr).second) throw std::runtime_error(where + ": value reference " + std::to_string(v.vr) +
                                                               " is declared twice");
       s.vars.push_back(v);
+    } else if (key == "independent") {  // FMI 3: the time variable
+      long long vr = -1;
+      std::string name;
+      if (!(ls >> vr >> name) || s.time_vr >= 0) throw std::runtime_error(where + ": a malformed independent line");
+      const unsigned v = checked_vr(vr, where);
+      if (!vrs3.insert(v).second) throw std::runtime_error(where + ": FMI 3 value reference " + std::to_string(v) +
+                                                           " is declared twice");
+      s.time_vr = v;
     } else if (key == "array" || key == "structural") {  // FMI 3 (their value references are FMI 3's own)
       long long vr = -1;
       if (key == "array") {

@@ -35,7 +35,8 @@ Instance* instantiate(const char* instance_name, const char* token, const char* 
     inst->logger = std::move(logger);
     inst->logging = logging;
     try {
-      std::string path = uri ? path_from_uri(resources) : std::string(resources ? resources : "");
+      if (!resources || !*resources) throw std::runtime_error("no resource location was given");
+      std::string path = uri ? path_from_uri(resources) : std::string(resources);
       while (path.size() > 1 && path.back() == '/') path.pop_back();
       inst->load(path);
     } catch (const std::exception& ex) {
@@ -82,9 +83,8 @@ Status Instance::setup(double start_time) {
   if (mode != Mode::Instantiated) return error("the experiment's start is set only once, before initialization");
   if (!std::isfinite(start_time)) return error("the start time is not finite");
   if (part) {  // a plant or leader starts at a whole step of its streams and reference
-    const double steps = start_time / h;
-    const double k0 = std::nearbyint(steps);
-    if (k0 < 0 || k0 > 9e15 || std::fabs(steps - k0) > 1e-9 * std::max(1.0, k0))
+    const double k0 = std::nearbyint(start_time / h);
+    if (k0 < 0 || k0 > 9e15 || std::fabs(k0 * h - start_time) > 1e-6 * h)
       return error("the start time " + precise(start_time) + " s is not a whole number of sensor periods h = " +
                    precise(h) + " s at or after 0");
     part->origin = long(k0);
@@ -243,6 +243,8 @@ std::string Instance::expand(const unsigned* vr, size_t nvr, size_t nvalues, std
   for (size_t i = 0; i < nvr; ++i) {
     auto it = array_of.find(vr[i]);
     if (it == array_of.end()) return "no variable of this type has value reference " + std::to_string(vr[i]);
+    if (scalars.size() + size_t(it->second.second) > nvalues)
+      return "the variables hold more than nValues = " + std::to_string(nvalues) + " values";
     for (int j = 0; j < it->second.second; ++j) scalars.push_back(it->second.first + unsigned(j));
   }
   if (scalars.size() != nvalues)

@@ -386,13 +386,15 @@ def fmi3_arrays(variables: list[_Var], dims: dict[str, int]) -> list[_Array]:
 
 
 def fmi3_settings(arrays: list[_Array], dims: dict[str, int]) -> tuple[list[str], dict[str, int]]:
-    """The settings lines of the FMI 3 variables (``structural`` and ``array``, fmu/native/resources.cpp) and
-    the value reference of each structural parameter: the dimensions first (0, 1), then the arrays."""
+    """The settings lines of the FMI 3 variables (``structural``, ``array`` and ``independent``,
+    fmu/native/resources.cpp) and the value reference of each structural parameter: the dimensions first (0, 1),
+    then the arrays, then the time."""
     lines, vr_of = [], {}
     for vr, (name, value) in enumerate(dims.items()):
         lines.append(f"structural {vr} {name} {value}")
         vr_of[name] = vr
     lines += [f"array {len(dims) + k} {a.first} {a.count} {a.name}" for k, a in enumerate(arrays)]
+    lines.append(f"independent {len(dims) + len(arrays)} time")
     return lines, vr_of
 
 

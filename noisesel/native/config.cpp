@@ -101,8 +101,14 @@ std::vector<Problem> EngineConfig::input_problems(int m) const {
   if (!(c.noise_fraction >= 0.0 && c.noise_fraction <= 1.0)) bad("noise.distribution.fraction", "must lie in [0, 1]");
   if (!(std::isfinite(c.noise_scale) && c.noise_scale > 0.0)) bad("noise.distribution.scale", "must be positive");
   if (!(c.noise_rho > -1.0 && c.noise_rho < 1.0)) bad("noise.distribution.rho", "must lie in (-1, 1)");
-  if (!(std::isfinite(sensor_period) && sensor_period > 0)) return out;
-  if (!dims) return out;
+  if (!(std::isfinite(sensor_period) && sensor_period > 0)) {
+    bad("noise.sensor_period", "must be positive and finite");
+    return out;
+  }
+  if (!dims) {
+    bad("n", "the dimensions (n local agents of n_net, m = " + std::to_string(m) + " joints) are out of range");
+    return out;
+  }
   const size_t na = size_t(c.n), pp = size_t(c.p(m)), L = size_t(2 * m);
   if (!c.noise_std.empty() || !c.noise_phase_start.empty()) {
     const size_t P = c.noise_phase_start.size();
