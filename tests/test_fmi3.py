@@ -145,6 +145,21 @@ def test_nan_wrong_counts_and_structural_changes_are_fmi3error(fmu3):
         g.close()
 
 
+def test_a_structural_parameter_that_contradicts_the_model_is_refused_at_instantiation(fmu3, tmp_path):
+    from noisesel.errors import ConfigError
+
+    bad = tmp_path / "bad.fmu"
+    with zipfile.ZipFile(fmu3[2]) as src, zipfile.ZipFile(bad, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item.filename)
+            if item.filename == "resources/follower.txt":
+                data = data.replace(b"structural 0 m 3", b"structural 0 m 4")
+                assert b"structural 0 m 4" in data
+            dst.writestr(item, data)
+    with pytest.raises(ConfigError, match="structural parameter m = 4, but the FMU's model has 3"):
+        _group(bad, 2, "bad-m")
+
+
 def test_the_cli_refuses_an_unknown_fmi_version_and_fmi3_with_the_python_backend(tmp_path):
     for args in (["export-fmu", str(CONFIGS / "paper.toml"), "--agent", "1", "--fmi", "4", "--out",
                   str(tmp_path / "a.fmu")],

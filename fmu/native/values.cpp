@@ -59,6 +59,22 @@ Instance* instantiate(const char* instance_name, const char* token, const char* 
       }
       inst->array_of[a.vr] = {a.first, a.count};
     }
+    // FMI 3: the dimensions are the model's (a part's from its arrays, a follower's from its engine)
+    auto size_of = [&](const char* group) -> double {
+      if (!inst->part) return -1.0;
+      auto it = inst->part->arrays.find(group);
+      return it == inst->part->arrays.end() ? -1.0 : double(it->second.size());
+    };
+    for (const auto& d : inst->exported.structurals) {
+      const double have = d.name == "m" ? (inst->part ? size_of("q") : double(inst->m))
+                          : d.name == "p" ? (inst->part ? size_of("y") : double(inst->p)) : -1.0;
+      if (have != d.value) {
+        inst->log(kError, "cannot load the FMU's resources: structural parameter " + d.name + " = " +
+                              precise(d.value) + (have < 0 ? " is not a dimension of this FMU"
+                                                           : ", but the FMU's model has " + precise(have)));
+        return nullptr;
+      }
+    }
     return inst.release();
   } catch (...) {
     return nullptr;
