@@ -16,11 +16,6 @@ fmi2Status guard2(fmi2Component c, const char* where, F&& body) {
   return st2(guarded(c, where, std::forward<F>(body)));
 }
 
-Status unsupported(Instance& s, const std::string& what) {
-  s.log(kError, what + " is not supported by this co-simulation FMU");
-  return kError;
-}
-
 }  // namespace
 }  // namespace nsfmu
 

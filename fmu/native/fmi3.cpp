@@ -20,11 +20,6 @@ fmi3Status guard3(fmi3Instance c, const char* where, F&& body) {
   return st3(guarded(c, where, std::forward<F>(body)));
 }
 
-Status unsupported(Instance& s, const std::string& what) {
-  s.log(kError, what + " is not supported by this co-simulation FMU");
-  return kError;
-}
-
 const PartSettings::Structural* structural(const Instance& s, fmi3ValueReference vr) {
   for (const auto& d : s.exported.structurals)
     if (d.vr == vr) return &d;
@@ -32,7 +27,7 @@ const PartSettings::Structural* structural(const Instance& s, fmi3ValueReference
 }
 
 // values of array variables: expand, then the shared scalar call
-template <class T, class F>
+template <class F>
 Status with_scalars(Instance& s, const char* fn, const fmi3ValueReference vr[], size_t nvr, size_t nvalues, F&& call) {
   std::vector<unsigned> scalars;
   const std::string why = s.expand(vr, nvr, nvalues, scalars);
@@ -45,7 +40,7 @@ Status get_float64(Instance& s, const fmi3ValueReference vr[], size_t nvr, fmi3F
   if (nvr && !vr) return s.error("fmi3GetFloat64: null value references");
   const long long tvr = s.exported.time_vr;
   if (tvr < 0 || std::find(vr, vr + nvr, fmi3ValueReference(tvr)) == vr + nvr)
-    return with_scalars<double>(s, "fmi3GetFloat64", vr, nvr, nv, [&](const std::vector<unsigned>& sc) {
+    return with_scalars(s, "fmi3GetFloat64", vr, nvr, nv, [&](const std::vector<unsigned>& sc) {
       return s.get_reals(sc.data(), sc.size(), values);
     });
   size_t at = 0;  // the time among the arrays: one reference at a time
@@ -58,7 +53,7 @@ Status get_float64(Instance& s, const fmi3ValueReference vr[], size_t nvr, fmi3F
     auto it = s.array_of.find(vr[i]);
     const size_t count = it == s.array_of.end() ? 0 : size_t(it->second.second);
     if (at + count > nv) return s.error("fmi3GetFloat64: the variables hold more than nValues values");
-    const Status st = with_scalars<double>(s, "fmi3GetFloat64", &vr[i], 1, count, [&](const std::vector<unsigned>& sc) {
+    const Status st = with_scalars(s, "fmi3GetFloat64", &vr[i], 1, count, [&](const std::vector<unsigned>& sc) {
       return s.get_reals(sc.data(), sc.size(), values + at);
     });
     if (st != kOK) return st;
@@ -70,13 +65,13 @@ Status get_float64(Instance& s, const fmi3ValueReference vr[], size_t nvr, fmi3F
 
 Status set_float64(Instance& s, const fmi3ValueReference vr[], size_t nvr, const fmi3Float64 values[], size_t nv) {
   if (nv && !values) return s.error("fmi3SetFloat64: null arrays");
-  return with_scalars<double>(s, "fmi3SetFloat64", vr, nvr, nv,
+  return with_scalars(s, "fmi3SetFloat64", vr, nvr, nv,
                               [&](const std::vector<unsigned>& sc) { return s.set_reals(sc.data(), sc.size(), values); });
 }
 
 Status get_int32(Instance& s, const fmi3ValueReference vr[], size_t nvr, fmi3Int32 values[], size_t nv) {
   if (nv && !values) return s.error("fmi3GetInt32: null arrays");
-  return with_scalars<long long>(s, "fmi3GetInt32", vr, nvr, nv, [&](const std::vector<unsigned>& sc) {
+  return with_scalars(s, "fmi3GetInt32", vr, nvr, nv, [&](const std::vector<unsigned>& sc) {
     std::vector<long long> v(sc.size());
     const Status st = s.get_integers(sc.data(), sc.size(), v.data());
     for (size_t i = 0; st == kOK && i < v.size(); ++i) values[i] = fmi3Int32(v[i]);
@@ -86,7 +81,7 @@ Status get_int32(Instance& s, const fmi3ValueReference vr[], size_t nvr, fmi3Int
 
 Status set_int32(Instance& s, const fmi3ValueReference vr[], size_t nvr, const fmi3Int32 values[], size_t nv) {
   if (nv && !values) return s.error("fmi3SetInt32: null arrays");
-  return with_scalars<long long>(s, "fmi3SetInt32", vr, nvr, nv, [&](const std::vector<unsigned>& sc) {
+  return with_scalars(s, "fmi3SetInt32", vr, nvr, nv, [&](const std::vector<unsigned>& sc) {
     std::vector<long long> v(values, values + sc.size());
     return s.set_integers(sc.data(), sc.size(), v.data());
   });

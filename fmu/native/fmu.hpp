@@ -222,6 +222,8 @@ Status guarded(void* c, const char* where, F&& body) {
 }
 
 Status free_state(SavedState** state);
+// a call this FMU does not support: logged, an error
+Status unsupported(Instance& s, const std::string& what);
 
 // One new instance from the FMU's resources folder (a file: URI for FMI 2, a path for FMI 3), or null
 // with the reason logged: the front ends' instantiate, with their logger and prefix.

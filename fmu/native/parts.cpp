@@ -27,13 +27,14 @@ struct Plant : Part {
   noisesel::Scratch scratch;
   noisesel::EngineConfig cfg;
   noisesel::SensorNoise noise;
+  noisesel::ProcessNoise process;
   int m = 0, p = 0;
   double quantum = 0.0;              // the position sensors' resolution (EngineConfig noise.quantum)
   std::vector<double> q0, q, v, e, w;  // e (p) the reading's error, w (2m) the process noise
 
   Plant(std::shared_ptr<const noisesel::dyn::Model> model, const PartSettings& s, const noisesel::EngineConfig& c)
       : data(model), settings(c.plant_tableau, c.simulation_plant_substeps, c.sensor_period), cfg(c),
-        noise(c, model->nv()) {
+        noise(c, model->nv()), process(c, model->nv()) {
     m = model->nv();
     p = cfg.p(m);
     if (cfg.n != 1 || noise.n() != 1) throw std::runtime_error("engine.txt: a plant has one agent (n = 1)");
@@ -71,8 +72,8 @@ struct Plant : Part {
     noisesel::with_size(m, [&](auto M) {
       noisesel::plant_step<decltype(M)::value>(settings, data, scratch, q.data(), v.data(), tau.data(), m);
     });
-    if (!cfg.noise_process.empty()) {
-      noisesel::process_noise(cfg, m, origin + k, w.data());
+    if (!process.empty()) {
+      process.sample(origin + k, w.data());
       noisesel::add_process_noise(q.data(), v.data(), w.data(), m);
     }
     if (!noisesel::state_finite(q.data(), v.data(), tau.data(), m))

@@ -95,6 +95,11 @@ bool initializing(const Instance& s) { return s.mode == Mode::Instantiated || s.
 
 }  // namespace
 
+Status unsupported(Instance& s, const std::string& what) {
+  s.log(kError, what + " is not supported by this co-simulation FMU");
+  return kError;
+}
+
 Status Instance::setup(double start_time) {
   if (mode != Mode::Instantiated) return error("the experiment's start is set only once, before initialization");
   if (!std::isfinite(start_time)) return error("the start time is not finite");

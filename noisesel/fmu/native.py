@@ -485,7 +485,8 @@ def export_native(cfg, agent: int, dest: Path, *, feedthrough: bool = True, fmi:
     model_text = robot.model.saveToString()
     engine = engine_text(cfg, robot, agent)
     dims = {"m": m, "p": p}
-    extra = fmi3_settings(fmi3_arrays(variables, dims), dims)[0] if fmi_version(fmi) == 3 else []
+    arrays = fmi3_arrays(variables, dims) if fmi_version(fmi) == 3 else []
+    extra = fmi3_settings(arrays, dims)[0] if arrays else []
     # a GUID from the content: the same export gives the same FMU identity
     provisional = _settings(agent, m, variables, neighbors, "-", feedthrough, extra)
     guid = content_guid(provisional, engine, model_text, ident)
@@ -493,8 +494,7 @@ def export_native(cfg, agent: int, dest: Path, *, feedthrough: bool = True, fmi:
     description = (f"noisesel follower {agent}: CD-UKF, online noise estimation, neighbour selection and "
                    "sliding-mode control (native)")
     if fmi == 3:
-        md = model_description3(cfg, ident, guid, description, fmi3_arrays(variables, dims), dims,
-                                feedthrough=feedthrough)
+        md = model_description3(cfg, ident, guid, description, arrays, dims, feedthrough=feedthrough)
     else:
         md = model_description(cfg, ident, guid, description, variables, feedthrough=feedthrough)
     return write_fmu(dest, ident, md, {"model.txt": model_text, "engine.txt": engine, "follower.txt": settings,

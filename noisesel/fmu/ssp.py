@@ -135,13 +135,14 @@ def _part_fmu(cfg, dest: Path, ident: str, description: str, settings_name: str,
         write_fmu,
     )
 
-    more = fmi3_settings(fmi3_arrays(variables, dims), dims)[0] if fmi == 3 else []
+    arrays = fmi3_arrays(variables, dims) if fmi == 3 else []
+    more = fmi3_settings(arrays, dims)[0] if arrays else []
     guid = content_guid(_settings_text(description, "-", entries, variables, more), ident,
                         *(v for v in extra.values() if isinstance(v, str)))
     text = _settings_text(description, guid, entries, variables, more)
     if fmi == 3:
-        md = model_description3(cfg, ident, guid, description, fmi3_arrays(variables, dims), dims,
-                                feedthrough=False, can_save_state=False)
+        md = model_description3(cfg, ident, guid, description, arrays, dims, feedthrough=False,
+                                can_save_state=False)
     else:
         md = model_description(cfg, ident, guid, description, variables, feedthrough=False, can_save_state=False)
     return write_fmu(dest, ident, md, {settings_name: text, **extra})

@@ -272,15 +272,16 @@ NB_MODULE(_native, mod) {
         for (long k = 0; k < count; ++k) s.sample(k0 + k, &out[size_t(k) * np]);
         return Owned::make(std::move(out), {size_t(count), size_t(s.n()), size_t(s.p())});
       }, nb::arg("k0"), nb::arg("count"), "e_k0 ... e_(k0+count-1), (count, n, p)");
-  st.def("process_noise", [](const EngineConfig& cfg, int m, long k0, long count) {
-    const auto problems = cfg.input_problems(m);
-    if (!problems.empty()) raise_problems(problems);
-    if (cfg.noise_streams.size() != size_t(cfg.n)) throw std::invalid_argument("noise.streams: needs n values");
-    const size_t row = size_t(cfg.n) * size_t(2 * m);
-    std::vector<double> out(size_t(std::max(count, 0L)) * row, 0.0);
-    for (long k = 0; k < count; ++k) process_noise(cfg, m, k0 + k, &out[size_t(k) * row]);
-    return Owned::make(std::move(out), {size_t(std::max(count, 0L)), size_t(cfg.n), size_t(2 * m)});
-  }, nb::arg("config"), nb::arg("m"), nb::arg("k0"), nb::arg("count"), "w_k0 ..., (count, n, 2m)");
+  nb::class_<ProcessNoise>(st, "ProcessNoise", "the plants' process-noise increments (inputs.hpp)")
+      .def(nb::init<const EngineConfig&, int>(), nb::arg("config"), nb::arg("m"))
+      .def("table", [](const ProcessNoise& w, int m, long k0, long count) {
+        if (k0 < 0 || count < 0) throw std::invalid_argument("table: k0 and count must be >= 0");
+        const size_t row = size_t(w.n()) * size_t(2 * m);
+        std::vector<double> out(size_t(count) * row, 0.0);
+        if (!w.empty())
+          for (long k = 0; k < count; ++k) w.sample(k0 + k, &out[size_t(k) * row]);
+        return Owned::make(std::move(out), {size_t(count), size_t(w.n()), size_t(2 * m)});
+      }, nb::arg("m"), nb::arg("k0"), nb::arg("count"), "w_k0 ... w_(k0+count-1), (count, n, 2m); zeros if none");
   st.def("sinusoid", [](Arr offset, Arr amplitude, Arr frequency, Arr phase, Arr t) {
     const size_t m = offset.size(), T = t.size();
     if (amplitude.size() != m || frequency.size() != m || phase.size() != m)

@@ -85,14 +85,21 @@ void SensorNoise::sample(long k, double* out) {
   }
 }
 
-void process_noise(const EngineConfig& cfg, int m, long k, double* out) {
-  if (cfg.noise_process.empty()) return;
-  const int L = 2 * m;
-  for (int a = 0; a < cfg.n; ++a) {
-    double* w = out + size_t(a) * size_t(L);
-    streams::normals(uint64_t(cfg.simulation_seed), streams::kProcess, uint64_t(cfg.noise_streams.at(size_t(a))),
-                     uint64_t(k), L, w);
-    for (int j = 0; j < L; ++j) w[j] = w[j] * std::sqrt(cfg.noise_process[size_t(j)] * cfg.sensor_period);
+ProcessNoise::ProcessNoise(const EngineConfig& cfg, int m) : seed_(uint64_t(cfg.simulation_seed)) {
+  auto problems = cfg.input_problems(m);
+  if (cfg.noise_streams.size() != size_t(cfg.n))
+    problems.push_back({"noise.streams", "the process noise needs one stream index per local agent"});
+  if (!problems.empty()) throw ConfigError(problems);
+  for (double a : cfg.noise_streams) streams_.push_back(uint64_t(a));
+  for (double v : cfg.noise_process) std_.push_back(std::sqrt(v * cfg.sensor_period));
+}
+
+void ProcessNoise::sample(long k, double* out) const {
+  const size_t L = std_.size();
+  for (size_t a = 0; a < streams_.size() && L; ++a) {
+    double* w = out + a * L;
+    streams::normals(seed_, streams::kProcess, streams_[a], uint64_t(k), int(L), w);
+    for (size_t j = 0; j < L; ++j) w[j] = w[j] * std_[j];
   }
 }
 

@@ -5,6 +5,7 @@
 // extension (noisesel/sim/streams.py), the plant and leader FMUs in their library.
 #pragma once
 
+#include <cstdint>
 #include <vector>
 
 #include "config.hpp"
@@ -40,8 +41,19 @@ class SensorNoise {
 };
 
 // w_k, the plants' process-noise increments over [t_k, t_k+1], (n, 2m): normals of the kProcess stream
-// times sqrt(V h), V = noise.process (nothing when it is empty)
-void process_noise(const EngineConfig& cfg, int m, long k, double* out);
+// times sqrt(V h), V = noise.process (nothing is written when it is empty)
+class ProcessNoise {
+ public:
+  ProcessNoise(const EngineConfig& cfg, int m);  // throws ConfigError unless the inputs section is complete
+  void sample(long k, double* out) const;       // w_k, (n, 2m)
+  bool empty() const { return std_.empty(); }
+  int n() const { return int(streams_.size()); }
+
+ private:
+  uint64_t seed_ = 0;
+  std::vector<uint64_t> streams_;
+  std::vector<double> std_;                      // (2m) sqrt(V h)
+};
 
 // The sinusoid q0 = offset + amplitude sin(frequency t + phase) and its two derivatives, each (m)
 // (noisesel/components/leader.py; the leader FMU's leader.* settings)

@@ -104,10 +104,11 @@ class Inputs:
         self.m = sc.m
         self.config = _config(sc, self.agents, sc.p)
         self.noise = _native().streams.SensorNoise(self.config, sc.m)
+        self._process = _native().streams.ProcessNoise(self.config, sc.m)
 
     def process(self, k0: int, count: int) -> np.ndarray:
         """w_k0 … ``(count, n, 2m)`` (zeros without process noise)."""
-        return _native().streams.process_noise(self.config, self.m, int(k0), int(count))
+        return self._process.table(self.m, int(k0), int(count))
 
 
 def initial_uniforms(seed: int, n: int, m: int) -> np.ndarray:
